@@ -1,0 +1,1 @@
+"""Accuracy metrics against published benchmarks."""

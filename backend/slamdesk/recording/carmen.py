@@ -1,0 +1,295 @@
+"""CARMEN log reader (`.clf` / `.log`, plain, gzip or bzip2).
+
+Messages read: FLASER, RLASER (old style: n ranges, laser pose, odometry pose), ROBOTLASER1
+(new style with explicit angles), ODOM and PARAM. Other messages (SYNC, TRUEPOS, NMEA, ...)
+are counted and skipped. Every message ends with `ipc_timestamp ipc_hostname logger_timestamp`;
+the ipc timestamp is kept exactly, as the benchmark relations are keyed on it.
+"""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import math
+from pathlib import Path
+from typing import IO, Iterator
+
+import numpy as np
+
+from ..errors import InputError
+from .model import Odometry, Recording, ScanStream
+
+LASER_MESSAGES = ("FLASER", "ROBOTLASER1", "RLASER")
+# SICK LMS lasers report "no return" as their maximum code (81.83 m, 81.91 m in the Freiburg
+# logs); no CARMEN-era laser measures beyond 80 m, so readings at or past this are no return.
+CARMEN_NO_RETURN_M = 80.0
+# CARMEN's IPC clock is not monotonic: the Intel log's ipc timestamps step back by up to 0.9 s
+# in 631 places while the file order stays the sensor order. Small steps back are kept as they
+# are; a bigger one means a corrupted or concatenated log.
+MAX_BACKWARDS_S = 2.0
+
+
+def open_text(path: Path) -> IO[str]:
+    """Open plain, gzip or bzip2 text by its magic bytes, not its extension."""
+    with open(path, "rb") as f:
+        magic = f.read(3)
+    if magic[:2] == b"\x1f\x8b":
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
+    if magic == b"BZh":
+        return bz2.open(path, "rt", encoding="utf-8", errors="replace")
+    return open(path, "rt", encoding="utf-8", errors="replace")
+
+
+def looks_like_carmen(path: Path) -> bool:
+    try:
+        with open_text(path) as f:
+            for _, line in zip(range(200), f):
+                word = line.split(maxsplit=1)[0] if line.strip() else ""
+                if word in LASER_MESSAGES or word in ("ODOM", "PARAM"):
+                    return True
+                if line.startswith("#") and "message_name" in line:
+                    return True
+    except (OSError, EOFError, ValueError):
+        return False
+    return False
+
+
+class _Laser:
+    """Accumulates one laser stream while the log is read."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.ranges: list[np.ndarray] = []
+        self.stamps: list[float] = []
+        self.odom: list[tuple[float, float, float]] = []
+        self.laser_pose: list[tuple[float, float, float]] = []
+        self.angle_min: float | None = None
+        self.angle_increment: float | None = None
+        self.range_max: float | None = None
+        self.first_line = 0
+
+
+def _numbers(path: Path, lineno: int, fields: list[str], start: int, stop: int) -> list[float]:
+    out = []
+    for i in range(start, stop):
+        try:
+            v = float(fields[i])
+        except ValueError:
+            raise InputError(
+                path, f"{fields[0]}: field {i + 1} is {fields[i]!r}, expected a number", line=lineno
+            ) from None
+        if math.isnan(v):
+            raise InputError(path, f"{fields[0]}: field {i + 1} is NaN", line=lineno)
+        out.append(v)
+    return out
+
+
+def _old_style_fov(n: int, params: dict[str, str], prefix: str) -> tuple[float, float]:
+    """Angles of an FLASER/RLASER scan: CARMEN's SICK default is a 180 degree field of view."""
+    fov = math.radians(float(params.get(f"laser_{prefix}_laser_fov", 180.0)))
+    res_param = params.get(f"laser_{prefix}_laser_resolution")
+    if res_param is not None:
+        inc = math.radians(float(res_param))
+    elif n % 2 == 1:  # 181 / 361 / 721 beams: both ends of the field of view are measured
+        inc = fov / (n - 1)
+    else:  # 180 / 360 beams: 1 or 0.5 degree steps starting at -fov/2
+        inc = fov / n
+    return -fov / 2.0, inc
+
+
+def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
+    """Read a whole CARMEN log. `laser` picks the horizontal stream (default: the first of
+    FLASER, ROBOTLASER1, RLASER that the log has)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "file does not exist")
+    if path.stat().st_size == 0:
+        raise InputError(path, "file is empty")
+    lasers = {name: _Laser(name) for name in LASER_MESSAGES}
+    odo_t: list[float] = []
+    odo_p: list[tuple[float, float, float]] = []
+    params: dict[str, str] = {}
+    skipped: dict[str, int] = {}
+    last_t: dict[str, tuple[float, int]] = {}
+    n_lines = 0
+
+    def check_time(kind: str, t: float, lineno: int) -> None:
+        prev = last_t.get(kind)
+        if prev is not None and t < prev[0] - MAX_BACKWARDS_S:
+            raise InputError(
+                path,
+                f"{kind} timestamp {t:.6f} goes back {prev[0] - t:.3f} s from line {prev[1]} "
+                f"({prev[0]:.6f}); at most {MAX_BACKWARDS_S} s of clock jitter is accepted",
+                line=lineno,
+            )
+        if prev is None or t > prev[0]:
+            last_t[kind] = (t, lineno)
+
+    try:
+        with open_text(path) as f:
+            for lineno, line in enumerate(f, start=1):
+                n_lines = lineno
+                fields = line.split()
+                if not fields or fields[0].startswith("#"):
+                    continue
+                kind = fields[0]
+                if kind in ("FLASER", "RLASER"):
+                    _read_old_laser(path, lineno, fields, lasers[kind], params, check_time)
+                elif kind == "ROBOTLASER1":
+                    _read_robotlaser(path, lineno, fields, lasers[kind], check_time)
+                elif kind == "ODOM":
+                    if len(fields) < 10:
+                        raise InputError(
+                            path, f"ODOM line has {len(fields)} fields, expected 10 (truncated?)",
+                            line=lineno,
+                        )
+                    v = _numbers(path, lineno, fields, 1, 4)
+                    t = _numbers(path, lineno, fields, 7, 8)[0]
+                    check_time("ODOM", t, lineno)
+                    odo_t.append(t)
+                    odo_p.append((v[0], v[1], v[2]))
+                elif kind == "PARAM":
+                    if len(fields) >= 3:
+                        params[fields[1]] = fields[2]
+                else:
+                    skipped[kind] = skipped.get(kind, 0) + 1
+    except (OSError, EOFError) as e:  # corrupt compressed stream
+        raise InputError(path, f"cannot be read as a CARMEN log: {e}", line=n_lines or None) from e
+
+    if n_lines == 0:
+        raise InputError(path, "file is empty")
+    present = [k for k in LASER_MESSAGES if lasers[k].ranges]
+    if not present:
+        raise InputError(
+            path, "no laser messages found: expected FLASER, RLASER or ROBOTLASER1 lines "
+            "(is this a CARMEN log?)"
+        )
+    if laser is None:
+        laser = present[0]
+    if laser not in present:
+        raise InputError(path, f"the log has no {laser} messages (it has {', '.join(present)})")
+    L = lasers[laser]
+    odometry = None
+    odom_poses = None
+    if odo_t:
+        odometry = Odometry(np.array(odo_t, dtype=np.float64), np.array(odo_p, dtype=np.float64))
+        odom_poses = np.array(L.odom, dtype=np.float64)
+    T = np.eye(4)
+    # Mounting of the laser on the base: PARAM robot_<front|rear>laser_offset (x only in CARMEN).
+    side = "rear" if laser == "RLASER" else "front"
+    try:
+        T[0, 3] = float(params.get(f"robot_{side}laser_offset", 0.0))
+    except ValueError:
+        raise InputError(path, f"PARAM robot_{side}laser_offset is not a number") from None
+    if laser == "RLASER":
+        T[:2, :2] = [[-1.0, 0.0], [0.0, -1.0]]
+    ranges = np.stack(L.ranges).astype(np.float32)
+    horizontal = ScanStream(
+        timestamps=np.array(L.stamps, dtype=np.float64),
+        ranges=ranges,
+        angle_min=float(L.angle_min),
+        angle_increment=float(L.angle_increment),
+        range_min=0.0,
+        range_max=float(L.range_max),
+        T_base_sensor=T,
+        frame_id=laser,
+        odom_poses=odom_poses,
+    )
+    meta = {
+        "carmen_params": params,
+        "laser_message": laser,
+        "other_lasers": {k: len(lasers[k].ranges) for k in present if k != laser},
+        "skipped_messages": skipped,
+    }
+    if not odo_t:
+        meta["note"] = "no ODOM messages: the poses stored in the laser lines are not used as odometry"
+    return Recording(
+        name=path.name.split(".")[0],
+        horizontal=horizontal,
+        odometry=odometry,
+        source_format="carmen",
+        metadata=meta,
+    )
+
+
+def _to_ranges(vals: list[float], range_max: float) -> np.ndarray:
+    r = np.array(vals, dtype=np.float32)
+    r[(r <= 0.0) | (r >= range_max)] = np.nan
+    return r
+
+
+def _read_old_laser(path, lineno, fields, L: _Laser, params, check_time) -> None:
+    kind = fields[0]
+    if len(fields) < 2:
+        raise InputError(path, f"{kind} line has no reading count (truncated?)", line=lineno)
+    try:
+        n = int(fields[1])
+    except ValueError:
+        raise InputError(
+            path, f"{kind}: field 2 is {fields[1]!r}, expected the number of readings", line=lineno
+        ) from None
+    expected = 2 + n + 6 + 3
+    if len(fields) < expected:
+        raise InputError(
+            path,
+            f"{kind} line has {len(fields)} fields, expected {expected} for {n} readings (truncated?)",
+            line=lineno,
+        )
+    if L.ranges and n != L.ranges[0].shape[0]:
+        raise InputError(
+            path,
+            f"{kind} has {n} readings, but the scans before it (from line {L.first_line}) have "
+            f"{L.ranges[0].shape[0]}",
+            line=lineno,
+        )
+    vals = _numbers(path, lineno, fields, 2, 2 + n)
+    poses = _numbers(path, lineno, fields, 2 + n, 2 + n + 6)
+    t = _numbers(path, lineno, fields, 2 + n + 6, 2 + n + 7)[0]
+    check_time(kind, t, lineno)
+    if not L.ranges:
+        L.first_line = lineno
+        L.angle_min, L.angle_increment = _old_style_fov(n, params, "rear" if kind == "RLASER" else "front")
+        L.range_max = CARMEN_NO_RETURN_M
+    L.ranges.append(_to_ranges(vals, L.range_max))
+    L.laser_pose.append(tuple(poses[0:3]))
+    L.odom.append(tuple(poses[3:6]))
+    L.stamps.append(t)
+
+
+def _read_robotlaser(path, lineno, fields, L: _Laser, check_time) -> None:
+    # ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode
+    #   n [ranges] n_rem [remissions] laser_x laser_y laser_theta robot_x robot_y robot_theta
+    #   tv rv forward_safety side_safety turn_axis ipc_timestamp ipc_hostname logger_timestamp
+    if len(fields) < 9:
+        raise InputError(path, f"ROBOTLASER1 line has {len(fields)} fields (truncated?)", line=lineno)
+    head = _numbers(path, lineno, fields, 1, 9)
+    n = int(head[7])
+    if len(fields) < 9 + n + 1:
+        raise InputError(path, f"ROBOTLASER1 line ends inside its {n} readings (truncated?)", line=lineno)
+    n_rem = _numbers(path, lineno, fields, 9 + n, 10 + n)[0]
+    base = 10 + n + int(n_rem)
+    expected = base + 11 + 3
+    if len(fields) < expected:
+        raise InputError(
+            path, f"ROBOTLASER1 line has {len(fields)} fields, expected {expected} (truncated?)",
+            line=lineno,
+        )
+    if L.ranges and n != L.ranges[0].shape[0]:
+        raise InputError(
+            path,
+            f"ROBOTLASER1 has {n} readings, but the scans before it (from line {L.first_line}) "
+            f"have {L.ranges[0].shape[0]}",
+            line=lineno,
+        )
+    vals = _numbers(path, lineno, fields, 9, 9 + n)
+    poses = _numbers(path, lineno, fields, base, base + 6)
+    t = _numbers(path, lineno, fields, base + 11, base + 12)[0]
+    check_time("ROBOTLASER1", t, lineno)
+    if not L.ranges:
+        L.first_line = lineno
+        L.angle_min, L.angle_increment = head[1], head[3]
+        L.range_max = min(head[4], CARMEN_NO_RETURN_M) if head[4] > 0 else CARMEN_NO_RETURN_M
+    L.ranges.append(_to_ranges(vals, L.range_max))
+    L.laser_pose.append(tuple(poses[0:3]))
+    L.odom.append(tuple(poses[3:6]))
+    L.stamps.append(t)

@@ -1,0 +1,269 @@
+"""The native recording folder (documented in docs/recording-format.md).
+
+    recording.json            metadata, stream descriptions, mounting and camera calibration
+    horizontal.npz            timestamps [N] f8, ranges [N,B] f4 (NaN = no return), odom_poses [N,3]?
+    vertical.npz              optional, same keys
+    odometry.npz              optional: timestamps [M] f8, poses [M,3] f8
+    cameras/<name>/index.csv  timestamp,file  (files beside it)
+    ground_truth/trajectory.tum   optional: t x y z qx qy qz qw of the base at scan times
+    ground_truth/targets.csv      optional: id,x,y,z
+
+Writing then reading gives back exactly the same arrays (npz keeps the bits; JSON floats are
+written with repr precision).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .model import Camera, CameraModel, GroundTruth, Odometry, Recording, ScanStream, Target
+
+FORMAT_NAME = "slamdesk-recording"
+FORMAT_VERSION = 1
+
+
+def is_recording_folder(path: Path) -> bool:
+    return path.is_dir() and (path / "recording.json").is_file()
+
+
+def _stream_meta(s: ScanStream) -> dict:
+    return {
+        "angle_min": s.angle_min,
+        "angle_increment": s.angle_increment,
+        "range_min": s.range_min,
+        "range_max": s.range_max,
+        "T_base_sensor": np.asarray(s.T_base_sensor, dtype=float).tolist(),
+        "frame_id": s.frame_id,
+    }
+
+
+def _save_stream(folder: Path, name: str, s: ScanStream) -> None:
+    arrays = {"timestamps": s.timestamps.astype(np.float64), "ranges": s.ranges.astype(np.float32)}
+    if s.odom_poses is not None:
+        arrays["odom_poses"] = s.odom_poses.astype(np.float64)
+    np.savez_compressed(folder / f"{name}.npz", **arrays)
+
+
+def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = True) -> Path:
+    """Write `rec` as a native folder at `out` (atomically: a temporary folder renamed at the end)."""
+    out = Path(out)
+    if out.exists():
+        raise InputError(out, "already exists; choose a new folder for the recording")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=out.parent))
+    try:
+        meta = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "name": rec.name,
+            "source_format": rec.source_format,
+            "metadata": rec.metadata,
+            "horizontal": _stream_meta(rec.horizontal),
+            "vertical": _stream_meta(rec.vertical) if rec.vertical else None,
+            "odometry": rec.odometry is not None,
+            "cameras": [],
+            "ground_truth": None,
+        }
+        _save_stream(tmp, "horizontal", rec.horizontal)
+        if rec.vertical:
+            _save_stream(tmp, "vertical", rec.vertical)
+        if rec.odometry is not None:
+            np.savez_compressed(
+                tmp / "odometry.npz",
+                timestamps=rec.odometry.timestamps.astype(np.float64),
+                poses=rec.odometry.poses.astype(np.float64),
+            )
+        for cam in rec.cameras:
+            cdir = tmp / "cameras" / cam.name
+            cdir.mkdir(parents=True)
+            rows = []
+            for t, p in zip(cam.timestamps, cam.image_paths):
+                p = Path(p)
+                if copy_images:
+                    shutil.copy2(p, cdir / p.name)
+                rows.append((repr(float(t)), p.name))
+            with open(cdir / "index.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(["timestamp", "file"])
+                w.writerows(rows)
+            m = cam.model
+            meta["cameras"].append({
+                "name": cam.name,
+                "model": {
+                    "kind": m.kind, "width": m.width, "height": m.height, "fx": m.fx, "fy": m.fy,
+                    "cx": m.cx, "cy": m.cy, "distortion": list(m.distortion),
+                },
+                "T_base_camera": np.asarray(cam.T_base_camera, dtype=float).tolist(),
+            })
+        if rec.ground_truth is not None:
+            gt = rec.ground_truth
+            gdir = tmp / "ground_truth"
+            gdir.mkdir()
+            write_tum(gdir / "trajectory.tum", gt.timestamps, gt.poses)
+            # The TUM file is for other tools; the npz keeps the bits for an exact round trip.
+            np.savez_compressed(gdir / "trajectory.npz", timestamps=gt.timestamps, poses=gt.poses)
+            with open(gdir / "targets.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(["id", "x", "y", "z"])
+                for t in gt.targets:
+                    w.writerow([t.id, repr(t.x), repr(t.y), repr(t.z)])
+            meta["ground_truth"] = {"trajectory": "ground_truth/trajectory.tum",
+                                    "targets": "ground_truth/targets.csv"}
+        (tmp / "recording.json").write_text(json.dumps(meta, indent=2))
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def write_tum(path: Path, t: np.ndarray, poses: np.ndarray) -> None:
+    """TUM trajectory: `t x y z qx qy qz qw`, one line per pose, rotation about z."""
+    with open(path, "w") as f:
+        for ti, (x, y, th) in zip(t, poses):
+            f.write(f"{float(ti)!r} {x!r} {y!r} 0 0 0 {math.sin(th / 2)!r} {math.cos(th / 2)!r}\n")
+
+
+def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    ts, ps = [], []
+    with open(path) as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip() or line.startswith("#"):
+                continue
+            parts = line.split()
+            if len(parts) != 8:
+                raise InputError(path, f"expected 8 fields (t x y z qx qy qz qw), got {len(parts)}", line=lineno)
+            try:
+                v = [float(p) for p in parts]
+            except ValueError:
+                raise InputError(path, "a field is not a number", line=lineno) from None
+            qx, qy, qz, qw = v[4:8]
+            yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+            ts.append(v[0])
+            ps.append((v[1], v[2], yaw))
+    return np.array(ts, dtype=np.float64), np.array(ps, dtype=np.float64).reshape(-1, 3)
+
+
+def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise InputError(path, "is missing from the recording folder")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise InputError(path, f"has no array {missing[0]!r}")
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError) as e:
+        raise InputError(path, f"is not a readable .npz file: {e}") from e
+
+
+def _load_stream(folder: Path, name: str, meta: dict) -> ScanStream:
+    path = folder / f"{name}.npz"
+    a = _load_npz(path, ("timestamps", "ranges"))
+    t, r = a["timestamps"], a["ranges"]
+    if r.ndim != 2 or t.shape != (r.shape[0],):
+        raise InputError(path, f"timestamps {t.shape} and ranges {r.shape} do not match")
+    try:
+        return ScanStream(
+            timestamps=t,
+            ranges=r,
+            angle_min=float(meta["angle_min"]),
+            angle_increment=float(meta["angle_increment"]),
+            range_min=float(meta["range_min"]),
+            range_max=float(meta["range_max"]),
+            T_base_sensor=np.array(meta["T_base_sensor"], dtype=np.float64),
+            frame_id=meta.get("frame_id", ""),
+            odom_poses=a.get("odom_poses"),
+        )
+    except KeyError as e:
+        raise InputError(folder / "recording.json", f"is missing {e.args[0]!r}", field=name) from None
+
+
+def read_recording_folder(folder: str | Path) -> Recording:
+    folder = Path(folder)
+    mpath = folder / "recording.json"
+    try:
+        meta = json.loads(mpath.read_text())
+    except FileNotFoundError:
+        raise InputError(mpath, "is missing: not a slamdesk recording folder") from None
+    except json.JSONDecodeError as e:
+        raise InputError(mpath, f"is not valid JSON: {e.msg}", line=e.lineno) from None
+    if meta.get("format") != FORMAT_NAME:
+        raise InputError(mpath, f"expected format {FORMAT_NAME!r}, got {meta.get('format')!r}", field="format")
+    if meta.get("version", 0) > FORMAT_VERSION:
+        raise InputError(mpath, f"version {meta['version']} is newer than this slamdesk reads ({FORMAT_VERSION})", field="version")
+    horizontal = _load_stream(folder, "horizontal", meta["horizontal"])
+    vertical = _load_stream(folder, "vertical", meta["vertical"]) if meta.get("vertical") else None
+    odometry = None
+    if meta.get("odometry"):
+        a = _load_npz(folder / "odometry.npz", ("timestamps", "poses"))
+        odometry = Odometry(a["timestamps"], a["poses"])
+    cameras = []
+    for c in meta.get("cameras", []):
+        cdir = folder / "cameras" / c["name"]
+        ts, paths = [], []
+        index = cdir / "index.csv"
+        if not index.is_file():
+            raise InputError(index, "is missing from the recording folder")
+        with open(index, newline="") as f:
+            for lineno, row in enumerate(csv.reader(f), 1):
+                if lineno == 1:
+                    continue
+                if len(row) != 2:
+                    raise InputError(index, "expected 2 fields: timestamp,file", line=lineno)
+                try:
+                    ts.append(float(row[0]))
+                except ValueError:
+                    raise InputError(index, f"timestamp {row[0]!r} is not a number", line=lineno) from None
+                p = cdir / row[1]
+                if not p.is_file():
+                    raise InputError(index, f"image {row[1]!r} does not exist", line=lineno)
+                paths.append(p)
+        m = c["model"]
+        cameras.append(Camera(
+            name=c["name"],
+            model=CameraModel(kind=m["kind"], width=int(m["width"]), height=int(m["height"]),
+                              fx=m["fx"], fy=m["fy"], cx=m["cx"], cy=m["cy"], distortion=list(m["distortion"])),
+            timestamps=np.array(ts, dtype=np.float64),
+            image_paths=paths,
+            T_base_camera=np.array(c["T_base_camera"], dtype=np.float64),
+        ))
+    gt = None
+    if meta.get("ground_truth"):
+        gdir = folder / "ground_truth"
+        if (gdir / "trajectory.npz").is_file():
+            a = _load_npz(gdir / "trajectory.npz", ("timestamps", "poses"))
+            t, p = a["timestamps"], a["poses"]
+        else:
+            t, p = read_tum(gdir / "trajectory.tum")
+        targets = []
+        tpath = gdir / "targets.csv"
+        if tpath.is_file():
+            with open(tpath, newline="") as f:
+                for lineno, row in enumerate(csv.reader(f), 1):
+                    if lineno == 1 or not row:
+                        continue
+                    try:
+                        targets.append(Target(row[0], float(row[1]), float(row[2]), float(row[3])))
+                    except (ValueError, IndexError):
+                        raise InputError(tpath, "expected id,x,y,z with numeric x, y, z", line=lineno) from None
+        gt = GroundTruth(t, p, targets)
+    return Recording(
+        name=meta.get("name", folder.name),
+        horizontal=horizontal,
+        vertical=vertical,
+        odometry=odometry,
+        cameras=cameras,
+        ground_truth=gt,
+        source_format=meta.get("source_format", "folder"),
+        metadata=meta.get("metadata", {}),
+    )

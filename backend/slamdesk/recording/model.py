@@ -1,0 +1,153 @@
+"""The `Recording`: what a survey rig captured, independent of the file format it came in.
+
+All arrays are numpy; timestamps are float64 seconds exactly as the source gave them (CARMEN
+ipc timestamps key the Freiburg benchmark relations, so they are never shifted or re-based).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+
+def identity4() -> np.ndarray:
+    return np.eye(4, dtype=np.float64)
+
+
+@dataclass
+class ScanStream:
+    """One 2D LiDAR: ranges [N, B] in metres (float32, NaN where there was no return)."""
+
+    timestamps: np.ndarray  # [N] float64, in sensor (file) order
+    ranges: np.ndarray  # [N, B] float32
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    T_base_sensor: np.ndarray = field(default_factory=identity4)  # 4x4 mounting
+    frame_id: str = ""
+    # Odometry pose the logger attached to each scan (CARMEN FLASER), [N, 3] x, y, theta.
+    odom_poses: np.ndarray | None = None
+
+    @property
+    def num_scans(self) -> int:
+        return int(self.ranges.shape[0])
+
+    @property
+    def num_beams(self) -> int:
+        return int(self.ranges.shape[1])
+
+    def angles(self) -> np.ndarray:
+        return self.angle_min + self.angle_increment * np.arange(self.num_beams)
+
+    def points(self, i: int) -> np.ndarray:
+        """Scan i as [K, 2] points in the sensor frame (no-return beams dropped)."""
+        r = self.ranges[i].astype(np.float64)
+        a = self.angles()
+        ok = np.isfinite(r)
+        return np.stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])], axis=1)
+
+
+@dataclass
+class Odometry:
+    timestamps: np.ndarray  # [M] float64
+    poses: np.ndarray  # [M, 3] x, y, theta in the odometry frame
+
+    def __len__(self) -> int:
+        return int(self.timestamps.shape[0])
+
+
+@dataclass
+class CameraModel:
+    kind: Literal["equirectangular", "pinhole"]
+    width: int
+    height: int
+    fx: float = 0.0
+    fy: float = 0.0
+    cx: float = 0.0
+    cy: float = 0.0
+    distortion: list[float] = field(default_factory=list)  # OpenCV order k1 k2 p1 p2 k3
+
+
+@dataclass
+class Camera:
+    name: str
+    model: CameraModel
+    timestamps: np.ndarray  # [K] float64
+    image_paths: list[Path]  # absolute paths, one per timestamp
+    T_base_camera: np.ndarray = field(default_factory=identity4)
+
+
+@dataclass
+class Target:
+    id: str
+    x: float
+    y: float
+    z: float
+
+
+@dataclass
+class GroundTruth:
+    timestamps: np.ndarray  # [N] float64
+    poses: np.ndarray  # [N, 3] x, y, theta of the base in the world frame
+    targets: list[Target] = field(default_factory=list)
+
+
+@dataclass
+class Recording:
+    name: str
+    horizontal: ScanStream
+    vertical: ScanStream | None = None
+    odometry: Odometry | None = None
+    cameras: list[Camera] = field(default_factory=list)
+    ground_truth: GroundTruth | None = None
+    source_format: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        h = self.horizontal
+        t = h.timestamps
+        return {
+            "name": self.name,
+            "source_format": self.source_format,
+            "horizontal_scans": h.num_scans,
+            "horizontal_beams": h.num_beams,
+            "vertical_scans": self.vertical.num_scans if self.vertical else 0,
+            "odometry_messages": len(self.odometry) if self.odometry else 0,
+            "has_scan_odometry": h.odom_poses is not None,
+            "cameras": {c.name: len(c.image_paths) for c in self.cameras},
+            "has_ground_truth": self.ground_truth is not None,
+            "duration_s": float(t.max() - t.min()) if len(t) else 0.0,
+        }
+
+
+def odometry_at_scans(rec: Recording) -> np.ndarray | None:
+    """Odometry pose [N, 3] for every horizontal scan, or None if the recording has none.
+
+    Uses the pose the logger attached to each scan when there is one (exact), otherwise
+    interpolates the odometry stream at the scan timestamps (SE(2): linear in x, y, unwrapped
+    linear in theta).
+    """
+    h = rec.horizontal
+    if h.odom_poses is not None:
+        return h.odom_poses.astype(np.float64, copy=True)
+    if rec.odometry is None or len(rec.odometry) == 0:
+        return None
+    return interpolate_poses(rec.odometry.timestamps, rec.odometry.poses, h.timestamps)
+
+
+def interpolate_poses(t_src: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """SE(2) interpolation of a pose stream at query times (clamped at the ends)."""
+    order = np.argsort(t_src, kind="stable")
+    ts = t_src[order]
+    p = poses[order]
+    th = np.unwrap(p[:, 2])
+    out = np.empty((len(t_query), 3))
+    out[:, 0] = np.interp(t_query, ts, p[:, 0])
+    out[:, 1] = np.interp(t_query, ts, p[:, 1])
+    out[:, 2] = np.interp(t_query, ts, th)
+    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return out

@@ -1,0 +1,254 @@
+"""SQLAlchemy 2 models: the project store. Schema changes go through Alembic (migrations/)."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Project(Base):
+    __tablename__ = "project"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    recordings: Mapped[list["Recording"]] = relationship(back_populates="project", cascade="all, delete-orphan")
+
+
+class Recording(Base):
+    __tablename__ = "recording"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    source_path: Mapped[str] = mapped_column(Text)
+    source_format: Mapped[str] = mapped_column(String(40))
+    folder: Mapped[str] = mapped_column(Text)  # native recording folder, relative to the data folder
+    summary: Mapped[dict] = mapped_column(JSON, default=dict)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    project: Mapped[Project] = relationship(back_populates="recordings")
+
+
+class Job(Base):
+    __tablename__ = "job"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    recording_id: Mapped[int | None] = mapped_column(ForeignKey("recording.id", ondelete="SET NULL"))
+    input_path: Mapped[str | None] = mapped_column(Text)
+    input_options: Mapped[dict] = mapped_column(JSON, default=dict)
+    stages: Mapped[list] = mapped_column(JSON)  # stage names, in order
+    finished_stages: Mapped[list] = mapped_column(JSON, default=list)
+    status: Mapped[str] = mapped_column(String(20), default="queued", index=True)
+    stage: Mapped[str | None] = mapped_column(String(40))
+    fraction: Mapped[float] = mapped_column(Float, default=0.0)  # of the current stage
+    message: Mapped[str] = mapped_column(Text, default="")
+    error: Mapped[str | None] = mapped_column(Text)
+    config: Mapped[dict] = mapped_column(JSON, default=dict)
+    seed: Mapped[int] = mapped_column(Integer, default=0)
+    report: Mapped[dict] = mapped_column(JSON, default=dict)  # seconds per stage, counts
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    worker: Mapped[str | None] = mapped_column(String(100))
+    created_by: Mapped[str] = mapped_column(String(100), default="")
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+
+
+class Trajectory(Base):
+    """A pose for every horizontal scan: from odometry, SLAM, or an optimisation."""
+
+    __tablename__ = "trajectory"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(20))  # slam | optimised
+    method: Mapped[str] = mapped_column(String(60))  # e.g. odometry-passthrough, rbpf
+    version: Mapped[int] = mapped_column(Integer, default=0)  # graph version it belongs to
+    timestamps: Mapped[bytes] = mapped_column(LargeBinary)
+    poses: Mapped[bytes] = mapped_column(LargeBinary)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Submap(Base):
+    __tablename__ = "submap"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    first_scan: Mapped[int] = mapped_column(Integer)
+    last_scan: Mapped[int] = mapped_column(Integer)
+    anchor_node: Mapped[int | None] = mapped_column(Integer)  # node index
+    resolution: Mapped[float] = mapped_column(Float)
+    grid_size: Mapped[int] = mapped_column(Integer)  # N of the global N x N index space
+    tile_size: Mapped[int] = mapped_column(Integer)  # n of the n x n tiles
+    bounds: Mapped[list] = mapped_column(JSON)  # [i_min, j_min, i_max, j_max] in cells, inclusive
+    version: Mapped[int] = mapped_column(Integer, default=0)
+    tiles: Mapped[list["SubmapTile"]] = relationship(cascade="all, delete-orphan")
+    __table_args__ = (UniqueConstraint("recording_id", "index", name="uq_submap_index"),)
+
+
+class SubmapTile(Base):
+    __tablename__ = "submap_tile"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    submap_id: Mapped[int] = mapped_column(ForeignKey("submap.id", ondelete="CASCADE"), index=True)
+    ti: Mapped[int] = mapped_column(Integer)
+    tj: Mapped[int] = mapped_column(Integer)
+    hits: Mapped[bytes] = mapped_column(LargeBinary)
+    misses: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class Node(Base):
+    """A keyframe of the pose graph."""
+
+    __tablename__ = "node"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    scan_index: Mapped[int] = mapped_column(Integer)
+    timestamp: Mapped[float] = mapped_column(Float)
+    x: Mapped[float] = mapped_column(Float)
+    y: Mapped[float] = mapped_column(Float)
+    theta: Mapped[float] = mapped_column(Float)
+    submap_index: Mapped[int | None] = mapped_column(Integer)
+    __table_args__ = (UniqueConstraint("recording_id", "index", name="uq_node_index"),)
+
+
+class Edge(Base):
+    __tablename__ = "edge"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(20))  # odometry | loop
+    node_from: Mapped[int] = mapped_column(Integer)  # node index
+    node_to: Mapped[int] = mapped_column(Integer)
+    dx: Mapped[float] = mapped_column(Float)
+    dy: Mapped[float] = mapped_column(Float)
+    dtheta: Mapped[float] = mapped_column(Float)
+    information: Mapped[list] = mapped_column(JSON)  # 3x3
+    residual: Mapped[float | None] = mapped_column(Float)
+    loop_candidate_id: Mapped[int | None] = mapped_column(ForeignKey("loop_candidate.id", ondelete="SET NULL"))
+
+
+class LoopCandidate(Base):
+    __tablename__ = "loop_candidate"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    node_a: Mapped[int] = mapped_column(Integer)
+    node_b: Mapped[int] = mapped_column(Integer)
+    dx: Mapped[float] = mapped_column(Float)
+    dy: Mapped[float] = mapped_column(Float)
+    dtheta: Mapped[float] = mapped_column(Float)
+    information: Mapped[list] = mapped_column(JSON)
+    method: Mapped[str] = mapped_column(String(20))  # visual | lidar | manual
+    image_score: Mapped[float | None] = mapped_column(Float)
+    match_score: Mapped[float | None] = mapped_column(Float)
+    icp_fitness: Mapped[float | None] = mapped_column(Float)
+    icp_rmse: Mapped[float | None] = mapped_column(Float)
+    time_gap: Mapped[float | None] = mapped_column(Float)
+    evidence: Mapped[dict] = mapped_column(JSON, default=dict)
+    status: Mapped[str] = mapped_column(String(20), default="pending", index=True)
+    decided_by: Mapped[str | None] = mapped_column(String(100))
+    decided_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    reason: Mapped[str | None] = mapped_column(Text)
+
+
+class Landmark(Base):
+    __tablename__ = "landmark"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    kind: Mapped[str] = mapped_column(String(20), default="virtual")  # virtual | control
+    surveyed_x: Mapped[float | None] = mapped_column(Float)
+    surveyed_y: Mapped[float | None] = mapped_column(Float)
+    surveyed_z: Mapped[float | None] = mapped_column(Float)
+    x: Mapped[float | None] = mapped_column(Float)  # current estimate in the map frame
+    y: Mapped[float | None] = mapped_column(Float)
+    deleted: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_by: Mapped[str] = mapped_column(String(100), default="")
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    observations: Mapped[list["Observation"]] = relationship(cascade="all, delete-orphan")
+
+
+class Observation(Base):
+    __tablename__ = "observation"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    landmark_id: Mapped[int] = mapped_column(ForeignKey("landmark.id", ondelete="CASCADE"), index=True)
+    node_index: Mapped[int] = mapped_column(Integer)
+    submap_index: Mapped[int | None] = mapped_column(Integer)
+    x_local: Mapped[float] = mapped_column(Float)  # in the node's frame
+    y_local: Mapped[float] = mapped_column(Float)
+
+
+class Cloud(Base):
+    __tablename__ = "cloud"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    path: Mapped[str] = mapped_column(Text)  # relative to the data folder
+    num_points: Mapped[int] = mapped_column(Integer)
+    graph_version: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Target(Base):
+    __tablename__ = "target"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    x: Mapped[float] = mapped_column(Float)
+    y: Mapped[float] = mapped_column(Float)
+    z: Mapped[float] = mapped_column(Float, default=0.0)
+    role: Mapped[str] = mapped_column(String(20), default="clicked")  # control | check | clicked
+    source: Mapped[str] = mapped_column(String(40), default="")
+    __table_args__ = (UniqueConstraint("project_id", "name", name="uq_target_name"),)
+
+
+class Measurement(Base):
+    __tablename__ = "measurement"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    target_a: Mapped[int] = mapped_column(ForeignKey("target.id", ondelete="CASCADE"))
+    target_b: Mapped[int] = mapped_column(ForeignKey("target.id", ondelete="CASCADE"))
+    reference_distance: Mapped[float | None] = mapped_column(Float)
+    horizontal_distance: Mapped[float | None] = mapped_column(Float)
+    distance_3d: Mapped[float | None] = mapped_column(Float)
+    graph_version: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Event(Base):
+    """Who did what, when: every decision and every job transition."""
+
+    __tablename__ = "event"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    project_id: Mapped[int | None] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    actor: Mapped[str] = mapped_column(String(100))
+    action: Mapped[str] = mapped_column(String(60))
+    entity: Mapped[str] = mapped_column(String(40))
+    entity_id: Mapped[int | None] = mapped_column(Integer)
+    details: Mapped[dict] = mapped_column(JSON, default=dict)
+
+
+Index("ix_event_entity", Event.entity, Event.entity_id)
