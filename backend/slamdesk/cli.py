@@ -1,0 +1,316 @@
+"""`slamdesk ...`: the command line. Every processing command goes through the same job
+pipeline as the server (slamdesk.jobs)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import SlamdeskError
+
+DEMO_PROJECT = "demo"
+
+
+def _store(data: str | None):
+    from .store import Store
+
+    return Store(data)
+
+
+def _project_id(store, name: str, actor: str = "cli") -> int:
+    from sqlalchemy import select
+
+    from .store import models as m
+    from .store import repo
+
+    with store.session() as s:
+        p = s.scalars(select(m.Project).where(m.Project.name == name)).first()
+        if p is None:
+            p = m.Project(name=name)
+            s.add(p)
+            s.flush()
+            repo.log_event(s, actor, "create", "project", p.id, p.id, name=name)
+        return p.id
+
+
+class _Bar:
+    """One tqdm bar per stage, on a terminal; plain lines otherwise."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.bar = None
+        self.stage = None
+
+    def __call__(self, stage: str, fraction: float, message: str) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        if stage != self.stage:
+            self.close()
+            self.stage = stage
+            self.bar = tqdm(total=100, desc=f"{stage:>8}", bar_format="{desc} {bar} {percentage:3.0f}% {postfix}",
+                            leave=True, file=sys.stderr)
+        self.bar.n = int(round(100 * min(max(fraction, 0.0), 1.0)))
+        self.bar.set_postfix_str(message[:60], refresh=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _run_inline(store, job_id: int) -> str:
+    from .jobs import run_job
+
+    bar = _Bar(sys.stderr.isatty())
+    try:
+        return run_job(store, job_id, worker="cli", on_progress=bar)
+    finally:
+        bar.close()
+
+
+def _job_error(store, job_id: int) -> str:
+    from .store import models as m
+
+    with store.session() as s:
+        j = s.get(m.Job, job_id)
+        return j.error or j.message
+
+
+def cmd_import(args) -> int:
+    from .jobs import create_job
+
+    store = _store(args.data)
+    pid = _project_id(store, args.project)
+    path = str(Path(args.path).resolve())
+    stages = ["import"] if args.no_process else None
+    job_id = create_job(store, pid, input_path=path, stages_=stages, actor="cli")
+    if args.queue:
+        print(f"queued job {job_id}: a running `slamdesk serve` or `slamdesk worker` on {store.data_dir} will run it")
+        return 0
+    status = _run_inline(store, job_id)
+    if status != "done":
+        raise SlamdeskError(f"job {job_id} {status}: {_job_error(store, job_id)}")
+    from .store import models as m
+
+    with store.session() as s:
+        j = s.get(m.Job, job_id)
+        print(f"imported {path} as recording {j.recording_id} (job {job_id}, {', '.join(j.stages)})")
+    return 0
+
+
+def cmd_jobs(args) -> int:
+    from sqlalchemy import select
+
+    from .store import models as m
+
+    store = _store(args.data)
+    with store.session() as s:
+        rows = s.scalars(select(m.Job).order_by(m.Job.id)).all()
+        if args.json:
+            print(json.dumps([{"id": j.id, "project_id": j.project_id, "recording_id": j.recording_id,
+                               "status": j.status, "stage": j.stage, "fraction": j.fraction, "message": j.message,
+                               "stages": j.stages, "finished_stages": j.finished_stages, "error": j.error}
+                              for j in rows], indent=2))
+            return 0
+        if not rows:
+            print(f"no jobs in {store.data_dir}")
+            return 0
+        print(f"{'id':>4}  {'status':<10} {'stage':<9} {'done':>5}  message")
+        for j in rows:
+            print(f"{j.id:>4}  {j.status:<10} {j.stage or '-':<9} {100 * j.fraction:>4.0f}%  {j.message}")
+    return 0
+
+
+def cmd_cancel(args) -> int:
+    from .jobs import request_cancel
+
+    status = request_cancel(_store(args.data), args.job)
+    print(f"job {args.job}: {status}")
+    return 0
+
+
+def cmd_worker(args) -> int:
+    from .jobs import Worker
+
+    w = Worker(_store(args.data))
+    if args.once:
+        print(f"ran {w.run_pending()} job(s)")
+        return 0
+    print(f"worker {w.name} waiting for jobs in {w.store.data_dir} (Ctrl-C stops)")
+    w.loop()
+    return 0
+
+
+def cmd_serve(args) -> int:
+    from .api.app import serve
+
+    serve(args.data, args.host, args.port, worker=not args.no_worker)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Process the built-in demo and serve it. Until the simulator lands the demo is the
+    Freiburg Intel log from ../shared/data."""
+    from sqlalchemy import select
+
+    from .jobs import create_job
+    from .store import models as m
+
+    store = _store(args.data)
+    src = Path(args.input).resolve()
+    if not src.exists():
+        raise SlamdeskError(f"{src}: the demo recording does not exist (pass --input)")
+    pid = _project_id(store, DEMO_PROJECT)
+    with store.session() as s:
+        have = s.scalars(select(m.Job).where(m.Job.project_id == pid, m.Job.status.in_(["queued", "running", "done"]))).first()
+    if have is None:
+        create_job(store, pid, input_path=str(src), actor="demo")
+        print(f"queued the demo job for {src}")
+    store.close()
+    return cmd_serve(args)
+
+
+def cmd_map(args) -> int:
+    from .config import load_config
+    from .jobs import create_job
+    from .jobs.products import export_products
+    from .store import Store
+    from .store import models as m
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = load_config(args.config)
+    db = out / "project.sqlite"
+    store = Store(out, url=f"sqlite:///{db.resolve().as_posix()}")
+    pid = _project_id(store, "map")
+    src = str(Path(args.input).resolve())
+    t0 = time.perf_counter()
+    job_id = create_job(store, pid, input_path=src, config=cfg, seed=args.seed, actor="cli")
+    status = _run_inline(store, job_id)
+    if status != "done":
+        raise SlamdeskError(f"{src}: job {job_id} {status}: {_job_error(store, job_id)}")
+    with store.session() as s:
+        job = s.get(m.Job, job_id)
+        rec_id, stage_report, summary = job.recording_id, job.report, s.get(m.Recording, job.recording_id).summary
+    t1 = time.perf_counter()
+    files = export_products(store, rec_id, out, cfg)
+    report = {
+        "slamdesk_version": __version__,
+        "input": src,
+        "seed": args.seed,
+        "recording": summary,
+        "stages": stage_report,
+        "seconds": {**{k: v.get("seconds") for k, v in stage_report.items()},
+                    "export": round(time.perf_counter() - t1, 3), "total": round(time.perf_counter() - t0, 3)},
+        "files": files,
+        "machine": {"python": platform.python_version(), "platform": platform.platform()},
+        "config": cfg.model_dump(),
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    print(f"wrote {', '.join(sorted(files.values()))}, report.json to {out}")
+    print(f"slam method: {stage_report['slam']['method']}; {report['seconds']['total']:.1f} s in all")
+    return 0
+
+
+def cmd_eval_relations(args) -> int:
+    from .metrics.relations import evaluate_relations, read_relations
+    from .recording.tum import read_tum
+
+    t, poses = read_tum(Path(args.trajectory))
+    res = evaluate_relations(t, poses, read_relations(args.relations))
+    if args.json:
+        print(json.dumps(res.as_dict(), indent=2))
+    else:
+        print(res.summary())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="slamdesk", description="Mobile-mapping survey editor: 2D LiDAR SLAM, "
+                                "loop review, 3D cloud and survey report.")
+    p.add_argument("--version", action="version", version=f"slamdesk {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def data_arg(sp):
+        sp.add_argument("--data", default=None, help="data folder (database + recordings); "
+                        "default $SLAMDESK_DATA or ./data")
+
+    sp = sub.add_parser("import", help="import a recording (CARMEN log, ROS bag, recording folder) and process it")
+    sp.add_argument("path")
+    data_arg(sp)
+    sp.add_argument("--project", default="default", help="project name (created if new)")
+    sp.add_argument("--no-process", action="store_true", help="only import, do not run the pipeline")
+    sp.add_argument("--queue", action="store_true", help="queue the job for a running server/worker instead")
+    sp.set_defaults(func=cmd_import)
+
+    sp = sub.add_parser("jobs", help="list jobs and their progress")
+    data_arg(sp)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_jobs)
+
+    sp = sub.add_parser("cancel", help="cancel a job")
+    sp.add_argument("job", type=int)
+    data_arg(sp)
+    sp.set_defaults(func=cmd_cancel)
+
+    sp = sub.add_parser("serve", help="serve the dashboard and API, with a job worker")
+    data_arg(sp)
+    sp.add_argument("--host", default="127.0.0.1")
+    sp.add_argument("--port", type=int, default=8000)
+    sp.add_argument("--no-worker", action="store_true", help="do not run jobs in this process")
+    sp.set_defaults(func=cmd_serve)
+
+    sp = sub.add_parser("worker", help="run queued jobs (a worker outside the server)")
+    data_arg(sp)
+    sp.add_argument("--once", action="store_true", help="run what is queued, then exit")
+    sp.set_defaults(func=cmd_worker)
+
+    sp = sub.add_parser("demo", help="process the built-in demo and serve it in the browser")
+    data_arg(sp)
+    sp.add_argument("--input", default="../shared/data/radish/intel.clf.bz2", help="demo recording")
+    sp.add_argument("--host", default="127.0.0.1")
+    sp.add_argument("--port", type=int, default=8000)
+    sp.set_defaults(func=cmd_demo, no_worker=False)
+
+    sp = sub.add_parser("map", help="the whole pipeline, headless, then the exports")
+    sp.add_argument("input", help="recording: CARMEN log, ROS bag or recording folder")
+    sp.add_argument("--out", required=True, help="output folder (project.sqlite, trajectory.tum, map.pgm/yaml, "
+                    "graph.g2o, report.json)")
+    sp.add_argument("--config", help="pipeline config, JSON or TOML")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.set_defaults(func=cmd_map)
+
+    sp = sub.add_parser("eval", help="accuracy metrics")
+    esub = sp.add_subparsers(dest="metric", required=True, metavar="METRIC")
+    ep = esub.add_parser("relations", help="Kümmerle et al. relation error of a TUM trajectory")
+    ep.add_argument("trajectory", help="TUM file (timestamps as in the log)")
+    ep.add_argument("relations", help="relations file: t1 t2 x y z roll pitch yaw")
+    ep.add_argument("--json", action="store_true")
+    ep.set_defaults(func=cmd_eval_relations)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SlamdeskError as e:
+        print(f"slamdesk: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("slamdesk: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        print(f"slamdesk: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

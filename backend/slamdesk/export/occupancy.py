@@ -1,0 +1,43 @@
+"""The 2D map in the ROS map_server format: a PGM image and its YAML description."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..slam.grid import CountGrid, occupancy
+
+FREE, OCCUPIED, UNKNOWN = 254, 0, 205
+
+
+def occupancy_image(grid: CountGrid) -> tuple[np.ndarray, tuple[float, float]]:
+    """Grey image (row 0 at the top = largest y) and the world (x, y) of its lower-left corner."""
+    H, M, (i0, j0, _, _) = grid.dense()
+    p = occupancy(H, M)
+    img = np.full(p.shape, UNKNOWN, np.uint8)
+    seen = np.isfinite(p)
+    img[seen] = np.clip(np.round((1.0 - p[seen]) * 254), 0, 254).astype(np.uint8)
+    img = np.flipud(img.T)  # axis 0 along x -> image columns; y up
+    origin = grid.spec.cell_centre([i0, j0]) - grid.spec.resolution / 2
+    return img, (float(origin[0]), float(origin[1]))
+
+
+def write_pgm_yaml(pgm_path: Path, grid: CountGrid, occupied_threshold: float = 0.65,
+                   free_threshold: float = 0.2) -> None:
+    pgm_path = Path(pgm_path)
+    img, origin = occupancy_image(grid)
+    h, w = img.shape
+    with open(pgm_path, "wb") as f:
+        f.write(f"P5\n{w} {h}\n255\n".encode())
+        f.write(img.tobytes())
+    yaml_path = pgm_path.with_suffix(".yaml")
+    yaml_path.write_text(
+        f"image: {pgm_path.name}\n"
+        f"resolution: {float(grid.spec.resolution)!r}\n"
+        f"origin: [{origin[0]!r}, {origin[1]!r}, 0.0]\n"
+        f"negate: 0\n"
+        f"occupied_thresh: {occupied_threshold}\n"
+        f"free_thresh: {free_threshold}\n"
+        f"mode: trinary\n"
+    )

@@ -1,0 +1,199 @@
+"""Jobs: a list of named stages run in order, with progress, cancellation and resume."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+from sqlalchemy import update
+
+from ..config import PipelineConfig
+from ..errors import InputError, NotFound
+from ..store import Store
+from ..store import models as m
+from ..store import repo
+from ..store.models import utcnow
+from . import stages
+
+# The whole pipeline, in order. The stages that are built so far are in STAGES; the others come
+# with their issues (loops and optimise: loop closure and pose graph; cloud: the 3D cloud).
+PIPELINE_ORDER = ("import", "slam", "loops", "optimise", "render", "cloud")
+STAGES: dict[str, Callable] = {
+    "import": stages.stage_import,
+    "slam": stages.stage_slam,
+    "render": stages.stage_render,
+}
+DEFAULT_STAGES = [s for s in PIPELINE_ORDER if s in STAGES]
+HEARTBEAT_S = 2.0
+
+
+class JobCancelled(Exception):
+    pass
+
+
+def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
+               stages_: list[str] | None = None, config: PipelineConfig | None = None, seed: int = 0,
+               input_options: dict | None = None, actor: str = "cli") -> int:
+    """Queue a job: import `input_path` and process it, or process an existing recording."""
+    if stages_ is None:
+        stages_ = list(DEFAULT_STAGES) if input_path else [s for s in DEFAULT_STAGES if s != "import"]
+    unknown = [s for s in stages_ if s not in STAGES]
+    if unknown:
+        raise InputError("stages", f"unknown or not yet available stage {unknown[0]!r}; available: {', '.join(STAGES)}")
+    if "import" in stages_ and not input_path:
+        raise InputError("job", "the import stage needs an input path", field="input_path")
+    if "import" not in stages_ and recording_id is None:
+        raise InputError("job", "without an import stage the job needs a recording", field="recording_id")
+    stages_ = sorted(stages_, key=PIPELINE_ORDER.index)
+    cfg = config or PipelineConfig()
+    with store.session() as s:
+        repo.get_or_404(s, m.Project, project_id)
+        if recording_id is not None:
+            repo.get_or_404(s, m.Recording, recording_id)
+        job = m.Job(project_id=project_id, recording_id=recording_id, input_path=input_path,
+                    input_options=input_options or {}, stages=stages_, finished_stages=[], status="queued",
+                    config=cfg.model_dump(), seed=seed, report={}, message="queued", created_by=actor)
+        s.add(job)
+        s.flush()
+        repo.log_event(s, actor, "create", "job", job.id, project_id, stages=stages_)
+        return job.id
+
+
+def request_cancel(store: Store, job_id: int, actor: str = "cli") -> str:
+    with store.session() as s:
+        job = repo.get_or_404(s, m.Job, job_id)
+        if job.status in ("done", "failed", "cancelled"):
+            return job.status
+        if job.status == "queued":
+            job.status, job.message, job.finished_at = "cancelled", "cancelled before it started", utcnow()
+        else:
+            job.cancel_requested = True
+            job.message = "cancelling..."
+        repo.log_event(s, actor, "cancel", "job", job_id, job.project_id)
+        return job.status
+
+
+class StageContext:
+    def __init__(self, store: Store, job: m.Job, stage: str, on_progress: Callable | None, actor: str):
+        self.store = store
+        self.job_id = job.id
+        self.project_id = job.project_id
+        self.recording_id = job.recording_id
+        self.config = PipelineConfig.model_validate(job.config)
+        self.seed = job.seed
+        self.stage = stage
+        self.actor = actor
+        self._on_progress = on_progress
+        self._last_write = 0.0
+        self._recording = None
+        self.finished = False
+
+    def recording(self):
+        if self._recording is None:
+            self._recording = stages.load_recording_of(self.store, self.recording_id)
+        return self._recording
+
+    def progress(self, fraction: float, message: str = "") -> None:
+        """Report progress of this stage (0..1); raises JobCancelled if a cancel was asked for."""
+        if self._on_progress:
+            self._on_progress(self.stage, fraction, message)
+        now = time.monotonic()
+        if now - self._last_write < 0.25 and fraction < 1.0:
+            return
+        self._last_write = now
+        with self.store.session() as s:
+            job = s.get(m.Job, self.job_id)
+            if job.cancel_requested:
+                raise JobCancelled()
+            job.fraction, job.message, job.heartbeat_at = float(fraction), message, utcnow()
+
+    def finish(self, commit: Callable) -> None:
+        """Write the stage's outputs and mark it finished, in one transaction."""
+        with self.store.session() as s:
+            job = s.get(m.Job, self.job_id)
+            if job.cancel_requested:
+                raise JobCancelled()
+            out = commit(s) or {}
+            job = s.get(m.Job, self.job_id)
+            job.finished_stages = [*job.finished_stages, self.stage]
+            job.report = {**job.report, self.stage: {**job.report.get(self.stage, {}), **out}}
+        self.finished = True
+
+
+def _heartbeat(store: Store, job_id: int, stop: threading.Event) -> None:
+    while not stop.wait(HEARTBEAT_S):
+        try:
+            with store.session() as s:
+                s.execute(update(m.Job).where(m.Job.id == job_id).values(heartbeat_at=utcnow()))
+        except Exception:  # a busy database must not kill the job; the next beat retries
+            pass
+
+
+def claim(store: Store, job_id: int, worker: str) -> bool:
+    with store.session() as s:
+        res = s.execute(update(m.Job).where(m.Job.id == job_id, m.Job.status == "queued")
+                        .values(status="running", worker=worker, attempts=m.Job.attempts + 1,
+                                heartbeat_at=utcnow()))
+        return res.rowcount == 1
+
+
+def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Callable | None = None,
+            actor: str = "worker") -> str:
+    """Run a queued job's unfinished stages in order. Returns the final status."""
+    if not claim(store, job_id, worker):
+        with store.session() as s:
+            job = s.get(m.Job, job_id)
+            if job is None:
+                raise NotFound(f"job {job_id} does not exist")
+            return job.status
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeat, args=(store, job_id, stop), daemon=True)
+    beat.start()
+    status, error = "done", None
+    try:
+        with store.session() as s:
+            job = s.get(m.Job, job_id)
+            if job.started_at is None:
+                job.started_at = utcnow()
+            todo = [st for st in job.stages if st not in job.finished_stages]
+            resumed = bool(job.finished_stages)
+            if resumed:
+                job.message = f"resuming after {job.finished_stages[-1]}"
+        for stage in todo:
+            with store.session() as s:
+                job = s.get(m.Job, job_id)
+                if job.cancel_requested:
+                    raise JobCancelled()
+                job.stage, job.fraction, job.message = stage, 0.0, f"{stage}: starting"
+            t0 = time.perf_counter()
+            with store.session() as s:
+                job = s.get(m.Job, job_id)
+            ctx = StageContext(store, job, stage, on_progress, actor)
+            STAGES[stage](ctx)
+            if not ctx.finished:
+                raise RuntimeError(f"stage {stage} returned without writing its results")
+            seconds = time.perf_counter() - t0
+            with store.session() as s:
+                job = s.get(m.Job, job_id)
+                job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3)}}
+                job.fraction = 1.0
+            if on_progress:
+                on_progress(stage, 1.0, "done")
+    except JobCancelled:
+        status = "cancelled"
+    except InputError as e:
+        status, error = "failed", str(e)
+    except NotFound as e:
+        status, error = "failed", str(e)
+    except Exception as e:  # a bug: keep the type so the operator can report it
+        status, error = "failed", f"{type(e).__name__}: {e}"
+    finally:
+        stop.set()
+        beat.join(timeout=5)
+    with store.session() as s:
+        job = s.get(m.Job, job_id)
+        job.status, job.error, job.finished_at = status, error, utcnow()
+        job.message = {"done": "finished", "cancelled": "cancelled", "failed": error or "failed"}[status]
+        repo.log_event(s, actor, status, "job", job_id, job.project_id, error=error)
+    return status

@@ -1,0 +1,34 @@
+"""The exported products of a processed recording, read from the store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..config import PipelineConfig
+from ..export import write_g2o, write_pgm_yaml, write_tum
+from ..slam.submaps import fuse, grid_spec
+from ..store import Store
+from ..store import repo
+
+
+def export_products(store: Store, recording_id: int, out: Path, config: PipelineConfig) -> dict[str, str]:
+    """trajectory.tum (every scan, input timestamps unchanged), map.pgm + map.yaml, graph.g2o."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = {}
+    with store.session() as s:
+        _, t, poses = repo.latest_trajectory(s, recording_id)
+        nodes = repo.load_nodes(s, recording_id)
+        edges = repo.load_edges(s, recording_id)
+        submaps = repo.load_submaps(s, recording_id)
+    write_tum(out / "trajectory.tum", t, poses)
+    written["trajectory"] = "trajectory.tum"
+    write_g2o(out / "graph.g2o", {n.index: n.pose for n in nodes},
+              [(e.node_from, e.node_to, e.delta, e.information) for e in edges])
+    written["graph"] = "graph.g2o"
+    if submaps:
+        grid = fuse(submaps, grid_spec(config.map))
+        write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold, config.map.free_threshold)
+        written["map"] = "map.pgm"
+        written["map_yaml"] = "map.yaml"
+    return written

@@ -1,0 +1,85 @@
+"""The worker: runs queued jobs one at a time, in a thread of the serving process by default
+(or as `slamdesk worker`). On start it takes back jobs whose worker died mid-stage: they are
+queued again and resume after their last finished stage."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from datetime import timedelta
+
+from sqlalchemy import or_, select
+
+from ..store import Store
+from ..store import models as m
+from ..store.models import utcnow
+from .pipeline import HEARTBEAT_S, run_job
+
+log = logging.getLogger("slamdesk.worker")
+STALE_S = float(os.environ.get("SLAMDESK_STALE_S", 5 * HEARTBEAT_S))
+
+
+def recover_interrupted(store: Store, stale_s: float = STALE_S) -> list[int]:
+    """Jobs marked running whose heartbeat stopped: their process died. Queue them again."""
+    limit = utcnow() - timedelta(seconds=stale_s)
+    ids = []
+    with store.session() as s:
+        rows = s.scalars(select(m.Job).where(m.Job.status == "running",
+                                             or_(m.Job.heartbeat_at.is_(None), m.Job.heartbeat_at < limit)))
+        for job in rows:
+            job.status = "queued"
+            job.message = f"interrupted during {job.stage}; will resume after {job.finished_stages[-1] if job.finished_stages else 'the start'}"
+            ids.append(job.id)
+    return ids
+
+
+class Worker:
+    def __init__(self, store: Store, poll_s: float = 0.5, name: str | None = None):
+        self.store = store
+        self.poll_s = poll_s
+        self.name = name or f"{socket.gethostname()}:{os.getpid()}"
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def next_job(self) -> int | None:
+        with self.store.session() as s:
+            return s.scalars(select(m.Job.id).where(m.Job.status == "queued").order_by(m.Job.id)).first()
+
+    def run_pending(self) -> int:
+        """Run queued jobs until none is left; returns how many ran."""
+        n = 0
+        while not self._stop.is_set():
+            recover_interrupted(self.store)
+            job_id = self.next_job()
+            if job_id is None:
+                return n
+            status = run_job(self.store, job_id, worker=self.name)
+            log.info("job %s %s", job_id, status)
+            n += 1
+        return n
+
+    def loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.run_pending()
+            except Exception:
+                log.exception("worker loop")
+            self._wake.wait(self.poll_s)
+            self._wake.clear()
+
+    def start(self) -> "Worker":
+        self._thread = threading.Thread(target=self.loop, name="slamdesk-worker", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 10) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread:
+            self._thread.join(timeout)

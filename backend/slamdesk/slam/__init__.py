@@ -1,0 +1,1 @@
+"""2D mapping: occupancy counts in sub-maps over a global cell index space."""
