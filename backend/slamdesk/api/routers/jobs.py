@@ -1,0 +1,76 @@
+from __future__ import annotations
+
+import asyncio
+import json
+
+from fastapi import APIRouter, Depends, Request, status
+from fastapi.responses import StreamingResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from ...jobs import create_job, request_cancel
+from ...store import Store
+from ...store import models as m
+from ...store import repo
+from ..deps import get_actor, get_session, get_store
+from ..schemas import JobCreate, JobOut
+
+router = APIRouter(prefix="/api/jobs", tags=["jobs"])
+TERMINAL = ("done", "failed", "cancelled")
+
+
+@router.get("", response_model=list[JobOut])
+def list_jobs(project_id: int | None = None, s: Session = Depends(get_session)):
+    q = select(m.Job).order_by(m.Job.id.desc())
+    if project_id is not None:
+        q = q.where(m.Job.project_id == project_id)
+    return s.scalars(q).all()
+
+
+@router.post("", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
+def create(body: JobCreate, request: Request, store: Store = Depends(get_store), actor: str = Depends(get_actor)):
+    """Process an imported recording again (e.g. only `render`)."""
+    job_id = create_job(store, body.project_id, recording_id=body.recording_id, stages_=body.stages,
+                        seed=body.seed, actor=actor)
+    request.app.state.wake_worker()
+    with store.session() as s:
+        return JobOut.model_validate(s.get(m.Job, job_id))
+
+
+@router.get("/{job_id}", response_model=JobOut)
+def get_job(job_id: int, s: Session = Depends(get_session)):
+    return repo.get_or_404(s, m.Job, job_id)
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut)
+def cancel(job_id: int, store: Store = Depends(get_store), actor: str = Depends(get_actor)):
+    request_cancel(store, job_id, actor)
+    with store.session() as s:
+        return JobOut.model_validate(s.get(m.Job, job_id))
+
+
+@router.get("/{job_id}/events")
+async def events(job_id: int, request: Request, store: Store = Depends(get_store)):
+    """Live progress as server-sent events: one `progress` event per change, then `end`."""
+    with store.session() as s:
+        repo.get_or_404(s, m.Job, job_id)
+
+    def snapshot() -> dict:
+        with store.session() as s:
+            return JobOut.model_validate(s.get(m.Job, job_id)).model_dump(mode="json")
+
+    async def stream():
+        last = None
+        while not await request.is_disconnected():
+            snap = await asyncio.to_thread(snapshot)
+            key = (snap["status"], snap["stage"], snap["fraction"], snap["message"])
+            if key != last:
+                last = key
+                yield f"event: progress\ndata: {json.dumps(snap)}\n\n"
+            if snap["status"] in TERMINAL:
+                yield f"event: end\ndata: {json.dumps({'status': snap['status']})}\n\n"
+                return
+            await asyncio.sleep(0.3)
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -1,0 +1,43 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, status
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from ...errors import Conflict
+from ...store import models as m
+from ...store import repo
+from ..deps import get_actor, get_session
+from ..schemas import ProjectCreate, ProjectOut
+
+router = APIRouter(prefix="/api/projects", tags=["projects"])
+
+
+@router.get("", response_model=list[ProjectOut])
+def list_projects(s: Session = Depends(get_session)):
+    return s.scalars(select(m.Project).order_by(m.Project.id)).all()
+
+
+@router.post("", response_model=ProjectOut, status_code=status.HTTP_201_CREATED)
+def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    if s.scalars(select(m.Project).where(m.Project.name == body.name)).first():
+        raise Conflict(f"a project named {body.name!r} already exists")
+    p = m.Project(name=body.name, description=body.description)
+    s.add(p)
+    s.flush()
+    repo.log_event(s, actor, "create", "project", p.id, p.id, name=p.name)
+    return p
+
+
+@router.get("/{project_id}", response_model=ProjectOut)
+def get_project(project_id: int, s: Session = Depends(get_session)):
+    return repo.get_or_404(s, m.Project, project_id)
+
+
+@router.delete("/{project_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_project(project_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    p = repo.get_or_404(s, m.Project, project_id)
+    if s.scalars(select(m.Job).where(m.Job.project_id == project_id, m.Job.status.in_(["queued", "running"]))).first():
+        raise Conflict(f"project {project_id} has a job queued or running; cancel it first")
+    s.delete(p)
+    repo.log_event(s, actor, "delete", "project", project_id, None, name=p.name)

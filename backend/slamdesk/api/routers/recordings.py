@@ -1,0 +1,114 @@
+from __future__ import annotations
+
+import shutil
+import uuid
+import zipfile
+from pathlib import Path
+
+from fastapi import APIRouter, Depends, File, Request, UploadFile, status
+from fastapi.responses import FileResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from ...errors import InputError, NotFound
+from ...jobs import create_job
+from ...jobs.products import export_products
+from ...config import PipelineConfig
+from ...store import Store
+from ...store import models as m
+from ...store import repo
+from ..deps import get_actor, get_session, get_store
+from ..schemas import ImportRequest, JobOut, RecordingOut
+
+router = APIRouter(tags=["recordings"])
+UPLOAD_CHUNK = 1 << 20
+EXPORTS = {"trajectory.tum": "trajectory", "map.pgm": "map", "map.yaml": "map_yaml", "graph.g2o": "graph"}
+
+
+def _queue_import(store: Store, project_id: int, path: Path, options: dict, process: bool, actor: str) -> JobOut:
+    job_id = create_job(store, project_id, input_path=str(path), input_options=options,
+                        stages_=None if process else ["import"], actor=actor)
+    with store.session() as s:
+        return JobOut.model_validate(s.get(m.Job, job_id))
+
+
+@router.get("/api/projects/{project_id}/recordings", response_model=list[RecordingOut])
+def list_recordings(project_id: int, s: Session = Depends(get_session)):
+    repo.get_or_404(s, m.Project, project_id)
+    return s.scalars(select(m.Recording).where(m.Recording.project_id == project_id).order_by(m.Recording.id)).all()
+
+
+@router.post("/api/projects/{project_id}/recordings/import", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
+def import_path(project_id: int, body: ImportRequest, request: Request, store: Store = Depends(get_store),
+                actor: str = Depends(get_actor)):
+    """Import a file or folder already on the server. It must lie inside the data folder."""
+    root = store.data_dir.resolve()
+    p = Path(body.path)
+    p = (p if p.is_absolute() else root / p).resolve()
+    if not p.is_relative_to(root):
+        raise InputError(body.path, f"is outside the data folder {root}; only paths inside it can be imported",
+                         field="path")
+    if not p.exists():
+        raise InputError(body.path, "does not exist", field="path")
+    job = _queue_import(store, project_id, p, body.options, body.process, actor)
+    request.app.state.wake_worker()
+    return job
+
+
+@router.post("/api/projects/{project_id}/recordings/upload", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
+def upload(project_id: int, request: Request, file: UploadFile = File(...), process: bool = True,
+           store: Store = Depends(get_store), actor: str = Depends(get_actor)):
+    """Upload a recording file (CARMEN log, ROS 1 bag) or a .zip of a folder (ROS 2 bag, recording folder)."""
+    with store.session() as s:
+        repo.get_or_404(s, m.Project, project_id)
+    name = Path(file.filename or "upload").name
+    if not name or name.startswith("."):
+        raise InputError(file.filename or "", "is not a usable file name", field="file")
+    dest_dir = store.path("uploads") / uuid.uuid4().hex[:12]
+    dest_dir.mkdir(parents=True)
+    dest = dest_dir / name
+    try:
+        with open(dest, "wb") as f:
+            while chunk := file.file.read(UPLOAD_CHUNK):
+                f.write(chunk)
+        target = dest
+        if zipfile.is_zipfile(dest):
+            target = _unzip(dest, dest_dir / "unzipped")
+        job = _queue_import(store, project_id, target, {}, process, actor)
+    except BaseException:
+        shutil.rmtree(dest_dir, ignore_errors=True)
+        raise
+    request.app.state.wake_worker()
+    return job
+
+
+def _unzip(zpath: Path, out: Path) -> Path:
+    with zipfile.ZipFile(zpath) as z:
+        for info in z.infolist():
+            target = (out / info.filename).resolve()
+            if not target.is_relative_to(out.resolve()):
+                raise InputError(zpath.name, f"member {info.filename!r} points outside the archive", field="file")
+        z.extractall(out)
+    entries = [p for p in out.iterdir() if not p.name.startswith("__MACOSX")]
+    return entries[0] if len(entries) == 1 and entries[0].is_dir() else out
+
+
+@router.get("/api/recordings/{recording_id}", response_model=RecordingOut)
+def get_recording(recording_id: int, s: Session = Depends(get_session)):
+    return repo.get_or_404(s, m.Recording, recording_id)
+
+
+@router.get("/api/recordings/{recording_id}/exports/{name}")
+def download_export(recording_id: int, name: str, store: Store = Depends(get_store)):
+    """The products: trajectory.tum, map.pgm, map.yaml, graph.g2o (written from the current state)."""
+    if name not in EXPORTS:
+        raise NotFound(f"no export named {name!r}; available: {', '.join(EXPORTS)}")
+    with store.session() as s:
+        repo.get_or_404(s, m.Recording, recording_id)
+        job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
+        cfg = PipelineConfig.model_validate(job.config) if job else PipelineConfig()
+    out = store.path(f"exports/recording-{recording_id}")
+    files = export_products(store, recording_id, out, cfg)
+    if EXPORTS[name] not in files:
+        raise NotFound(f"recording {recording_id} has no {name} yet: run the render stage")
+    return FileResponse(out / name, filename=name)
