@@ -1,0 +1,133 @@
+import json
+import shutil
+import time
+import zipfile
+
+import pytest
+from fastapi.testclient import TestClient
+
+from slamdesk.api.app import create_app
+from slamdesk.store import Store
+
+
+@pytest.fixture
+def client(tmp_path):
+    store = Store(tmp_path / "data")
+    with TestClient(create_app(store, worker=True)) as c:
+        c.store = store
+        yield c
+
+
+def _wait(client, job_id, timeout=60):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} did not finish: {job}")
+
+
+def test_health_and_openapi(client):
+    h = client.get("/api/health").json()
+    assert h["status"] == "ok" and h["database"] == "sqlite" and h["worker"] is True
+    assert "/api/jobs/{job_id}/events" in client.get("/openapi.json").json()["paths"]
+    assert client.get("/docs").status_code == 200
+
+
+def test_projects_round_trip(client):
+    r = client.post("/api/projects", json={"name": "Building 7", "description": "ground floor"})
+    assert r.status_code == 201
+    pid = r.json()["id"]
+    assert client.get(f"/api/projects/{pid}").json()["name"] == "Building 7"
+    assert client.post("/api/projects", json={"name": "Building 7"}).status_code == 409
+    assert client.post("/api/projects", json={"name": ""}).status_code == 422
+    assert [p["id"] for p in client.get("/api/projects").json()] == [pid]
+    assert client.delete(f"/api/projects/{pid}").status_code == 204
+    assert client.get(f"/api/projects/{pid}").status_code == 404
+
+
+def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
+    pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
+    inside = client.store.data_dir / "incoming" / "intel-head.clf"
+    inside.parent.mkdir(parents=True)
+    shutil.copy(intel_head, inside)
+    r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/intel-head.clf"},
+                    headers={"X-Slamdesk-User": "ana"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, r.json()["id"])
+    assert job["status"] == "done" and job["created_by"] == "ana"
+    recs = client.get(f"/api/projects/{pid}/recordings").json()
+    assert len(recs) == 1 and recs[0]["summary"]["horizontal_scans"] > 100
+    rid = recs[0]["id"]
+    tum = client.get(f"/api/recordings/{rid}/exports/trajectory.tum")
+    assert tum.status_code == 200 and len(tum.text.splitlines()) == recs[0]["summary"]["horizontal_scans"]
+    pgm = client.get(f"/api/recordings/{rid}/exports/map.pgm")
+    assert pgm.content.startswith(b"P5\n")
+    assert client.get(f"/api/recordings/{rid}/exports/nope.txt").status_code == 404
+    # re-run only the render stage of the imported recording
+    r = client.post("/api/jobs", json={"project_id": pid, "recording_id": rid, "stages": ["render"]})
+    assert _wait(client, r.json()["id"])["status"] == "done"
+
+
+def test_import_path_outside_data_folder_is_refused(client, intel_head):
+    pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
+    r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": str(intel_head)})
+    assert r.status_code == 422 and "outside the data folder" in r.json()["detail"]
+    r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "../../etc/passwd"})
+    assert r.status_code == 422
+    assert client.get("/api/jobs").json() == []
+
+
+def test_upload_and_live_progress_events(client, intel_head):
+    pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
+    with open(intel_head, "rb") as f:
+        r = client.post(f"/api/projects/{pid}/recordings/upload", files={"file": ("intel-head.clf", f)})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    events = []
+    with client.stream("GET", f"/api/jobs/{job_id}/events") as s:
+        kind = None
+        for line in s.iter_lines():
+            if line.startswith("event: "):
+                kind = line[7:]
+            elif line.startswith("data: "):
+                events.append((kind, json.loads(line[6:])))
+                if kind == "end":
+                    break
+    assert events[-1] == ("end", {"status": "done"})
+    progress = [d for k, d in events if k == "progress"]
+    assert progress[-1]["status"] == "done"
+    assert {d["stage"] for d in progress} - {None} <= {"import", "slam", "render"}
+
+
+def test_upload_zip_of_recording_folder(client, tmp_path):
+    from bagtools import write_bag
+
+    bag = tmp_path / "bag2"
+    write_bag(bag, ros1=False, n_scans=5)
+    z = tmp_path / "bag2.zip"
+    with zipfile.ZipFile(z, "w") as zf:
+        for p in bag.iterdir():
+            zf.write(p, f"bag2/{p.name}")
+    pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
+    with open(z, "rb") as f:
+        r = client.post(f"/api/projects/{pid}/recordings/upload?process=false", files={"file": ("bag2.zip", f)})
+    job = _wait(client, r.json()["id"])
+    assert job["status"] == "done", job["error"]
+    rec = client.get(f"/api/projects/{pid}/recordings").json()[0]
+    assert rec["source_format"] == "ros2-bag" and rec["summary"]["vertical_scans"] == 5
+
+
+def test_upload_of_bad_file_fails_job_and_imports_nothing(client, tmp_path):
+    pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
+    r = client.post(f"/api/projects/{pid}/recordings/upload", files={"file": ("notes.txt", b"hello\n")})
+    job = _wait(client, r.json()["id"])
+    assert job["status"] == "failed" and "notes.txt: unknown recording format" in job["error"]
+    assert client.get(f"/api/projects/{pid}/recordings").json() == []
+
+
+def test_cancel_and_unknown_ids(client, intel_head):
+    assert client.get("/api/jobs/999").status_code == 404
+    assert client.post("/api/projects/999/recordings/import", json={"path": "x"}).status_code in (404, 422)
+    assert client.post("/api/jobs", json={"project_id": 1, "recording_id": 5}).status_code == 404

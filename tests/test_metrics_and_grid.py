@@ -1,0 +1,51 @@
+import math
+
+import numpy as np
+import pytest
+
+from slamdesk.metrics.relations import evaluate_relations
+from slamdesk.slam import se2
+from slamdesk.slam.grid import CountGrid, GridSpec, integrate_scans, occupancy
+
+
+def test_relation_error_of_a_known_perturbation():
+    t = np.array([10.0, 11.0, 12.0])
+    truth = np.array([[0, 0, 0], [1, 0, math.pi / 2], [1, 1, math.pi]], dtype=float)
+    rel = []
+    for a, b in [(0, 1), (1, 2), (0, 2)]:
+        d = se2.between(truth[a], truth[b])
+        rel.append([t[a], t[b], d[0], d[1], 0, 0, 0, d[2]])
+    rel = np.array(rel)
+    assert evaluate_relations(t, truth, rel).trans_mean == pytest.approx(0, abs=1e-12)
+    est = truth.copy()
+    est[2, :2] += [0.3, 0.4]  # the last pose 0.5 m off, 2 degrees turned
+    est[2, 2] += math.radians(2)
+    res = evaluate_relations(t, est, rel)
+    np.testing.assert_allclose(res.trans_errors, [0, 0.5, 0.5], atol=1e-12)
+    np.testing.assert_allclose(res.rot_errors_deg, [0, 2, 2], atol=1e-9)
+    assert res.missing == 0
+    res = evaluate_relations(t[:2], est[:2], rel)
+    assert res.count == 1 and res.missing == 2
+
+
+def test_tiles_only_where_points_fall_and_counts_by_ray():
+    spec = GridSpec(resolution=0.1, grid_size=1024, tile_size=16)
+    # one beam straight ahead from the origin to a wall 3.05 m away
+    g = integrate_scans(spec, np.array([[0.0, 0.0, 0.0]]), np.array([[3.05]]), np.array([0.0]))
+    H, M, (i0, j0, i1, j1) = g.dense()
+    c = spec.grid_size // 2
+    assert (i0, j0, i1, j1) == (c, c, c + 30, c)  # 31 cells along +x, one row
+    assert H[-1, 0] == 1 and H.sum() == 1  # the end cell is hit
+    assert M[:-1, 0].tolist() == [1] * 30  # each crossed cell missed once per scan
+    assert sorted(g.tiles) == [(c // 16, c // 16), (c // 16 + 1, c // 16)]  # 31 cells span two tiles
+    g2 = integrate_scans(spec, np.array([[0.0, 0.0, 0.0]] * 3), np.array([[3.05]] * 3), np.array([0.0]), grid=g)
+    H, M, _ = g2.dense()
+    p = occupancy(H, M)
+    assert p[-1, 0] == 1.0 and p[0, 0] == 0.0
+    assert np.isnan(occupancy(np.zeros((1, 1)), np.zeros((1, 1))))[0, 0]
+
+
+def test_no_return_beams_mark_nothing():
+    spec = GridSpec(0.1, 1024, 16)
+    g = integrate_scans(spec, np.zeros((1, 3)), np.array([[np.nan, np.nan]]), np.array([0.0, 1.0]))
+    assert g.tiles == {} and g.bounds() is None
