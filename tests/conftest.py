@@ -5,11 +5,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT.parent / "shared" / "data"
-INTEL = DATA / "radish" / "intel.clf.bz2"
-INTEL_RELATIONS = DATA / "radish" / "intel.relations"
-MIT = DATA / "radish" / "mit-csail.clf.bz2"
+from datapaths import INTEL
 
 
 @pytest.fixture(scope="session")

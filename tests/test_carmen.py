@@ -4,7 +4,7 @@ import gzip
 import numpy as np
 import pytest
 
-from conftest import INTEL, INTEL_RELATIONS, MIT
+from datapaths import INTEL, INTEL_RELATIONS, MIT
 from slamdesk.errors import InputError
 from slamdesk.recording import detect_format, odometry_at_scans, read_recording
 from slamdesk.recording.carmen import read_carmen

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import INTEL
+from datapaths import INTEL
 from slamdesk.errors import InputError
 from slamdesk.recording import (Camera, CameraModel, GroundTruth, Recording, ScanStream, Target, read_recording)
 from slamdesk.recording.folder import read_recording_folder, write_recording_folder

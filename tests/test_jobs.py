@@ -62,7 +62,7 @@ def test_failed_import_leaves_the_database_as_it_was(tmp_path, intel_lines):
 
 
 def test_odometry_free_log_fails_with_a_clear_error(tmp_path):
-    from conftest import MIT
+    from datapaths import MIT
 
     store = Store(tmp_path / "data")
     job_id = create_job(store, _project(store), input_path=str(MIT))

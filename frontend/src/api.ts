@@ -1,0 +1,68 @@
+// Typed calls to the slamdesk API.
+
+export interface Project { id: number; name: string; description: string; created_at: string }
+export interface Recording {
+  id: number; project_id: number; name: string; source_path: string; source_format: string;
+  summary: { horizontal_scans?: number; horizontal_beams?: number; duration_s?: number; [k: string]: unknown };
+}
+export interface Job {
+  id: number; project_id: number; recording_id: number | null; status: string; stage: string | null;
+  stages: string[]; finished_stages: string[]; fraction: number; message: string; error: string | null;
+}
+
+export function user(): string {
+  return localStorage.getItem("slamdesk-user") || "";
+}
+
+function headers(extra: Record<string, string> = {}): Record<string, string> {
+  const h: Record<string, string> = { ...extra };
+  if (user()) h["X-Slamdesk-User"] = user();
+  return h;
+}
+
+async function call<T>(method: string, url: string, body?: unknown): Promise<T> {
+  const res = await fetch(url, {
+    method,
+    headers: headers(body === undefined ? {} : { "Content-Type": "application/json" }),
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+  if (!res.ok) {
+    let detail = `${res.status} ${res.statusText}`;
+    try {
+      const j = await res.json();
+      detail = typeof j.detail === "string" ? j.detail : JSON.stringify(j.detail);
+    } catch { /* not JSON */ }
+    throw new Error(detail);
+  }
+  return res.status === 204 ? (undefined as T) : ((await res.json()) as T);
+}
+
+export const api = {
+  projects: () => call<Project[]>("GET", "/api/projects"),
+  createProject: (name: string) => call<Project>("POST", "/api/projects", { name }),
+  recordings: (pid: number) => call<Recording[]>("GET", `/api/projects/${pid}/recordings`),
+  jobs: (pid: number) => call<Job[]>("GET", `/api/jobs?project_id=${pid}`),
+  cancel: (jid: number) => call<Job>("POST", `/api/jobs/${jid}/cancel`),
+  importPath: (pid: number, path: string) =>
+    call<Job>("POST", `/api/projects/${pid}/recordings/import`, { path }),
+};
+
+/** Upload with progress (fetch has no upload progress; XHR does). */
+export function upload(pid: number, file: File, onProgress: (f: number) => void): Promise<Job> {
+  return new Promise((resolve, reject) => {
+    const xhr = new XMLHttpRequest();
+    xhr.open("POST", `/api/projects/${pid}/recordings/upload`);
+    for (const [k, v] of Object.entries(headers())) xhr.setRequestHeader(k, v);
+    xhr.upload.onprogress = (e) => e.lengthComputable && onProgress(e.loaded / e.total);
+    xhr.onload = () => {
+      let body: { detail?: string } & Partial<Job> = {};
+      try { body = JSON.parse(xhr.responseText); } catch { /* empty */ }
+      if (xhr.status >= 200 && xhr.status < 300) resolve(body as Job);
+      else reject(new Error(body.detail || `${xhr.status} ${xhr.statusText}`));
+    };
+    xhr.onerror = () => reject(new Error("upload failed: network error"));
+    const form = new FormData();
+    form.append("file", file);
+    xhr.send(form);
+  });
+}

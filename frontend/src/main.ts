@@ -1,0 +1,178 @@
+import "./style.css";
+import { api, upload, type Job, type Project, type Recording } from "./api";
+
+const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
+const TERMINAL = new Set(["done", "failed", "cancelled"]);
+const EXPORTS = ["trajectory.tum", "map.pgm", "map.yaml", "graph.g2o"];
+
+let current: Project | null = null;
+const streams = new Map<number, EventSource>();
+
+function showError(e: unknown) {
+  const el = $<HTMLParagraphElement>("#error");
+  el.textContent = e instanceof Error ? e.message : String(e);
+  el.hidden = false;
+  setTimeout(() => (el.hidden = true), 8000);
+}
+
+function cell(row: HTMLTableRowElement, text: string | Node) {
+  const td = row.insertCell();
+  if (typeof text === "string") td.textContent = text;
+  else td.append(text);
+  return td;
+}
+
+async function loadProjects() {
+  const list = $<HTMLUListElement>("#projects");
+  list.replaceChildren();
+  for (const p of await api.projects()) {
+    const li = document.createElement("li");
+    const a = document.createElement("a");
+    a.href = `#project-${p.id}`;
+    a.textContent = p.name;
+    a.dataset.projectId = String(p.id);
+    if (current?.id === p.id) li.className = "selected";
+    a.onclick = (ev) => { ev.preventDefault(); openProject(p); };
+    li.append(a);
+    list.append(li);
+  }
+}
+
+async function openProject(p: Project) {
+  current = p;
+  location.hash = `project-${p.id}`;
+  $("#project-panel").hidden = false;
+  $("#project-title").textContent = p.name;
+  await Promise.all([loadProjects(), loadRecordings(), loadJobs()]);
+}
+
+function renderRecordings(recs: Recording[]) {
+  const body = $<HTMLTableElement>("#recordings").tBodies[0];
+  body.replaceChildren();
+  for (const r of recs) {
+    const row = body.insertRow();
+    row.dataset.recordingId = String(r.id);
+    cell(row, String(r.id));
+    cell(row, r.name);
+    cell(row, r.source_format);
+    cell(row, String(r.summary.horizontal_scans ?? ""));
+    cell(row, String(r.summary.horizontal_beams ?? ""));
+    cell(row, r.summary.duration_s ? `${Math.round(r.summary.duration_s)} s` : "");
+    const links = document.createElement("span");
+    for (const name of EXPORTS) {
+      const a = document.createElement("a");
+      a.href = `/api/recordings/${r.id}/exports/${name}`;
+      a.textContent = name;
+      links.append(a, " ");
+    }
+    cell(row, links);
+  }
+}
+
+async function loadRecordings() {
+  if (current) renderRecordings(await api.recordings(current.id));
+}
+
+function jobRow(job: Job): HTMLTableRowElement {
+  const body = $<HTMLTableElement>("#jobs").tBodies[0];
+  let row = body.querySelector<HTMLTableRowElement>(`tr[data-job-id="${job.id}"]`);
+  if (!row) {
+    row = document.createElement("tr");
+    row.dataset.jobId = String(job.id);
+    const rows = [...body.rows];
+    const after = rows.find((r) => Number(r.dataset.jobId) < job.id);
+    body.insertBefore(row, after ?? null);
+  }
+  row.replaceChildren();
+  row.dataset.status = job.status;
+  cell(row, String(job.id));
+  cell(row, job.status).className = `status ${job.status}`;
+  cell(row, job.stage ? `${job.stage} (${job.finished_stages.length + (TERMINAL.has(job.status) ? 0 : 1)}/${job.stages.length})` : "");
+  const bar = document.createElement("progress");
+  bar.max = 1;
+  bar.value = job.status === "done" ? 1 : job.fraction;
+  cell(row, bar);
+  cell(row, job.error || job.message);
+  const actions = document.createElement("span");
+  if (!TERMINAL.has(job.status)) {
+    const b = document.createElement("button");
+    b.textContent = "Cancel";
+    b.onclick = () => api.cancel(job.id).then(jobRow).catch(showError);
+    actions.append(b);
+  }
+  cell(row, actions);
+  return row;
+}
+
+function follow(job: Job) {
+  if (TERMINAL.has(job.status) || streams.has(job.id)) return;
+  const es = new EventSource(`/api/jobs/${job.id}/events`);
+  streams.set(job.id, es);
+  es.addEventListener("progress", (ev) => jobRow(JSON.parse((ev as MessageEvent).data)));
+  es.addEventListener("end", () => {
+    es.close();
+    streams.delete(job.id);
+    loadRecordings().catch(showError);
+  });
+  es.onerror = () => { es.close(); streams.delete(job.id); setTimeout(() => loadJobs(), 2000); };
+}
+
+async function loadJobs() {
+  if (!current) return;
+  $<HTMLTableElement>("#jobs").tBodies[0].replaceChildren();
+  for (const j of await api.jobs(current.id)) {
+    jobRow(j);
+    follow(j);
+  }
+}
+
+$<HTMLFormElement>("#new-project").onsubmit = async (ev) => {
+  ev.preventDefault();
+  const form = ev.target as HTMLFormElement;
+  const name = (form.elements.namedItem("name") as HTMLInputElement).value.trim();
+  try {
+    const p = await api.createProject(name);
+    form.reset();
+    await openProject(p);
+  } catch (e) { showError(e); }
+};
+
+$<HTMLFormElement>("#upload").onsubmit = async (ev) => {
+  ev.preventDefault();
+  if (!current) return;
+  const input = (ev.target as HTMLFormElement).elements.namedItem("file") as HTMLInputElement;
+  const file = input.files?.[0];
+  if (!file) return;
+  const bar = $<HTMLProgressElement>("#upload-progress");
+  bar.hidden = false;
+  try {
+    const job = await upload(current.id, file, (f) => (bar.value = f));
+    jobRow(job);
+    follow(job);
+  } catch (e) { showError(e); } finally { bar.hidden = true; bar.value = 0; }
+};
+
+$<HTMLFormElement>("#import-path").onsubmit = async (ev) => {
+  ev.preventDefault();
+  if (!current) return;
+  const input = (ev.target as HTMLFormElement).elements.namedItem("path") as HTMLInputElement;
+  try {
+    const job = await api.importPath(current.id, input.value.trim());
+    jobRow(job);
+    follow(job);
+  } catch (e) { showError(e); }
+};
+
+const userInput = $<HTMLInputElement>("#user");
+userInput.value = localStorage.getItem("slamdesk-user") || "";
+userInput.onchange = () => localStorage.setItem("slamdesk-user", userInput.value.trim());
+
+(async () => {
+  try {
+    const projects = await api.projects();
+    const m = /^#project-(\d+)$/.exec(location.hash);
+    const p = projects.find((x) => m && x.id === Number(m[1])) ?? (projects.length === 1 ? projects[0] : undefined);
+    await loadProjects();
+    if (p) await openProject(p);
+  } catch (e) { showError(e); }
+})();

@@ -1,0 +1,77 @@
+"""Browser tests: Playwright (Python) driving Debian's chromium against a real `slamdesk serve`."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = os.environ.get("SLAMDESK_CHROMIUM", "/usr/bin/chromium")
+# Flags for a closed network and a root user (see ../.library env notes): no background traffic.
+CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server(tmp_path):
+    if not (ROOT / "backend" / "slamdesk" / "static" / "index.html").is_file():
+        pytest.fail("the dashboard is not built: run `npm ci && npm run build` first")
+    data = tmp_path / "data"
+    data.mkdir()
+    port = _free_port()
+    log = open(tmp_path / "server.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port)],
+                            stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        try:
+            urllib.request.urlopen(url + "/api/health", timeout=1)
+            break
+        except OSError:
+            if proc.poll() is not None:
+                raise RuntimeError((tmp_path / "server.log").read_text())
+            time.sleep(0.2)
+    yield {"url": url, "data": data}
+    proc.terminate()
+    proc.wait(10)
+    log.close()
+
+
+@pytest.fixture
+def page():
+    from playwright.sync_api import sync_playwright
+
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (apt-get install chromium)")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        pg = browser.new_page()
+        yield pg
+        browser.close()
+
+
+@pytest.fixture
+def intel_head_in(server):
+    import bz2
+
+    src = ROOT.parent / "shared" / "data" / "radish" / "intel.clf.bz2"
+    dst = server["data"] / "incoming" / "intel-head.clf"
+    dst.parent.mkdir()
+    with bz2.open(src, "rt") as f:
+        dst.write_text("".join(line for _, line in zip(range(1000), f)))
+    return dst
