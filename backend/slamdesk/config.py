@@ -16,7 +16,41 @@ class _Section(BaseModel):
 
 
 class SlamConfig(_Section):
-    method: str = Field("odometry-passthrough", description="odometry-passthrough until the particle filter lands")
+    method: str = Field("rbpf", description="rbpf (particle filter) or odometry-passthrough")
+    # -- particle filter ------------------------------------------------------------------------
+    particles: int = Field(30, ge=1)
+    update_min_translation: float = Field(0.5, gt=0, description="filter update after this many metres")
+    update_min_rotation_deg: float = Field(15.0, gt=0, description="... or after this many degrees of turn")
+    resample_threshold: float = Field(0.5, gt=0, le=1, description="resample when N_eff < this x particles")
+    filter_tile_size: int = Field(32, gt=0, description="n of the filter's copy-on-write n x n tiles")
+    # GMapping's odometry noise model (srr, srt, str, stt) and a floor
+    srr: float = 0.1
+    srt: float = 0.2
+    str_: float = 0.1
+    stt: float = 0.2
+    motion_floor_xy: float = 0.01
+    motion_floor_theta_deg: float = 0.5
+    # scan matching (GMapping-style likelihood field on the mean hit points, hill climbing)
+    match_max_beams: int = Field(180, gt=0, description="beams used for matching (evenly subsampled)")
+    match_linear_step: float = 0.05
+    match_angular_step: float = 0.05
+    match_iterations: int = 5
+    occupied_threshold: float = 0.1
+    score_sigma_cells: float = 1.0
+    likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
+    null_distance: float = Field(0.7, gt=0, description="an unmatched beam counts as this far off")
+    observation_gain: float = Field(3.0, gt=0, description="weights use loglik / (gain x particles)")
+    min_matched_fraction: float = Field(0.3, ge=0, le=1, description="below: the match failed, sample odometry")
+    proposal_step_xy: float = 0.01
+    proposal_step_theta_deg: float = 0.3
+    # LiDAR odometry (the motion source when a recording has no odometry)
+    lo_local_map_scans: int = Field(30, gt=1, description="scans in a local map before it restarts")
+    lo_integrate_translation: float = 0.1
+    lo_integrate_rotation_deg: float = 2.0
+    lo_good_match_fraction: float = Field(0.6, description="below: search a window instead of hill climbing")
+    lo_search_window: float = 0.3
+    lo_search_window_deg: float = 10.0
+    # -- keyframe nodes and their edges ----------------------------------------------------------
     node_min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
     node_min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")
     # Odometry edge covariance: sigma = base + factor * |motion|, per axis.

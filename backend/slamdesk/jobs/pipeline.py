@@ -24,7 +24,8 @@ STAGES: dict[str, Callable] = {
     "slam": stages.stage_slam,
     "render": stages.stage_render,
 }
-DEFAULT_STAGES = [s for s in PIPELINE_ORDER if s in STAGES]
+# slam writes the sub-maps; render re-renders them after an optimisation, so it runs on request.
+DEFAULT_STAGES = ["import", "slam"]
 HEARTBEAT_S = 2.0
 
 

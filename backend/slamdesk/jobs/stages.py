@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from ..errors import InputError
 from ..recording import read_recording
 from ..recording.folder import read_recording_folder, write_recording_folder
-from ..slam.passthrough import odometry_passthrough
+from ..slam.mapper import run_slam
 from ..slam.submaps import build_submaps
 from ..store import models as m
 from ..store import repo
@@ -51,14 +51,16 @@ def stage_import(ctx: "StageContext") -> None:
 
 
 def stage_slam(ctx: "StageContext") -> None:
+    """2D SLAM (the particle filter): a pose for every scan, nodes, odometry edges, sub-maps."""
     rec = ctx.recording()
-    ctx.progress(0.1, "odometry pass-through (the particle filter is not built yet)")
-    res = odometry_passthrough(rec, ctx.config.slam)
-    ctx.progress(0.8, f"{len(res.nodes)} nodes; saving")
+    res = run_slam(rec, ctx.config, ctx.seed, progress=lambda f, msg: ctx.progress(0.95 * f, msg))
+    ctx.progress(0.96, f"{len(res.nodes)} nodes, {len(res.submaps)} sub-maps; saving")
 
     def commit(s):
         repo.save_slam_result(s, ctx.recording_id, res, ctx.job_id)
-        return {"method": res.method, "scans": len(res.poses), "nodes": len(res.nodes), "edges": len(res.edges)}
+        repo.save_submaps(s, ctx.recording_id, res.submaps, res.nodes, version=0)
+        return {"method": res.method, "scans": len(res.poses), "nodes": len(res.nodes), "edges": len(res.edges),
+                "submaps": len(res.submaps), **res.stats}
 
     ctx.finish(commit)
 

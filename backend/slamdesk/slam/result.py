@@ -43,3 +43,4 @@ class SlamResult:
     nodes: list[Node] = field(default_factory=list)
     edges: list[OdometryEdge] = field(default_factory=list)
     submaps: list[Submap] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)  # e.g. the filter's updates and resamples

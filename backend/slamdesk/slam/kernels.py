@@ -1,0 +1,457 @@
+"""The hot loops of the particle filter, compiled with numba. Nothing else in slamdesk is jitted.
+
+Maps are copy-on-write tile maps. All particles share one pool of tiles C[s, a, b, :], cell
+(a, b) of tile slot s, in float32 channels (one cell's data in 16 contiguous bytes, for the
+cache): 0 hit count, 1 miss count (exact up to 2^24), 2 and 3 the sums of the hit points' x and
+y offsets from the cell corner in metres (the mean hit point gives sub-cell precision, as in
+GMapping); REF[s] counts the particle tables that point at slot s,
+and each particle p has a table TAB[p, u, v] -> slot (-1: no tile) of tile (t0 + u, t0 + v) in
+the global tile index space. Writing to a tile that another particle shares copies it first.
+
+Cells are global indices i = floor(x / res) + half (half = N / 2), tiles ti = i // n.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
+
+
+@njit(cache=True, inline="always")
+def _slot2(T, t0, ti, tj):
+    u = ti - t0
+    v = tj - t0
+    if u < 0 or v < 0 or u >= T.shape[0] or v >= T.shape[1]:
+        return -1
+    return T[u, v]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
+               occ_thr, kernel, sigma2_score, sigma2_lik, null_lik):
+    """Score and log-likelihood of a scan at a sensor pose against one particle's map (its
+    table T). Tiles are 2**shift cells wide.
+
+    For each beam: the nearest mean hit point among the occupied cells of a (2k+1)^2 window
+    around the endpoint, counting only cells whose neighbour one cell back along the beam is not
+    occupied (a wall seen from the other side does not match). Returns (score, loglik, matched).
+    """
+    mask = (1 << shift) - 1
+    inv_res = 1.0 / res
+    c = math.cos(pth)
+    s = math.sin(pth)
+    score = 0.0
+    loglik = 0.0
+    matched = 0
+    lti = -1
+    ltj = -1
+    lsl = -1
+    fti = -1
+    ftj = -1
+    fsl = -1
+    for k in range(ranges.shape[0]):
+        r = ranges[k]
+        if not (r == r):  # NaN: no return
+            continue
+        dx = c * cosa[k] - s * sina[k]
+        dy = s * cosa[k] + c * sina[k]
+        hx = px + r * dx
+        hy = py + r * dy
+        hi = int(math.floor(hx * inv_res)) + half
+        hj = int(math.floor(hy * inv_res)) + half
+        oi = int(math.floor((hx - res * dx) * inv_res)) + half - hi
+        oj = int(math.floor((hy - res * dy) * inv_res)) + half - hj
+        best = 1e30
+        for xx in range(-kernel, kernel + 1):
+            ci = hi + xx
+            ti = ci >> shift
+            a = ci & mask
+            for yy in range(-kernel, kernel + 1):
+                cj = hj + yy
+                tj = cj >> shift
+                if ti != lti or tj != ltj:
+                    lti = ti
+                    ltj = tj
+                    lsl = _slot2(T, t0, ti, tj)
+                if lsl < 0:
+                    continue
+                b = cj & mask
+                h = C[lsl, a, b, 0]
+                if h == 0:
+                    continue
+                if h <= occ_thr * (h + C[lsl, a, b, 1]):
+                    continue
+                gi = ci + oi
+                gj = cj + oj
+                gti = gi >> shift
+                gtj = gj >> shift
+                if gti != fti or gtj != ftj:
+                    fti = gti
+                    ftj = gtj
+                    fsl = _slot2(T, t0, gti, gtj)
+                if fsl >= 0:
+                    fh = C[fsl, gi & mask, gj & mask, 0]
+                    if fh > 0 and fh > occ_thr * (fh + C[fsl, gi & mask, gj & mask, 1]):
+                        continue
+                mx = (ci - half) * res + C[lsl, a, b, 2] / h
+                my = (cj - half) * res + C[lsl, a, b, 3] / h
+                d2 = (hx - mx) * (hx - mx) + (hy - my) * (hy - my)
+                if d2 < best:
+                    best = d2
+        if best < 1e29:
+            score += math.exp(-best / sigma2_score)
+            loglik += -best / sigma2_lik
+            matched += 1
+        else:
+            loglik += null_lik
+    return score, loglik, matched
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def hill_climb(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_thr, kernel,
+               sigma2_score, sigma2_lik, null_lik, lstep, astep, iterations):
+    """GMapping's optimiser: try +-lstep in x and y and +-astep in theta, keep the best move,
+    halve the steps when no move helps, stop after `iterations` halvings."""
+    bx, by, bth = x0, y0, th0
+    best, _, _ = score_pose(T, t0, C, shift, res, half, bx, by, bth, ranges, cosa, sina,
+                            occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+    ld = lstep
+    ad = astep
+    refinement = 0
+    evals = 1
+    while refinement <= iterations and evals < 400:
+        cx, cy, cth = bx, by, bth
+        cbest = best
+        for mv in range(6):
+            tx, ty, tth = bx, by, bth
+            if mv == 0:
+                tx += ld
+            elif mv == 1:
+                tx -= ld
+            elif mv == 2:
+                ty += ld
+            elif mv == 3:
+                ty -= ld
+            elif mv == 4:
+                tth += ad
+            else:
+                tth -= ad
+            sc, _, _ = score_pose(T, t0, C, shift, res, half, tx, ty, tth, ranges, cosa, sina,
+                                  occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+            evals += 1
+            if sc > cbest:
+                cbest = sc
+                cx, cy, cth = tx, ty, tth
+        if cbest > best:
+            best = cbest
+            bx, by, bth = cx, cy, cth
+        else:
+            ld *= 0.5
+            ad *= 0.5
+            refinement += 1
+    return bx, by, bth, best
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, sina, occ_thr,
+                        kernel, sigma2_score, sigma2_lik, null_lik, gain, dxy, dth,
+                        prior_x, prior_y, prior_th, prior_ix, prior_iy, prior_ith, mount):
+    """The improved proposal around a scan-match mode (Grisetti et al. 2007, eq. 15-18).
+
+    Samples a 3x3x3 grid around the mode (base pose mx, my, mth), weighs each sample by
+    p(z | m, x) p(x | x', u) (the motion prior as a Gaussian with inverse variances prior_i*),
+    and returns the Gaussian's mean, covariance and log eta (the normaliser, the new weight's
+    factor). `mount` is the sensor pose in the base frame."""
+    logs = np.empty(27)
+    xs = np.empty((27, 3))
+    k = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for cth in range(-1, 2):
+                x = mx + a * dxy
+                y = my + b * dxy
+                th = mth + cth * dth
+                cc = math.cos(th)
+                ss = math.sin(th)
+                sx = x + cc * mount[0] - ss * mount[1]
+                sy = y + ss * mount[0] + cc * mount[1]
+                _, ll, _ = score_pose(T, t0, C, shift, res, half, sx, sy, th + mount[2], ranges,
+                                      cosa, sina, occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+                ex = x - prior_x
+                ey = y - prior_y
+                eth = math.atan2(math.sin(th - prior_th), math.cos(th - prior_th))
+                lp = -0.5 * (ex * ex * prior_ix + ey * ey * prior_iy + eth * eth * prior_ith)
+                logs[k] = gain * ll + lp
+                xs[k, 0] = x
+                xs[k, 1] = y
+                xs[k, 2] = th
+                k += 1
+    m = logs.max()
+    w = np.exp(logs - m)
+    eta = w.sum()
+    w /= eta
+    mu = np.zeros(3)
+    for k in range(27):
+        mu += w[k] * xs[k]
+    cov = np.zeros((3, 3))
+    for k in range(27):
+        d = xs[k] - mu
+        for i in range(3):
+            for j in range(3):
+                cov[i, j] += w[k] * d[i] * d[j]
+    return mu, cov, m + math.log(eta)
+
+
+@njit(cache=True, parallel=True)
+def match_particles(TAB, t0, C, shift, res, half, pred, ranges, cosa, sina, mount, occ_thr, kernel,
+                    sigma2_score, sigma2_lik, null_lik, lstep, astep, iterations):
+    """Scan-match every particle from its predicted base pose (in parallel: maps are read-only here).
+    Returns base poses [P, 3], scores [P] and matched-beam counts [P]."""
+    P = pred.shape[0]
+    out = np.empty((P, 3))
+    scores = np.empty(P)
+    matched = np.empty(P, np.int64)
+    for p in prange(P):
+        x, y, th = pred[p, 0], pred[p, 1], pred[p, 2]
+        c = math.cos(th)
+        s = math.sin(th)
+        sx = x + c * mount[0] - s * mount[1]
+        sy = y + s * mount[0] + c * mount[1]
+        T = TAB[p]
+        bx, by, bth, sc = hill_climb(T, t0, C, shift, res, half, sx, sy, th + mount[2], ranges, cosa,
+                                     sina, occ_thr, kernel, sigma2_score, sigma2_lik, null_lik, lstep, astep,
+                                     iterations)
+        _, _, mt = score_pose(T, t0, C, shift, res, half, bx, by, bth, ranges, cosa, sina, occ_thr,
+                              kernel, sigma2_score, sigma2_lik, null_lik)
+        # back from the sensor pose to the base pose
+        bth_base = bth - mount[2]
+        c = math.cos(bth_base)
+        s = math.sin(bth_base)
+        out[p, 0] = bx - (c * mount[0] - s * mount[1])
+        out[p, 1] = by - (s * mount[0] + c * mount[1])
+        out[p, 2] = bth_base
+        scores[p] = sc
+        matched[p] = mt
+    return out, scores, matched
+
+
+@njit(cache=True, parallel=True)
+def propose_particles(TAB, t0, C, shift, res, half, modes, pred, prior_ivar, ranges, cosa, sina,
+                      occ_thr, kernel, sigma2_score, sigma2_lik, null_lik, dxy, dth, mount):
+    """likelihood_gaussian for every particle, in parallel. Returns mu [P, 3], cov [P, 3, 3],
+    log_eta [P]."""
+    P = modes.shape[0]
+    mu = np.empty((P, 3))
+    cov = np.empty((P, 3, 3))
+    log_eta = np.empty(P)
+    for p in prange(P):
+        m, c, le = likelihood_gaussian(TAB[p], t0, C, shift, res, half, modes[p, 0], modes[p, 1],
+                                       modes[p, 2], ranges, cosa, sina, occ_thr, kernel, sigma2_score,
+                                       sigma2_lik, null_lik, 1.0, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
+                                       prior_ivar[p, 0], prior_ivar[p, 1], prior_ivar[p, 2], mount)
+        mu[p] = m
+        cov[p] = c
+        log_eta[p] = le
+    return mu, cov, log_eta
+
+
+@njit(cache=True)
+def adopt_tables(TAB, parents, REF, FREE, nfree):
+    """Resampling: particle p takes a copy of parent[p]'s table. Reference counts follow; slots
+    no table points at any more go back to the free list. Returns (new TAB, nfree)."""
+    P = TAB.shape[0]
+    NEW = np.empty_like(TAB)
+    for p in range(P):
+        NEW[p] = TAB[parents[p]]
+    for p in range(P):
+        for u in range(TAB.shape[1]):
+            for v in range(TAB.shape[2]):
+                s = NEW[p, u, v]
+                if s >= 0:
+                    REF[s] += 1
+                s = TAB[p, u, v]
+                if s >= 0:
+                    REF[s] -= 1
+    for p in range(P):
+        for u in range(TAB.shape[1]):
+            for v in range(TAB.shape[2]):
+                s = TAB[p, u, v]
+                if s >= 0 and REF[s] == 0:
+                    REF[s] = -1  # mark once
+                    FREE[nfree] = s
+                    nfree += 1
+    for p in range(P):
+        for u in range(TAB.shape[1]):
+            for v in range(TAB.shape[2]):
+                s = TAB[p, u, v]
+                if s >= 0 and REF[s] == -1:
+                    REF[s] = 0
+    return NEW, nfree
+
+
+@njit(cache=True)
+def clear_table(TAB, p, REF, FREE, nfree):
+    """Particle (or local map) p lets go of all its tiles. Returns nfree."""
+    for u in range(TAB.shape[1]):
+        for v in range(TAB.shape[2]):
+            s = TAB[p, u, v]
+            if s >= 0:
+                REF[s] -= 1
+                if REF[s] == 0:
+                    FREE[nfree] = s
+                    nfree += 1
+                TAB[p, u, v] = -1
+    return nfree
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def correlative_search(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_thr, kernel,
+                       sigma2_score, sigma2_lik, null_lik, window_xy, step_xy, window_th, step_th):
+    """Brute-force search of a window around a sensor pose; returns the best (x, y, theta, score)."""
+    nx = int(window_xy / step_xy)
+    nt = int(window_th / step_th)
+    bx, by, bth = x0, y0, th0
+    best = -1.0
+    for it in range(-nt, nt + 1):
+        th = th0 + it * step_th
+        for ix in range(-nx, nx + 1):
+            for iy in range(-nx, nx + 1):
+                x = x0 + ix * step_xy
+                y = y0 + iy * step_xy
+                sc, _, _ = score_pose(T, t0, C, shift, res, half, x, y, th, ranges, cosa, sina, occ_thr,
+                                      kernel, sigma2_score, sigma2_lik, null_lik)
+                if sc > best:
+                    best = sc
+                    bx, by, bth = x, y, th
+    return bx, by, bth, best
+
+
+@njit(cache=True)
+def _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom):
+    """Like _writable_slot, for the parallel integration: the reference counts are read, never
+    written (they are recounted afterwards), and new slots come from this particle's own block
+    FREE[bottom:top]. Returns (slot, top); slot -1 if the tile is outside the table or the block
+    is used up."""
+    u = ti - t0
+    v = tj - t0
+    if u < 0 or v < 0 or u >= T.shape[0] or v >= T.shape[1]:
+        return -1, top
+    sl = T[u, v]
+    if sl >= 0 and REF[sl] == 1:
+        return sl, top
+    if top == bottom:
+        return -1, top
+    top -= 1
+    new = FREE[top]
+    if sl >= 0:
+        C[new] = C[sl]
+    else:
+        C[new] = 0.0
+    REF[new] = 1  # a fresh slot of this particle's block: nobody else sees it
+    T[u, v] = new
+    return new, top
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _integrate_one(T, t0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, sth, ranges, cosa, sina,
+                   max_free):
+    mask = (1 << shift) - 1
+    inv_res = 1.0 / res
+    c = math.cos(sth)
+    s = math.sin(sth)
+    i0 = int(math.floor(sx * inv_res)) + half
+    j0 = int(math.floor(sy * inv_res)) + half
+    for k in range(ranges.shape[0]):
+        r = ranges[k]
+        if not (r == r):
+            continue
+        dx = c * cosa[k] - s * sina[k]
+        dy = s * cosa[k] + c * sina[k]
+        hx = sx + r * dx
+        hy = sy + r * dy
+        rf = min(r, max_free)
+        i1 = int(math.floor((sx + rf * dx) * inv_res)) + half
+        j1 = int(math.floor((sy + rf * dy) * inv_res)) + half
+        hi = int(math.floor(hx * inv_res)) + half
+        hj = int(math.floor(hy * inv_res)) + half
+        di = abs(i1 - i0)
+        dj = abs(j1 - j0)
+        si = 1 if i1 > i0 else -1
+        sj = 1 if j1 > j0 else -1
+        err = di - dj
+        ci, cj = i0, j0
+        last_ti, last_tj, sl = -1 << 40, -1 << 40, -1
+        while True:
+            if ci == hi and cj == hj:
+                break
+            ti = ci >> shift
+            tj = cj >> shift
+            if ti != last_ti or tj != last_tj:
+                sl, top = _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom)
+                last_ti, last_tj = ti, tj
+            if sl >= 0:
+                C[sl, ci & mask, cj & mask, 1] += 1
+            if ci == i1 and cj == j1:
+                break
+            e2 = 2 * err
+            if e2 > -dj:
+                err -= dj
+                ci += si
+            if e2 < di:
+                err += di
+                cj += sj
+        if r <= max_free:
+            sl, top = _own_slot(T, t0, hi >> shift, hj >> shift, C, REF, FREE, top, bottom)
+            if sl >= 0:
+                a = hi & mask
+                b = hj & mask
+                C[sl, a, b, 0] += 1
+                C[sl, a, b, 2] += hx - (hi - half) * res
+                C[sl, a, b, 3] += hy - (hj - half) * res
+    return top
+
+
+@njit(cache=True, parallel=True)
+def integrate_particles(TAB, t0, C, REF, FREE, nfree, block, shift, res, half, sensors, ranges, cosa,
+                        sina, max_free):
+    """Ray-cast one scan into every particle's map, in parallel (each particle p at sensors[p]).
+
+    Particle p draws new tiles from its own block of the free list; shared tiles are copied by
+    every particle that writes to them. Afterwards the reference counts are recounted from the
+    tables, which also frees the shared tiles that all their sharers copied. Returns
+    (FREE, nfree, exhausted): exhausted is True if some block ran out (then some of that scan
+    was not written: the caller reserves enough to make this not happen)."""
+    P = sensors.shape[0]
+    exhausted = np.zeros(P, np.bool_)
+    base = nfree - P * block
+    for p in prange(P):
+        bottom = base + p * block
+        top = bottom + block
+        top = _integrate_one(TAB[p], t0, C, REF, FREE, top, bottom, shift, res, half, sensors[p, 0],
+                             sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free)
+        exhausted[p] = top == bottom
+    FREE, nfree = recount(TAB, REF, C.shape[0])
+    return FREE, nfree, exhausted.any()
+
+
+@njit(cache=True)
+def recount(TAB, REF, slots):
+    """Reference counts from the tables, and the free list of every slot nobody points at."""
+    REF[:] = 0
+    for p in range(TAB.shape[0]):
+        for u in range(TAB.shape[1]):
+            for v in range(TAB.shape[2]):
+                s = TAB[p, u, v]
+                if s >= 0:
+                    REF[s] += 1
+    FREE = np.empty(slots, np.int64)
+    nfree = 0
+    for s in range(slots - 1, -1, -1):
+        if REF[s] == 0:
+            FREE[nfree] = s
+            nfree += 1
+    return FREE, nfree

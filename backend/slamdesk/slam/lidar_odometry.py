@@ -1,0 +1,98 @@
+"""LiDAR odometry: the motion source of the particle filter when a recording has no wheel
+odometry (the paper's rig has none). Each scan is matched against a local map made of the last
+scans (two overlapping local maps, the older one matched against, as in Cartographer's local
+SLAM), starting from a constant-velocity prediction; a correlative search takes over when the
+hill climb does not find a good match."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..config import MapConfig, SlamConfig
+from . import kernels, se2
+from .grid import GridSpec
+from .rbpf import TileMaps
+
+
+def lidar_odometry(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, cfg: SlamConfig,
+                   map_cfg: MapConfig, progress: Callable[[float, str], None] | None = None) -> np.ndarray:
+    """A base pose for every scan [N, 3], in the frame of the first."""
+    res = map_cfg.resolution
+    spec = GridSpec(res, map_cfg.grid_size, cfg.filter_tile_size)
+    maps = TileMaps(2, spec, slots=1024)
+    max_free = min(map_cfg.max_free_range, range_max)
+    cos_all, sin_all = np.cos(angles), np.sin(angles)
+    stride = max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))
+    idx = np.arange(0, len(angles), stride)
+    cos_m, sin_m = cos_all[idx], sin_all[idx]
+    sig2_score = (cfg.score_sigma_cells * res) ** 2
+    sig2_lik = 2 * cfg.likelihood_sigma ** 2
+    null_lik = -cfg.null_distance ** 2 / sig2_lik
+    N = ranges.shape[0]
+    poses = np.zeros((N, 3))
+    scans_in = [0, 0]  # scans integrated into each local map
+    started = [True, False]
+    active = 0  # the map matched against: the one with more scans
+    last_integrated = np.zeros(3)
+    velocity = np.zeros(3)  # per scan, in the previous pose's frame
+    min_rot = math.radians(cfg.lo_integrate_rotation_deg)
+
+    def integrate(k: int, pose: np.ndarray) -> None:
+        nonlocal active
+        sensor = se2.compose(pose, mount)
+        c = spec.cell_of(sensor[None, :2])[0]
+        reach = int(max_free / res) + 2
+        maps.ensure_covers(c[0] - reach, c[1] - reach, c[0] + reach, c[1] + reach)
+        maps.ensure_free(2 * 2048)
+        live = 2 if started[1] else 1  # integrate into map 0, and into map 1 once it has started
+        sensors = np.repeat(sensor[None], live, axis=0)
+        maps.FREE, maps.nfree, _ = kernels.integrate_particles(
+            maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift,
+            res, maps.half, sensors, ranges[k], cos_all, sin_all, max_free)
+        for m in range(live):
+            scans_in[m] += 1
+        if not started[1] and scans_in[0] >= cfg.lo_local_map_scans // 2:
+            started[1] = True  # the two maps are staggered by half a map
+        # the older map has seen enough: restart it; the other one becomes the one matched against
+        if scans_in[active] >= cfg.lo_local_map_scans:
+            maps.nfree = kernels.clear_table(maps.TAB, active, maps.REF, maps.FREE, maps.nfree)
+            scans_in[active] = 0
+            active = 1 - active
+
+    first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
+    integrate(first, poses[first])
+    step = max(1, N // 100)
+    for k in range(first + 1, N):
+        prev = poses[k - 1]
+        pred = se2.compose(prev, velocity)
+        r = ranges[k, idx]
+        valid = int(np.isfinite(r).sum())
+        if valid < 3:
+            poses[k] = pred
+            continue
+        sensor = se2.compose(pred, mount)
+        T = maps.TAB[active]
+        args = (T, maps.t0, maps.C, maps.shift, res, maps.half)
+        lik = (cfg.occupied_threshold, 1, sig2_score, sig2_lik, null_lik)
+        x, y, th, _ = kernels.hill_climb(*args, sensor[0], sensor[1], sensor[2], r, cos_m, sin_m, *lik,
+                                         cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        _, _, matched = kernels.score_pose(*args, x, y, th, r, cos_m, sin_m, *lik)
+        if matched < cfg.lo_good_match_fraction * valid:
+            x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], r, cos_m, sin_m, *lik,
+                                                     cfg.lo_search_window, 2 * res,
+                                                     math.radians(cfg.lo_search_window_deg), math.radians(1.0))
+            x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik, res, 0.02,
+                                             cfg.match_iterations)
+        base = se2.compose(np.array([x, y, th]), se2.inverse(mount))
+        poses[k] = base
+        velocity = se2.between(prev, base)
+        d = se2.between(last_integrated, base)
+        if math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= min_rot:
+            integrate(k, base)
+            last_integrated = base
+        if progress and k % step == 0:
+            progress(k / N, f"LiDAR odometry: scan {k}/{N}")
+    return poses

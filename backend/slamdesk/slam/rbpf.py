@@ -1,0 +1,313 @@
+"""Rao-Blackwellized particle filter with the improved proposal (Grisetti, Stachniss, Burgard,
+IEEE T-RO 2007), on copy-on-write tile maps (kernels.py).
+
+One filter update, when the rig has moved or turned past the thresholds:
+  1. predict every particle with the motion (odometry, or LiDAR odometry when there is none);
+  2. scan-match every particle against its own map, starting at the prediction;
+  3. around the match, fit a Gaussian to p(z | m, x) p(x | x', u) and sample the new pose from
+     it; the weight grows by the normaliser eta (where matching fails, sample the motion model
+     and weigh by the likelihood);
+  4. resample (low variance) when N_eff falls below the threshold; children share the parent's
+     tiles until they write to them;
+  5. ray-cast the scan into every particle's map.
+Scans between updates get poses from the odometry, with the correction interpolated between the
+updates around them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..config import MapConfig, SlamConfig
+from . import kernels, se2
+from .grid import GridSpec, scan_cells
+
+
+@dataclass
+class FilterStats:
+    updates: int = 0
+    resamples: int = 0
+    match_failures: int = 0
+    pool_slots: int = 0
+    peak_slots_used: int = 0
+    blocks_exhausted: int = 0
+
+
+class TileMaps:
+    """The particles' maps: a pool of tiles and one table per particle (see kernels.py)."""
+
+    def __init__(self, particles: int, spec: GridSpec, table_tiles: int = 64, slots: int = 4096):
+        self.spec = spec
+        n = spec.tile_size
+        if n & (n - 1):
+            raise ValueError(f"filter tile size must be a power of two, got {n}")
+        self.n = n
+        self.shift = n.bit_length() - 1
+        self.half = spec.grid_size // 2
+        self.C = np.zeros((slots, n, n, 4), np.float32)  # hits, misses, sum x, sum y (kernels.py)
+        self.REF = np.zeros(slots, np.int32)
+        self.FREE = np.arange(slots - 1, -1, -1, dtype=np.int64)
+        self.nfree = slots
+        self.TAB = np.full((particles, table_tiles, table_tiles), -1, np.int32)
+        self.t0 = self.half // n - table_tiles // 2
+
+    @property
+    def slots(self) -> int:
+        return self.C.shape[0]
+
+    def ensure_free(self, need: int) -> None:
+        if self.nfree >= need:
+            return
+        old = self.slots
+        new = max(2 * old, old + need - self.nfree)
+        C = np.zeros((new,) + self.C.shape[1:], self.C.dtype)
+        C[:old] = self.C
+        self.C = C
+        ref = np.zeros(new, np.int32)
+        ref[:old] = self.REF
+        self.REF = ref
+        free = np.empty(new, np.int64)
+        free[: self.nfree] = self.FREE[: self.nfree]
+        added = np.arange(new - 1, old - 1, -1, dtype=np.int64)
+        free[self.nfree: self.nfree + added.size] = added
+        self.FREE = free
+        self.nfree += added.size
+
+    def ensure_covers(self, i_min: int, j_min: int, i_max: int, j_max: int) -> None:
+        """Grow the tables (keeping their tiles) until they cover the cell box."""
+        n = self.n
+        lo, hi = min(i_min, j_min) // n, max(i_max, j_max) // n
+        T = self.TAB.shape[1]
+        if lo >= self.t0 and hi < self.t0 + T:
+            return
+        while lo < self.t0 or hi >= self.t0 + T:
+            grow = T
+            new_t0 = self.t0 - grow // 2
+            T2 = T + grow
+            TAB = np.full((self.TAB.shape[0], T2, T2), -1, np.int32)
+            off = self.t0 - new_t0
+            TAB[:, off: off + T, off: off + T] = self.TAB
+            self.TAB, self.t0, T = TAB, new_t0, T2
+
+    def replicate(self, src: int) -> None:
+        """Every particle takes particle src's map (start of the filter)."""
+        parents = np.full(self.TAB.shape[0], src, np.int64)
+        self.TAB, self.nfree = kernels.adopt_tables(self.TAB, parents, self.REF, self.FREE, self.nfree)
+
+    def count_grid(self, p: int):
+        """Particle p's map as a CountGrid (hits, misses) in the global index space."""
+        from .grid import CountGrid
+
+        g = CountGrid(self.spec)
+        T = self.TAB.shape[1]
+        for u in range(T):
+            for v in range(T):
+                s = self.TAB[p, u, v]
+                if s >= 0:
+                    g.tiles[(self.t0 + u, self.t0 + v)] = (self.C[s, :, :, 0].astype(np.uint32),
+                                                           self.C[s, :, :, 1].astype(np.uint32))
+        return g
+
+
+def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
+    """GMapping's odometry noise in the frame of the previous pose (srr, srt, str, stt), plus a floor."""
+    dx, dy, dth = abs(d[0]), abs(d[1]), abs(d[2])
+    sxy = 0.3 * cfg.srr
+    sx = cfg.srr * dx + cfg.str_ * dth + sxy * dy + cfg.motion_floor_xy
+    sy = cfg.srr * dy + cfg.str_ * dth + sxy * dx + cfg.motion_floor_xy
+    sth = cfg.stt * dth + cfg.srt * math.hypot(dx, dy) + math.radians(cfg.motion_floor_theta_deg)
+    return sx, sy, sth
+
+
+class ParticleFilter:
+    def __init__(self, cfg: SlamConfig, map_cfg: MapConfig, angles: np.ndarray, mount: np.ndarray,
+                 range_max: float, seed: int = 0):
+        self.cfg = cfg
+        self.res = map_cfg.resolution
+        self.max_free = min(map_cfg.max_free_range, range_max)
+        self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.filter_tile_size)
+        self.P = cfg.particles
+        self.maps = TileMaps(self.P, self.spec)
+        self.rng = np.random.default_rng(seed)
+        self.mount = np.asarray(mount, np.float64)
+        self.angles = angles
+        self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
+        stride = max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))
+        self.match_idx = np.arange(0, len(angles), stride)
+        self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
+        self.X = np.zeros((self.P, 3))
+        self.logw = np.zeros(self.P)
+        self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.stats = FilterStats()
+        self.kernel = 1
+        r = self.res
+        self.sig2_score = (cfg.score_sigma_cells * r) ** 2
+        self.sig2_lik = cfg.likelihood_sigma ** 2 * 2.0
+        self.null_lik = -cfg.null_distance ** 2 / self.sig2_lik
+        self.gain = 1.0 / (cfg.observation_gain * self.P)
+
+    # -- map writing --------------------------------------------------------------------------
+    def _integrate(self, ranges: np.ndarray) -> None:
+        maps = self.maps
+        sensor = se2.compose(self.X, self.mount)
+        hit_lin, free_lin = scan_cells(self.spec, sensor[0], ranges, self.angles, self.max_free)
+        cells = np.concatenate([hit_lin, free_lin])
+        N = self.spec.grid_size
+        ci, cj = np.divmod(cells, N)
+        spread = int(np.ceil(np.abs(sensor[:, :2] - sensor[0, :2]).max() / self.res)) + 2
+        maps.ensure_covers(int(ci.min()) - spread, int(cj.min()) - spread, int(ci.max()) + spread,
+                           int(cj.max()) + spread)
+        tiles = np.unique((ci // maps.n) * (1 << 20) + cj // maps.n).size
+        block = 2 * tiles + 16  # every touched tile may be copied, and poses differ a little
+        maps.ensure_free(self.P * block)
+        maps.FREE, maps.nfree, exhausted = kernels.integrate_particles(
+            maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, block, maps.shift,
+            self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free)
+        if exhausted:
+            self.stats.blocks_exhausted += 1
+        used = maps.slots - maps.nfree
+        self.stats.peak_slots_used = max(self.stats.peak_slots_used, used)
+        self.stats.pool_slots = maps.slots
+
+    # -- the filter -------------------------------------------------------------------------
+    def start(self, scan_index: int, ranges: np.ndarray) -> None:
+        self.X[:] = 0.0
+        self.maps.ensure_free(1)
+        # integrate once into particle 0, then share its tiles with every particle
+        P = self.P
+        self.P = 1
+        X = self.X
+        self.X = X[:1]
+        self._integrate(ranges)
+        self.P, self.X = P, X
+        self.maps.replicate(0)
+        self.history.append((scan_index, self.X.copy(), np.arange(self.P)))
+
+    def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray) -> None:
+        cfg = self.cfg
+        maps = self.maps
+        pred = se2.compose(self.X, u)
+        sx, sy, sth = motion_sigmas(u, cfg)
+        r_m = ranges[self.match_idx]
+        valid = int(np.isfinite(r_m).sum())
+        matched_pose, _, matched = kernels.match_particles(
+            maps.TAB, maps.t0, maps.C, maps.shift, self.res, maps.half, pred, r_m,
+            self.cos_m, self.sin_m, self.mount, cfg.occupied_threshold, self.kernel, self.sig2_score,
+            self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        # motion prior in the world frame: the local sigmas rotated by each particle's heading
+        c, s_ = np.cos(self.X[:, 2]), np.sin(self.X[:, 2])
+        var_x = (c * sx) ** 2 + (s_ * sy) ** 2
+        var_y = (s_ * sx) ** 2 + (c * sy) ** 2
+        prior_ivar = np.stack([1 / var_x, 1 / var_y, np.full(self.P, 1 / (sth * sth))], axis=1)
+        mu, cov, log_eta = kernels.propose_particles(
+            maps.TAB, maps.t0, maps.C, maps.shift, self.res, maps.half, matched_pose, pred,
+            prior_ivar, r_m, self.cos_m, self.sin_m, cfg.occupied_threshold, self.kernel, self.sig2_score,
+            self.sig2_lik, self.null_lik, cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg),
+            self.mount)
+        newX = np.empty_like(self.X)
+        for p in range(self.P):
+            if valid > 0 and matched[p] >= cfg.min_matched_fraction * valid:
+                L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
+                newX[p] = mu[p] + L @ self.rng.standard_normal(3)
+                self.logw[p] += self.gain * log_eta[p]
+            else:  # the match failed: sample the motion model, weigh by the likelihood there
+                self.stats.match_failures += 1
+                noise = self.rng.standard_normal(3) * np.array([sx, sy, sth])
+                newX[p] = se2.compose(self.X[p], u + noise)
+                sensor = se2.compose(newX[p], self.mount)
+                _, ll, _ = kernels.score_pose(
+                    maps.TAB[p], maps.t0, maps.C, maps.shift, self.res, maps.half,
+                    sensor[0], sensor[1], sensor[2], r_m, self.cos_m, self.sin_m, cfg.occupied_threshold,
+                    self.kernel, self.sig2_score, self.sig2_lik, self.null_lik)
+                self.logw[p] += self.gain * ll
+        newX[:, 2] = se2.wrap(newX[:, 2])
+        self.X = newX
+        parents = np.arange(self.P)
+        w = self._normalised()
+        if 1.0 / np.sum(w * w) < cfg.resample_threshold * self.P:
+            parents = self._low_variance(w)
+            maps.TAB, maps.nfree = kernels.adopt_tables(maps.TAB, parents, maps.REF, maps.FREE, maps.nfree)
+            self.X = self.X[parents]
+            self.logw[:] = 0.0
+            self.stats.resamples += 1
+        self._integrate(ranges)
+        self.history.append((scan_index, self.X.copy(), parents))
+        self.stats.updates += 1
+
+    def _normalised(self) -> np.ndarray:
+        lw = self.logw - self.logw.max()
+        w = np.exp(lw)
+        return w / w.sum()
+
+    def _low_variance(self, w: np.ndarray) -> np.ndarray:
+        P = self.P
+        positions = (self.rng.random() + np.arange(P)) / P
+        return np.minimum(np.searchsorted(np.cumsum(w), positions), P - 1)
+
+    def best(self) -> int:
+        return int(np.argmax(self.logw))
+
+    def trajectory(self, p: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(scan indices [U], base poses [U, 3]) of particle p's ancestry at every update."""
+        p = self.best() if p is None else p
+        idx, poses = [], []
+        for k, X, parents in reversed(self.history):
+            idx.append(k)
+            poses.append(X[p])
+            p = int(parents[p])
+        return np.array(idx[::-1]), np.array(poses[::-1])
+
+
+def poses_for_all_scans(update_idx: np.ndarray, update_poses: np.ndarray, odo: np.ndarray) -> np.ndarray:
+    """A pose for every scan: odometry between updates, with the correction (pose ⊕ odo^-1)
+    interpolated between the updates on either side."""
+    N = odo.shape[0]
+    corr = se2.compose(update_poses, se2.inverse(odo[update_idx]))
+    k = np.arange(N)
+    th = np.unwrap(corr[:, 2])
+    c = np.empty((N, 3))
+    c[:, 0] = np.interp(k, update_idx, corr[:, 0])
+    c[:, 1] = np.interp(k, update_idx, corr[:, 1])
+    c[:, 2] = np.interp(k, update_idx, th)
+    out = se2.compose(c, odo)
+    out[update_idx] = update_poses
+    return out
+
+
+def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, odo: np.ndarray,
+               cfg: SlamConfig, map_cfg: MapConfig, seed: int = 0,
+               progress: Callable[[float, str], None] | None = None) -> tuple[np.ndarray, ParticleFilter]:
+    """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
+    odometry) at every scan. Returns (pose for every scan [N, 3], the filter)."""
+    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed)
+    N = ranges.shape[0]
+    first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
+    pf.start(first, ranges[first])
+    last = odo[first]
+    min_rot = math.radians(cfg.update_min_rotation_deg)
+    step = max(1, N // 200)
+    for k in range(first + 1, N):
+        u = se2.between(last, odo[k])
+        if math.hypot(u[0], u[1]) >= cfg.update_min_translation or abs(u[2]) >= min_rot:
+            if np.isfinite(ranges[k]).sum() >= 3:
+                pf.update(k, ranges[k], u)
+                last = odo[k]
+        if progress and k % step == 0:
+            progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
+    idx, poses = pf.trajectory()
+    if idx[-1] != N - 1 or idx[0] != 0:
+        # extend: the last update's correction holds to the end, the first's back to the start
+        ext_idx = np.concatenate([[0] if idx[0] != 0 else [], idx, [N - 1] if idx[-1] != N - 1 else []]).astype(int)
+        corr_first = se2.compose(poses[0], se2.inverse(odo[idx[0]]))
+        corr_last = se2.compose(poses[-1], se2.inverse(odo[idx[-1]]))
+        ext = [poses]
+        if idx[0] != 0:
+            ext.insert(0, se2.compose(corr_first, odo[0])[None])
+        if idx[-1] != N - 1:
+            ext.append(se2.compose(corr_last, odo[N - 1])[None])
+        idx, poses = ext_idx, np.concatenate(ext)
+    return poses_for_all_scans(idx, poses, odo), pf
