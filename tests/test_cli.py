@@ -24,8 +24,12 @@ def test_every_command_has_help(cmd):
 
 @pytest.fixture(scope="module")
 def intel_out(tmp_path_factory):
+    """`slamdesk map` on the whole Intel log with the odometry pass-through: a check of the
+    reader, the exports and the metric together (the filter's own numbers are in bench/)."""
     out = tmp_path_factory.mktemp("intel")
-    r = slamdesk("map", INTEL, "--out", out)
+    cfg = out / "passthrough.toml"
+    cfg.write_text('[slam]\nmethod = "odometry-passthrough"\n')
+    r = slamdesk("map", INTEL, "--out", out, "--config", cfg)
     assert r.returncode == 0, r.stderr
     return out
 
@@ -93,10 +97,12 @@ def test_import_and_jobs(tmp_path, intel_head):
     assert "as recording 1" in r.stdout
     r = slamdesk("jobs", "--data", data, "--json")
     jobs = json.loads(r.stdout)
-    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam", "render"]
-    r = slamdesk("import", MIT, "--data", data, "--queue")
+    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam"]
+    bad = tmp_path / "bad.clf"
+    bad.write_text("FLASER 3 1.0 2.0\n")
+    r = slamdesk("import", bad, "--data", data, "--queue")
     assert r.returncode == 0 and "queued job 2" in r.stdout
     r = slamdesk("worker", "--data", data, "--once")
     assert "ran 1 job" in r.stdout
     jobs = json.loads(slamdesk("jobs", "--data", data, "--json").stdout)
-    assert jobs[1]["status"] == "failed" and "no odometry" in jobs[1]["error"]
+    assert jobs[1]["status"] == "failed" and "bad.clf, line 1" in jobs[1]["error"]

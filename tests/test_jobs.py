@@ -31,11 +31,12 @@ def test_pipeline_runs_stages_in_order_with_progress(tmp_path, intel_head):
     status = run_job(store, job_id, on_progress=lambda st, f, msg: seen.append((st, f)))
     assert status == "done"
     stages = [st for st, _ in seen]
-    assert stages.index("import") < stages.index("slam") < stages.index("render")
+    assert stages.index("import") < stages.index("slam")
     with store.session() as s:
         job = s.get(m.Job, job_id)
-        assert job.finished_stages == ["import", "slam", "render"]
-        assert job.report["slam"]["method"] == "odometry-passthrough"
+        assert job.finished_stages == ["import", "slam"]
+        assert job.report["slam"]["method"] == "rbpf+odometry"
+        assert job.report["slam"]["particles"] == 30 and job.report["slam"]["updates"] > 10
         assert all(job.report[st]["seconds"] >= 0 for st in job.stages)
         rec = s.get(m.Recording, job.recording_id)
         traj = s.scalars(select(m.Trajectory)).one()
@@ -61,15 +62,22 @@ def test_failed_import_leaves_the_database_as_it_was(tmp_path, intel_lines):
     assert not any((store.data_dir / "recordings").glob("*")) if (store.data_dir / "recordings").exists() else True
 
 
-def test_odometry_free_log_fails_with_a_clear_error(tmp_path):
+def test_odometry_free_log_is_mapped_with_lidar_odometry(tmp_path):
+    import bz2
+
     from datapaths import MIT
 
+    head = tmp_path / "mit-head.clf"
+    with bz2.open(MIT, "rt") as f:
+        head.write_text("".join(line for _, line in zip(range(300), f)))
     store = Store(tmp_path / "data")
-    job_id = create_job(store, _project(store), input_path=str(MIT))
-    assert run_job(store, job_id) == "failed"
+    job_id = create_job(store, _project(store), input_path=str(head))
+    assert run_job(store, job_id) == "done"
     with store.session() as s:
         job = s.get(m.Job, job_id)
-        assert "has no odometry" in job.error and job.finished_stages == ["import"]
+        assert job.report["slam"]["method"] == "rbpf+lidar-odometry"
+        poses = unpack_array(s.scalars(select(m.Trajectory)).one().poses)
+        assert np.abs(poses[-1, :2]).max() > 1.0  # it moved: not stuck at the origin
 
 
 def test_cancel_queued_and_running(tmp_path, intel_head):
@@ -106,7 +114,9 @@ def test_job_killed_mid_stage_resumes_from_last_finished_stage(tmp_path, intel_l
     log.write_text("".join(intel_lines[:20000]))  # ~6,800 scans: render takes a few seconds
     data = tmp_path / "data"
     store = Store(data)
-    job_id = create_job(store, _project(store), input_path=str(log))
+    passthrough = PipelineConfig.model_validate({"slam": {"method": "odometry-passthrough"}})
+    job_id = create_job(store, _project(store), input_path=str(log), stages_=["import", "slam", "render"],
+                        config=passthrough)
     env = {**os.environ, "SLAMDESK_STALE_S": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--data", str(data), "--once"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -17,9 +17,16 @@ from .grid import GridSpec
 from .rbpf import TileMaps
 
 
-def lidar_odometry(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, cfg: SlamConfig,
-                   map_cfg: MapConfig, progress: Callable[[float, str], None] | None = None) -> np.ndarray:
-    """A base pose for every scan [N, 3], in the frame of the first."""
+def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
+                   range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
+                   progress: Callable[[float, str], None] | None = None) -> np.ndarray:
+    """A base pose for every scan [N, 3], in the frame of the first.
+
+    Guards against the failure of scan-to-local-map odometry, a runaway: a match that slides
+    feeds the velocity that predicts the next one, and the local map, built at the wrong
+    poses, agrees with it. So the motion per scan is capped by the rig's top speed
+    (`lo_max_speed`), a match past the cap is searched again around the standstill pose, and
+    only well-matched scans are added to the local map."""
     res = map_cfg.resolution
     spec = GridSpec(res, map_cfg.grid_size, cfg.filter_tile_size)
     maps = TileMaps(2, spec, slots=1024)
@@ -64,9 +71,16 @@ def lidar_odometry(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, ra
 
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     integrate(first, poses[first])
+    period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
     step = max(1, N // 100)
     for k in range(first + 1, N):
         prev = poses[k - 1]
+        # logger clocks jitter (CARMEN's step back): no gap counts as shorter than the usual one
+        dt = min(max(abs(float(timestamps[k] - timestamps[k - 1])), period), 1.0)
+        reach = cfg.lo_max_speed * dt + 2 * res
+        turn = math.radians(cfg.lo_max_turn_rate_deg) * dt + math.radians(1.0)
+        if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
+            velocity = np.zeros(3)
         pred = se2.compose(prev, velocity)
         r = ranges[k, idx]
         valid = int(np.isfinite(r).sum())
@@ -77,20 +91,36 @@ def lidar_odometry(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, ra
         T = maps.TAB[active]
         args = (T, maps.t0, maps.C, maps.shift, res, maps.half)
         lik = (cfg.occupied_threshold, 1, sig2_score, sig2_lik, null_lik)
-        x, y, th, _ = kernels.hill_climb(*args, sensor[0], sensor[1], sensor[2], r, cos_m, sin_m, *lik,
-                                         cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
-        _, _, matched = kernels.score_pose(*args, x, y, th, r, cos_m, sin_m, *lik)
+
+        def climb(start, lstep=cfg.match_linear_step, astep=cfg.match_angular_step):
+            x, y, th, sc = kernels.hill_climb(*args, start[0], start[1], start[2], r, cos_m, sin_m, *lik,
+                                              lstep, astep, cfg.match_iterations)
+            _, _, mt = kernels.score_pose(*args, x, y, th, r, cos_m, sin_m, *lik)
+            b = se2.compose(np.array([x, y, th]), se2.inverse(mount))
+            d = se2.between(prev, b)
+            plausible = math.hypot(d[0], d[1]) <= reach and abs(d[2]) <= turn
+            return sc, mt, b, plausible
+
+        score, matched, base, plausible = climb(sensor)
+        if not plausible:  # a runaway: start again from standing still
+            score, matched, base, plausible = climb(se2.compose(prev, mount))
+            if not plausible:
+                score, matched, base = 0.0, 0, prev.copy()
         if matched < cfg.lo_good_match_fraction * valid:
+            # a poor match: search a window around the prediction, no wider than the rig can
+            # have moved; take its answer only if it is clearly better
             x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], r, cos_m, sin_m, *lik,
-                                                     cfg.lo_search_window, 2 * res,
-                                                     math.radians(cfg.lo_search_window_deg), math.radians(1.0))
-            x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik, res, 0.02,
-                                             cfg.match_iterations)
-        base = se2.compose(np.array([x, y, th]), se2.inverse(mount))
+                                                     min(cfg.lo_search_window, reach), 2 * res,
+                                                     min(math.radians(cfg.lo_search_window_deg), turn),
+                                                     math.radians(1.0))
+            sc2, mt2, b2, ok2 = climb(np.array([x, y, th]), res, 0.02)
+            if ok2 and sc2 > cfg.lo_search_gain * score:
+                matched, base = mt2, b2
         poses[k] = base
         velocity = se2.between(prev, base)
         d = se2.between(last_integrated, base)
-        if math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= min_rot:
+        good = matched >= cfg.min_matched_fraction * valid
+        if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= min_rot):
             integrate(k, base)
             last_integrated = base
         if progress and k % step == 0:

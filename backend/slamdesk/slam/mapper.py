@@ -34,7 +34,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     span = (0.0, 0.85)
     if odo is None:
         motion = "lidar-odometry"
-        odo = lidar_odometry(h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
+        odo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
                              lambda f, m: report(0.3 * f, m))
         span = (0.3, 0.85)
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,

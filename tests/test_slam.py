@@ -1,0 +1,150 @@
+"""The particle filter and its parts, on real Intel scans."""
+
+import math
+
+import numpy as np
+import pytest
+
+from datapaths import INTEL, INTEL_RELATIONS
+from slamdesk.config import PipelineConfig
+from slamdesk.metrics.relations import evaluate_relations, read_relations
+from slamdesk.recording import odometry_at_scans, read_recording
+from slamdesk.slam import kernels, se2
+from slamdesk.slam.grid import GridSpec
+from slamdesk.slam.keyframes import select_nodes
+from slamdesk.slam.rbpf import ParticleFilter, TileMaps, run_filter
+from slamdesk.slam.submaps import build_submaps, split_nodes
+
+CFG = PipelineConfig()
+
+
+@pytest.fixture(scope="module")
+def intel():
+    return read_recording(INTEL)
+
+
+def _one_map(scans: np.ndarray, angles: np.ndarray, poses: np.ndarray) -> ParticleFilter:
+    cfg = CFG.slam.model_copy(update={"particles": 1})
+    pf = ParticleFilter(cfg, CFG.map, angles, np.zeros(3), 50.0)
+    for pose, r in zip(poses, scans):
+        pf.X[0] = pose
+        pf._integrate(r)
+    return pf
+
+
+def _match(pf: ParticleFilter, ranges: np.ndarray, start: np.ndarray, correlative: bool = False):
+    m = pf.maps
+    r = ranges[pf.match_idx]
+    args = (m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half)
+    lik = (CFG.slam.occupied_threshold, 1, pf.sig2_score, pf.sig2_lik, pf.null_lik)
+    x, y, th = start
+    if correlative:
+        x, y, th, _ = kernels.correlative_search(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik, 0.4, 0.1,
+                                                 math.radians(12), math.radians(1))
+    x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik, 0.05, 0.05, 5)
+    return np.array([x, y, th])
+
+
+@pytest.mark.parametrize("offset", [(0.10, 0.0, 0.0), (-0.08, 0.12, 0.0), (0.0, 0.0, 0.06), (0.07, -0.05, -0.05)])
+def test_scan_matcher_recovers_known_offsets_on_real_scans(intel, offset):
+    """At the start of the Intel log the robot stands still for seconds: the map is made of the
+    first scans; a later scan of the same standstill, matched from an offset start, must come
+    back to the origin."""
+    h = intel.horizontal
+    odo = odometry_at_scans(intel)
+    still = np.flatnonzero(np.all(np.abs(odo - odo[0]) < 1e-9, axis=1))
+    assert still.size > 10
+    pf = _one_map(h.ranges[still[:5]], h.angles(), np.zeros((5, 3)))
+    got = _match(pf, h.ranges[still[-1]], np.array(offset))
+    assert np.hypot(*got[:2]) < 0.02 and abs(got[2]) < math.radians(0.5), got
+
+
+def test_correlative_search_recovers_a_large_offset(intel):
+    h = intel.horizontal
+    pf = _one_map(h.ranges[:5], h.angles(), np.zeros((5, 3)))
+    got = _match(pf, h.ranges[8], np.array([0.25, -0.2, math.radians(8)]), correlative=True)
+    assert np.hypot(*got[:2]) < 0.02 and abs(got[2]) < math.radians(0.5), got
+
+
+def test_filter_map_counts_follow_eq_5_by_hand():
+    """One beam straight ahead from the origin, 1.02 m, 3 times: the end cell is hit 3 times,
+    every cell on the way missed 3 times; p = hits / (hits + misses)."""
+    cfg = CFG.slam.model_copy(update={"particles": 2})
+    pf = ParticleFilter(cfg, CFG.map, np.array([0.0]), np.zeros(3), 30.0)
+    for _ in range(3):
+        pf._integrate(np.array([1.02], np.float32))
+    g = pf.maps.count_grid(0)
+    H, M, (i0, j0, i1, j1) = g.dense()
+    half = CFG.map.grid_size // 2
+    assert (i0, j0, i1, j1) == (half, half, half + 20, half)  # 21 cells of 5 cm, one row
+    assert H[:, 0].tolist() == [0] * 20 + [3] and M[:, 0].tolist() == [3] * 20 + [0]
+    # the mean hit point is kept inside the cell: 1.02 m, not the cell centre 1.025 m
+    m = pf.maps
+    s = m.TAB[0, (half + 20) // m.n - m.t0, half // m.n - m.t0]
+    assert m.C[s, (half + 20) % m.n, half % m.n, 2] / 3 == pytest.approx(0.02, abs=1e-5)
+
+
+def test_particles_share_tiles_until_they_write(intel):
+    h = intel.horizontal
+    cfg = CFG.slam.model_copy(update={"particles": 4})
+    pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max)
+    pf.start(0, h.ranges[0])
+    maps = pf.maps
+    used = maps.slots - maps.nfree
+    tiles_of_0 = int((maps.TAB[0] >= 0).sum())
+    assert used == tiles_of_0  # four particles, one copy of the map
+    assert all((maps.TAB[p] == maps.TAB[0]).all() for p in range(4))
+    # only particle 0 writes a scan, 30 cm ahead: it copies the tiles it touches, the others keep sharing
+    sensors = np.array([[0.3, 0.0, 0.0]])
+    maps.FREE, maps.nfree, _ = kernels.integrate_particles(
+        maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 256, maps.shift, pf.res, maps.half, sensors,
+        h.ranges[50], pf.cos_all, pf.sin_all, pf.max_free)
+    changed = maps.TAB[0] != maps.TAB[1]
+    assert all((maps.TAB[p] == maps.TAB[1]).all() for p in (2, 3))
+    assert 0 < changed.sum() and maps.slots - maps.nfree == tiles_of_0 + int(changed.sum())
+    assert (maps.REF[maps.TAB[1][maps.TAB[1] >= 0]] >= 3).all()
+
+
+def test_tiles_only_where_points_fall_and_submap_bounds(intel):
+    h = intel.horizontal
+    poses = odometry_at_scans(intel)[:400]
+    nodes = select_nodes(h.timestamps[:400], se2.compose(se2.inverse(poses[0]), poses), CFG.slam)
+    groups = split_nodes(nodes, 5.0)
+    assert len(groups) >= 2 and all(g[-1].index == n[0].index for g, n in zip(groups[:-1], groups[1:]))
+    submaps = build_submaps(h, nodes, CFG.map.model_copy(update={"submap_length_m": 5.0}))
+    spec = submaps[0].grid.spec
+    for sm, group in zip(submaps, groups):
+        idx = [n.scan_index for n in group]
+        assert sm.anchor_node == group[0].index and sm.first_scan == idx[0] and sm.last_scan == idx[-1]
+        # the bounds enclose every endpoint of the sub-map's scans and the sensor positions
+        pts = []
+        for n in group:
+            pts.append(se2.compose(n.pose, np.c_[h.points(n.scan_index), np.zeros(len(h.points(n.scan_index)))])[:, :2])
+            pts.append(n.pose[None, :2])
+        cells = spec.cell_of(np.concatenate(pts))
+        i0, j0, i1, j1 = sm.grid.bounds()
+        assert (i0, j0) == tuple(cells.min(axis=0)) and (i1, j1) == tuple(cells.max(axis=0))
+        # a tile exists only where a point or a ray fell: every tile has some count
+        assert all((hh + mm).any() for hh, mm in sm.grid.tiles.values())
+
+
+def test_filter_on_a_stretch_of_intel_meets_the_relation_bound(intel):
+    n = 1500
+    h = intel.horizontal
+    poses, pf = run_filter(h.ranges[:n], h.angles(), np.zeros(3), h.range_max, odometry_at_scans(intel)[:n],
+                           CFG.slam, CFG.map, seed=0)
+    res = evaluate_relations(h.timestamps[:n], poses, read_relations(INTEL_RELATIONS))
+    assert res.count >= 150
+    assert res.trans_mean < 0.04 and res.rot_mean_deg < 1.0, res.summary()
+    assert pf.stats.updates > 100 and pf.stats.resamples > 0
+
+
+def test_same_seed_same_map(intel):
+    h = intel.horizontal
+    odo = odometry_at_scans(intel)[:500]
+    args = (h.ranges[:500], h.angles(), np.zeros(3), h.range_max, odo, CFG.slam, CFG.map)
+    a, _ = run_filter(*args, seed=7)
+    b, _ = run_filter(*args, seed=7)
+    c, _ = run_filter(*args, seed=8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
