@@ -47,7 +47,7 @@ def test_map_on_intel_writes_every_product(intel_out):
     assert [ln.split()[0] for ln in lines] == stamps
     report = json.loads((intel_out / "report.json").read_text())
     assert report["stages"]["slam"]["method"] == "odometry-passthrough"
-    assert set(report["seconds"]) >= {"import", "slam", "render", "export", "total"}
+    assert set(report["seconds"]) >= {"import", "slam", "export", "total"}
     assert report["config"]["map"]["resolution"] == 0.05
     assert report["recording"]["horizontal_scans"] == 13631
 

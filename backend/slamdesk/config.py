@@ -69,8 +69,7 @@ class MapConfig(_Section):
     tile_size: int = Field(64, gt=0, description="n of the n x n tiles")
     submap_length_m: float = Field(25.0, gt=0, description="trajectory length covered by one sub-map")
     max_free_range: float = Field(30.0, gt=0, description="free space is marked along a beam up to this range")
-    occupied_threshold: float = 0.65
-    free_threshold: float = 0.2
+    occupied_threshold: float = Field(0.25, gt=0, le=1, description="p(occupied) from which a cell is a wall in map.pgm")
 
 
 class PipelineConfig(_Section):

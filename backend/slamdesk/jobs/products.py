@@ -28,7 +28,7 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
     written["graph"] = "graph.g2o"
     if submaps:
         grid = fuse(submaps, grid_spec(config.map))
-        write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold, config.map.free_threshold)
+        write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold)
         written["map"] = "map.pgm"
         written["map_yaml"] = "map.yaml"
     return written
