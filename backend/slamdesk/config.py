@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -16,7 +17,10 @@ class _Section(BaseModel):
 
 
 class SlamConfig(_Section):
-    method: str = Field("rbpf", description="rbpf (particle filter) or odometry-passthrough")
+    method: Literal["rbpf", "odometry-passthrough"] = "rbpf"
+    motion: Literal["auto", "odometry", "lidar"] = Field(
+        "auto", description="the filter's motion source: auto = wheel odometry if the recording has it, "
+        "else LiDAR odometry")
     # -- particle filter ------------------------------------------------------------------------
     particles: int = Field(30, ge=1)
     update_min_translation: float = Field(0.5, gt=0, description="filter update after this many metres")

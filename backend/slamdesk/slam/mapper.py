@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Callable
 
 from ..config import PipelineConfig
+from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from . import se2
 from .keyframes import odometry_edges, select_nodes
@@ -29,7 +30,10 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     h = rec.horizontal
     mount = se2.from_matrix(h.T_base_sensor)
     angles = h.angles()
-    odo = odometry_at_scans(rec)
+    odo = None if cfg.slam.motion == "lidar" else odometry_at_scans(rec)
+    if odo is None and cfg.slam.motion == "odometry":
+        raise InputError(rec.name, "has no odometry, and the config asks for odometry as the motion source "
+                                   "(slam.motion = \"odometry\"); use \"auto\" or \"lidar\"")
     motion = "odometry"
     span = (0.0, 0.85)
     if odo is None:

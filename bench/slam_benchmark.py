@@ -1,0 +1,86 @@
+"""The slam stage on the real logs: relation error on Intel (with its odometry, and without),
+wall clock of the stage and peak memory, and the MIT CSAIL map image for docs/.
+
+    .venv/bin/python bench/slam_benchmark.py [--quick]
+
+Each run is `slamdesk map` in a subprocess, so the numbers are those of the product."""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+RADISH = ROOT.parent / "shared" / "data" / "radish"
+
+
+def run_map(log: Path, out: Path, config: str | None = None) -> dict:
+    cmd = [sys.executable, "-m", "slamdesk.cli", "map", str(log), "--out", str(out)]
+    if config:
+        cfg = out.parent / f"{out.name}.toml"
+        cfg.write_text(config)
+        cmd += ["--config", str(cfg)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    report = json.loads((out / "report.json").read_text())
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"wall": wall, "slam_s": report["seconds"]["slam"], "report": report,
+            "peak_mib": max(peak, before) / 1024}
+
+
+def relations(out: Path) -> str:
+    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "eval", "relations", str(out / "trajectory.tum"),
+                        str(RADISH / "intel.relations")], check=True, capture_output=True, text=True)
+    return r.stdout.strip()
+
+
+def docs_image(pgm: Path, png: Path, scale: int = 2) -> None:
+    """The map for docs/: min-pooled by `scale` so that one-cell walls stay visible."""
+    img = cv2.imread(str(pgm), cv2.IMREAD_UNCHANGED)
+    h, w = (img.shape[0] // scale) * scale, (img.shape[1] // scale) * scale
+    small = img[:h, :w].reshape(h // scale, scale, w // scale, scale).min(axis=(1, 3))
+    cv2.imwrite(str(png), small)
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    print(f"machine: {platform.machine()}, {platform.platform()}, python {platform.python_version()}, "
+          f"{len(__import__('os').sched_getaffinity(0))} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        runs = [("Intel, wheel odometry", RADISH / "intel.clf.bz2", None, True)]
+        if not quick:
+            runs += [("Intel, no odometry (LiDAR odometry)", RADISH / "intel.clf.bz2", '[slam]\nmotion = "lidar"\n', True),
+                     ("MIT CSAIL (no odometry)", RADISH / "mit-csail.clf.bz2", None, False)]
+        for name, log, config, rel in runs:
+            out = tmp / (name.split(",")[0].split()[0].lower() + ("-lidar" if config else ""))
+            r = run_map(log, out, config)
+            s = r["report"]["stages"]["slam"]
+            print(f"{name}: slam stage {r['slam_s']:.1f} s for {r['report']['recording']['duration_s']:.0f} s of log "
+                  f"({r['report']['recording']['duration_s'] / r['slam_s']:.0f}x real time), whole `slamdesk map` "
+                  f"{r['wall']:.1f} s, peak RSS {r['peak_mib']:.0f} MiB; {s['method']}, {s['particles']} particles, "
+                  f"{s['updates']} updates, {s['resamples']} resamples, {s['match_failures']} match failures, "
+                  f"{s['nodes']} nodes, {s['submaps']} sub-maps")
+            if rel:
+                print("   relations:", relations(out))
+            if log.name.startswith("mit"):
+                docs_image(out / "map.pgm", ROOT / "docs" / "mit-csail-map.png")
+                print("   wrote docs/mit-csail-map.png")
+            if log.name.startswith("intel") and not config:
+                docs_image(out / "map.pgm", ROOT / "docs" / "intel-map.png")
+                print("   wrote docs/intel-map.png")
+
+
+if __name__ == "__main__":
+    main()
