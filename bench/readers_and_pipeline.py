@@ -1,4 +1,5 @@
-"""Reader throughput and the pipeline's wall clock on the real logs, with peak memory.
+"""Reader throughput, and the pipeline with the odometry pass-through (a check of the reader
+and the metric: it must give the published raw-odometry 7.37 m), with peak memory.
 
     .venv/bin/python bench/readers_and_pipeline.py
 """
@@ -29,9 +30,11 @@ def main() -> None:
         print(f"read {name}: {n} scans x {rec.horizontal.num_beams} beams in {dt:.2f} s ({n / dt:,.0f} scans/s)")
     print(f"reader peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
     with tempfile.TemporaryDirectory() as out:
+        cfg = Path(out) / "passthrough.toml"
+        cfg.write_text('[slam]\nmethod = "odometry-passthrough"\n')
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "slamdesk.cli", "map", str(RADISH / "intel.clf.bz2"), "--out", out],
-                       check=True)
+        subprocess.run([sys.executable, "-m", "slamdesk.cli", "map", str(RADISH / "intel.clf.bz2"), "--out", out,
+                        "--config", str(cfg)], check=True)
         print(f"slamdesk map intel (odometry pass-through): {time.perf_counter() - t0:.1f} s wall clock")
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         print(f"slamdesk map peak RSS: {peak:.0f} MiB")

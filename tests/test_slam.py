@@ -10,9 +10,9 @@ from slamdesk.config import PipelineConfig
 from slamdesk.metrics.relations import evaluate_relations, read_relations
 from slamdesk.recording import odometry_at_scans, read_recording
 from slamdesk.slam import kernels, se2
-from slamdesk.slam.grid import GridSpec
 from slamdesk.slam.keyframes import select_nodes
-from slamdesk.slam.rbpf import ParticleFilter, TileMaps, run_filter
+from slamdesk.slam.matcher import ScanMatcher
+from slamdesk.slam.rbpf import ParticleFilter, run_filter
 from slamdesk.slam.submaps import build_submaps, split_nodes
 
 CFG = PipelineConfig()
@@ -23,26 +23,12 @@ def intel():
     return read_recording(INTEL)
 
 
-def _one_map(scans: np.ndarray, angles: np.ndarray, poses: np.ndarray) -> ParticleFilter:
-    cfg = CFG.slam.model_copy(update={"particles": 1})
-    pf = ParticleFilter(cfg, CFG.map, angles, np.zeros(3), 50.0)
-    for pose, r in zip(poses, scans):
-        pf.X[0] = pose
-        pf._integrate(r)
-    return pf
-
-
-def _match(pf: ParticleFilter, ranges: np.ndarray, start: np.ndarray, correlative: bool = False):
-    m = pf.maps
-    r = ranges[pf.match_idx]
-    args = (m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half)
-    lik = (CFG.slam.occupied_threshold, 1, pf.sig2_score, pf.sig2_lik, pf.null_lik)
-    x, y, th = start
-    if correlative:
-        x, y, th, _ = kernels.correlative_search(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik, 0.4, 0.1,
-                                                 math.radians(12), math.radians(1))
-    x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik, 0.05, 0.05, 5)
-    return np.array([x, y, th])
+def _matcher(intel, scan_indices, poses) -> ScanMatcher:
+    h = intel.horizontal
+    sm = ScanMatcher(h.angles(), np.zeros(3), h.range_max)
+    for k, pose in zip(scan_indices, poses):
+        sm.add_scan(pose, h.ranges[k])
+    return sm
 
 
 @pytest.mark.parametrize("offset", [(0.10, 0.0, 0.0), (-0.08, 0.12, 0.0), (0.0, 0.0, 0.06), (0.07, -0.05, -0.05)])
@@ -54,15 +40,20 @@ def test_scan_matcher_recovers_known_offsets_on_real_scans(intel, offset):
     odo = odometry_at_scans(intel)
     still = np.flatnonzero(np.all(np.abs(odo - odo[0]) < 1e-9, axis=1))
     assert still.size > 10
-    pf = _one_map(h.ranges[still[:5]], h.angles(), np.zeros((5, 3)))
-    got = _match(pf, h.ranges[still[-1]], np.array(offset))
+    sm = _matcher(intel, still[:5], np.zeros((5, 3)))
+    res = sm.match(h.ranges[still[-1]], np.array(offset))
+    got = res.pose
     assert np.hypot(*got[:2]) < 0.02 and abs(got[2]) < math.radians(0.5), got
+    assert res.matched_fraction > 0.8
+    # the covariance: positive definite, centimetres and fractions of a degree
+    assert np.all(np.linalg.eigvalsh(res.covariance) > 0)
+    assert np.sqrt(res.covariance[0, 0]) < 0.05 and np.sqrt(res.covariance[2, 2]) < math.radians(1)
 
 
 def test_correlative_search_recovers_a_large_offset(intel):
     h = intel.horizontal
-    pf = _one_map(h.ranges[:5], h.angles(), np.zeros((5, 3)))
-    got = _match(pf, h.ranges[8], np.array([0.25, -0.2, math.radians(8)]), correlative=True)
+    sm = _matcher(intel, range(5), np.zeros((5, 3)))
+    got = sm.match(h.ranges[8], np.array([0.25, -0.2, math.radians(8)]), window_xy=0.4, window_theta_deg=12).pose
     assert np.hypot(*got[:2]) < 0.02 and abs(got[2]) < math.radians(0.5), got
 
 
