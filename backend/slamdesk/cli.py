@@ -219,6 +219,21 @@ def cmd_map(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from .recording.simulator import load_world, write_simulation
+
+    world, base = load_world(args.world)
+    bar = _Bar(sys.stderr.isatty())
+    t0 = time.perf_counter()
+    try:
+        out = write_simulation(world, Path(args.out), args.seed, base, args.duration,
+                               progress=lambda f, m: bar("simulate", f, m))
+    finally:
+        bar.close()
+    print(f"simulated {world.name} (seed {args.seed}) into {out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def cmd_eval_relations(args) -> int:
     from .metrics.relations import evaluate_relations, read_relations
     from .recording.tum import read_tum
@@ -286,6 +301,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--config", help="pipeline config, JSON or TOML")
     sp.add_argument("--seed", type=int, default=0)
     sp.set_defaults(func=cmd_map)
+
+    sp = sub.add_parser("simulate", help="simulate a survey of a world (builtin:office-loop, builtin:walking-street, "
+                        "or a world JSON file) into a recording folder with ground truth")
+    sp.add_argument("world", help="builtin:NAME or a world file (docs/world-format.md)")
+    sp.add_argument("--out", required=True, help="the recording folder to write (must not exist)")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--duration", type=float, default=None, help="stop after this many seconds of the path")
+    sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("eval", help="accuracy metrics")
     esub = sp.add_subparsers(dest="metric", required=True, metavar="METRIC")

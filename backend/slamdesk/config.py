@@ -54,6 +54,7 @@ class SlamConfig(_Section):
     lo_good_match_fraction: float = Field(0.6, description="below: search a window instead of hill climbing")
     lo_search_window: float = 0.3
     lo_search_window_deg: float = 10.0
+    lo_coarse_kernel: int = Field(3, ge=1, description="cells each side of the coarse matching window")
     lo_search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
     lo_max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
     lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")

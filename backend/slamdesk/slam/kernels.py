@@ -18,6 +18,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+# The free check: a match is refused when the cell one step back along the beam is occupied
+# (a wall seen from behind). It takes a clearly occupied cell (p > 0.5) to refuse: a noisy laser
+# (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, whose front cells are partly hit.
+FREE_CHECK_OCCUPIED = 0.5
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
 
 
@@ -95,7 +99,7 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
                     fsl = _slot2(T, t0, gti, gtj)
                 if fsl >= 0:
                     fh = C[fsl, gi & mask, gj & mask, 0]
-                    if fh > 0 and fh > occ_thr * (fh + C[fsl, gi & mask, gj & mask, 1]):
+                    if fh > 0 and fh > FREE_CHECK_OCCUPIED * (fh + C[fsl, gi & mask, gj & mask, 1]):
                         continue
                 mx = (ci - half) * res + C[lsl, a, b, 2] / h
                 my = (cj - half) * res + C[lsl, a, b, 3] / h

@@ -91,9 +91,15 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
         T = maps.TAB[active]
         args = (T, maps.t0, maps.C, maps.shift, res, maps.half)
         lik = (cfg.occupied_threshold, 1, sig2_score, sig2_lik, null_lik)
+        lik_coarse = (cfg.occupied_threshold, cfg.lo_coarse_kernel, (cfg.lo_coarse_kernel * res) ** 2, sig2_lik,
+                      null_lik)
 
-        def climb(start, lstep=cfg.match_linear_step, astep=cfg.match_angular_step):
-            x, y, th, sc = kernels.hill_climb(*args, start[0], start[1], start[2], r, cos_m, sin_m, *lik,
+        def climb(start, lstep=cfg.match_linear_step, astep=cfg.match_angular_step, coarse=False):
+            x, y, th = start
+            if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
+                x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik_coarse, 2 * lstep, astep,
+                                                 cfg.match_iterations - 1)
+            x, y, th, sc = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik,
                                               lstep, astep, cfg.match_iterations)
             _, _, mt = kernels.score_pose(*args, x, y, th, r, cos_m, sin_m, *lik)
             b = se2.compose(np.array([x, y, th]), se2.inverse(mount))
@@ -101,11 +107,19 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
             plausible = math.hypot(d[0], d[1]) <= reach and abs(d[2]) <= turn
             return sc, mt, b, plausible
 
-        score, matched, base, plausible = climb(sensor)
+        def best_climb(start):
+            """The fine climb, and the coarse-to-fine one: the better of the plausible two."""
+            cands = [climb(start)]
+            if cfg.lo_coarse_kernel > 1:
+                cands.append(climb(start, coarse=True))
+            ok = [c for c in cands if c[3]]
+            return max(ok, key=lambda c: c[0]) if ok else cands[0]
+
+        score, matched, base, plausible = best_climb(sensor)
         if not plausible:  # a runaway: start again from standing still
-            score, matched, base, plausible = climb(se2.compose(prev, mount))
-            if not plausible:
-                score, matched, base = 0.0, 0, prev.copy()
+            score, matched, base, plausible = best_climb(se2.compose(prev, mount))
+            if not plausible:  # no match to trust: keep moving as before
+                score, matched, base = 0.0, 0, pred.copy()
         if matched < cfg.lo_good_match_fraction * valid:
             # a poor match: search a window around the prediction, no wider than the rig can
             # have moved; take its answer only if it is clearly better
