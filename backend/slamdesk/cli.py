@@ -156,23 +156,34 @@ def cmd_serve(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """Process the built-in demo and serve it. Until the simulator lands the demo is the
-    Freiburg Intel log from ../shared/data."""
+    """The built-in demo: simulate the office-loop survey (once), process it, serve it."""
     from sqlalchemy import select
 
     from .jobs import create_job
+    from .recording.simulator import load_world, write_simulation
     from .store import models as m
 
     store = _store(args.data)
-    src = Path(args.input).resolve()
-    if not src.exists():
-        raise SlamdeskError(f"{src}: the demo recording does not exist (pass --input)")
+    if args.input:
+        src = Path(args.input).resolve()
+        if not src.exists():
+            raise SlamdeskError(f"{src}: the demo recording does not exist")
+    else:
+        src = store.data_dir / "demo" / "office-loop"
+        if not (src / "recording.json").is_file():
+            world, base = load_world("builtin:office-loop")
+            bar = _Bar(sys.stderr.isatty())
+            print(f"simulating the demo survey ({world.name}) into {src}")
+            try:
+                write_simulation(world, src, seed=0, base_dir=base, progress=lambda f, msg: bar("simulate", f, msg))
+            finally:
+                bar.close()
     pid = _project_id(store, DEMO_PROJECT)
     with store.session() as s:
         have = s.scalars(select(m.Job).where(m.Job.project_id == pid, m.Job.status.in_(["queued", "running", "done"]))).first()
     if have is None:
         create_job(store, pid, input_path=str(src), actor="demo")
-        print(f"queued the demo job for {src}")
+        print(f"queued the demo job for {src}: follow it in the dashboard")
     store.close()
     return cmd_serve(args)
 
@@ -289,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("demo", help="process the built-in demo and serve it in the browser")
     data_arg(sp)
-    sp.add_argument("--input", default="../shared/data/radish/intel.clf.bz2", help="demo recording")
+    sp.add_argument("--input", default=None, help="a recording to use instead of the simulated office-loop survey")
     sp.add_argument("--host", default="127.0.0.1")
     sp.add_argument("--port", type=int, default=8000)
     sp.set_defaults(func=cmd_demo, no_worker=False)

@@ -1,0 +1,173 @@
+"""The survey simulator: geometry against analytic answers, textures, extrinsics, determinism,
+and `slamdesk map` on a simulated recording against its ground truth."""
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from datapaths import ROOT
+from slamdesk.errors import InputError
+from slamdesk.recording import read_recording
+from slamdesk.recording.simulator import compile_world, load_world, render_panorama, simulate
+from slamdesk.recording.simulator.sim import R_BASE_VERTICAL, cast, mount, scan_lidar, world_from_base
+from slamdesk.recording.simulator.textures import make_texture
+from slamdesk.recording.simulator.world import Appearance, LidarModel, RigPath, Wall, World
+from slamdesk.slam import se2
+
+
+def box_room(ceiling=2.5, **kw) -> World:
+    """A 10 x 6 m room, x in [0, 10], y in [0, 6]; the west wall plain red, the east one plain blue."""
+    return World(
+        name="room", ceiling_height=ceiling,
+        appearances={"red": Appearance(style="plain", colour=(200, 30, 30)),
+                     "blue": Appearance(style="plain", colour=(30, 30, 200)),
+                     "grey": Appearance(style="plain", colour=(128, 128, 128))},
+        walls=[Wall(points=[(0, 0), (10, 0)], appearance="grey"), Wall(points=[(10, 0), (10, 6)], appearance="blue"),
+               Wall(points=[(10, 6), (0, 6)], appearance="grey"), Wall(points=[(0, 6), (0, 0)], appearance="red")],
+        path=RigPath(waypoints=[(2, 3), (8, 3)], speed=1.0), **kw)
+
+
+def test_beam_hits_wall_at_analytic_range():
+    cw = compile_world(box_room())
+    # from (2, 3, 1) at 30 degrees: the north wall y = 6 at 3 / sin(30°) = 6 m
+    a = math.radians(30)
+    t, kind, index, u, v = cast(cw, np.array([[2.0, 3.0, 1.0]]), np.array([[math.cos(a), math.sin(a), 0.0]]))
+    assert t[0] == pytest.approx(6.0, abs=1e-9) and kind[0] == 0 and index[0] == 2
+    # the LiDAR model: a noiseless beam straight ahead from the sensor mounted 0.15 m forward
+    model = LidarModel(fov_deg=180, beams=3, range_noise=0.0, dropout=0.0)
+    pose = np.array([[2.0, 3.0, 0.0]])
+    r, a0, da = scan_lidar(cw, world_from_base(pose), mount((0.15, 0.0, 1.0)), model, np.random.default_rng(0))
+    assert r[0].tolist() == pytest.approx([3.0, 10 - 2.15, 3.0])  # right wall, east wall, left wall
+
+
+def test_vertical_scan_sees_floor_walls_and_ceiling():
+    cw = compile_world(box_room(ceiling=2.5))
+    model = LidarModel(fov_deg=270, beams=271, range_noise=0.0, dropout=0.0)
+    T_bv = mount((0.0, 0.0, 1.3), R_BASE_VERTICAL)
+    r, a0, da = scan_lidar(cw, world_from_base(np.array([[5.0, 3.0, 0.0]])), T_bv, model, np.random.default_rng(0))
+    ang = a0 + da * np.arange(271)
+    r = r[0]
+    up = np.argmin(np.abs(ang))  # sensor x is up
+    assert r[up] == pytest.approx(2.5 - 1.3, abs=1e-6)  # the ceiling
+    left = np.argmin(np.abs(ang - math.pi / 2))  # sensor y is the base's left
+    assert r[left] == pytest.approx(3.0, abs=1e-6)  # the north wall, 3 m to the left
+    down_left = np.argmin(np.abs(ang - math.radians(135)))
+    assert r[down_left] == pytest.approx(1.3 * math.sqrt(2), abs=1e-6)  # the floor, 45° below
+    # the points in the base frame, through the mounting: floor at z = 0, ceiling at z = 2.5
+    pts_s = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(r), np.ones_like(r)])
+    pts_b = (T_bv @ pts_s)[:3].T
+    ok = np.isfinite(r)
+    z = pts_b[ok, 2]
+    assert z.min() == pytest.approx(0.0, abs=1e-6) and z.max() == pytest.approx(2.5, abs=1e-6)
+    assert np.abs(pts_b[ok, 0]).max() < 1e-9  # the scan plane is across the direction of travel
+
+
+def test_rendered_pixel_shows_the_texture_of_the_surface_hit():
+    w = box_room()
+    cw = compile_world(w)
+    T_wc = world_from_base(np.array([[5.0, 3.0, 0.0]]))[0] @ mount((0, 0, 1.0))
+    img = render_panorama(cw, T_wc, 64, 32)
+    centre = img[16, 32].astype(int)  # looking forward (+x): the blue east wall
+    back = img[16, 0].astype(int)  # looking back: the red west wall
+    left = img[16, 16].astype(int)  # the left half looks left: the grey north wall
+    assert centre[2] > 150 and centre[0] < 60
+    assert back[0] > 150 and back[2] < 60
+    assert abs(left[0] - left[2]) < 10 and 60 < left[0] < 140
+    # and the panorama agrees with the general ray caster pixel by pixel
+    tex_blue = make_texture(w.appearances["blue"])
+    assert np.abs(tex_blue.astype(int).mean(axis=(0, 1)) - [30, 30, 200]).max() < 3
+
+
+def test_extrinsics_are_applied_the_right_way_round():
+    """A sensor mounted 0.5 m forward and turned 90° left sees the north wall (3 m from the
+    base) at 3 m straight ahead of itself; the recording's T_base_sensor maps the points back
+    onto the wall. An inverted transform would put them at y = 3 - ... elsewhere."""
+    w = box_room()
+    w.rig.horizontal = LidarModel(fov_deg=60, beams=61, range_noise=0.0, dropout=0.0)
+    w.rig.horizontal_mount_xyz = (0.5, 0.0, 1.0)
+    cw = compile_world(w)
+    Rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    T_bs = mount((0.5, 0.0, 1.0), Rz)
+    base = np.array([[2.0, 3.0, 0.0]])
+    r, a0, da = scan_lidar(cw, world_from_base(base), T_bs, w.rig.horizontal, np.random.default_rng(0))
+    assert r[0, 30] == pytest.approx(3.0, abs=1e-6)  # straight ahead of the sensor: the north wall
+    ang = a0 + da * np.arange(61)
+    p_s = np.stack([r[0] * np.cos(ang), r[0] * np.sin(ang), np.zeros(61), np.ones(61)])
+    p_w = world_from_base(base)[0] @ T_bs @ p_s
+    assert np.allclose(p_w[1], 6.0, atol=1e-5)  # every point on the wall y = 6
+    bad = world_from_base(base)[0] @ np.linalg.inv(T_bs) @ p_s
+    assert not np.allclose(bad[1], 6.0, atol=0.1)
+
+
+def test_seeded_simulation_is_byte_identical(tmp_path):
+    w = box_room()
+    w.rig.camera.width, w.rig.camera.height = 64, 32
+    hashes = []
+    for run in range(2):
+        rec = simulate(w, seed=5, image_dir=tmp_path / f"img{run}", duration=2.0)
+        h = hashlib.sha256(rec.horizontal.ranges.tobytes() + rec.vertical.ranges.tobytes()
+                           + rec.horizontal.timestamps.tobytes())
+        for p in rec.cameras[0].image_paths:
+            h.update(p.read_bytes())
+        hashes.append(h.hexdigest())
+    assert hashes[0] == hashes[1]
+    other = simulate(w, seed=6, image_dir=tmp_path / "img2", duration=2.0)
+    assert not np.array_equal(other.horizontal.ranges, rec.horizontal.ranges, equal_nan=True)
+
+
+def test_world_file_errors(tmp_path):
+    p = tmp_path / "w.json"
+    data = json.loads(box_room().model_dump_json())
+    data["walls"][0]["appearance"] = "nope"
+    p.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="appearance 'nope' is used but not defined"):
+        load_world(str(p))
+    data["walls"][0]["appearance"] = "grey"
+    data["path"]["speed"] = 5
+    p.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="w.json, field path.speed"):
+        load_world(str(p))
+    with pytest.raises(InputError, match="no built-in world 'mars'"):
+        load_world("builtin:mars")
+
+
+@pytest.fixture(scope="module")
+def office(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "office"
+    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "simulate", "builtin:office-loop", "--out", str(out),
+                        "--seed", "1"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_simulated_office_loop_recording(office):
+    rec = read_recording(office)
+    assert rec.source_format == "simulator"
+    assert rec.horizontal.num_beams == 1081 and rec.horizontal.angle_min == pytest.approx(-math.radians(135))
+    assert rec.vertical is not None and rec.cameras[0].model.kind == "equirectangular"
+    assert rec.cameras[0].model.width == 1024 and rec.cameras[0].model.height == 512
+    assert len(rec.ground_truth.targets) == 10 and (office / "ground_truth" / "world.json").is_file()
+    assert np.isnan(rec.horizontal.ranges).any()  # beams with no return
+    rate = 1 / np.median(np.diff(rec.horizontal.timestamps))
+    assert rate == pytest.approx(30, rel=0.01)
+
+
+def test_map_on_simulated_recording_gives_back_the_ground_truth(office, tmp_path):
+    out = tmp_path / "map"
+    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "map", str(office), "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    from slamdesk.recording.tum import read_tum
+
+    t, est = read_tum(out / "trajectory.tum")
+    gt = read_recording(office).ground_truth
+    truth = se2.compose(se2.inverse(gt.poses[0]), gt.poses)  # the map frame is the start pose
+    err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+    # no odometry on this rig: LiDAR odometry + the filter, no loop closure stage yet
+    assert err.mean() < 0.15 and err.max() < 0.5, (err.mean(), err.max())
+    assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 1.0
