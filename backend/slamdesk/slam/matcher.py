@@ -52,8 +52,12 @@ class ScanMatcher:
         _, _, matched = kernels.score_pose(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik)
         base = se2.compose(np.array([x, y, th]), se2.inverse(pf.mount))
         # the likelihood's own spread: no motion prior (zero inverse variances)
+        step_xy, step_th = pf.res / 2, math.radians(0.5)
         mu, cov, _ = kernels.likelihood_gaussian(
-            *args, base[0], base[1], base[2], r, pf.cos_m, pf.sin_m, *lik, 1.0, pf.res / 2,
-            math.radians(0.5), base[0], base[1], base[2], 0.0, 0.0, 0.0, pf.mount)
+            *args, base[0], base[1], base[2], r, pf.cos_m, pf.sin_m, *lik, 1.0, step_xy, step_th,
+            base[0], base[1], base[2], 0.0, 0.0, 0.0, pf.mount)
+        # a likelihood sharper than the sampling grid puts all weight on one sample: the grid
+        # cannot resolve less than its step (uniform quantisation: step^2 / 12)
+        cov = cov + np.diag([step_xy ** 2 / 12, step_xy ** 2 / 12, step_th ** 2 / 12])
         valid = max(int(np.isfinite(r).sum()), 1)
         return MatchResult(base, cov, float(score), matched / valid)
