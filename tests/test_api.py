@@ -65,6 +65,12 @@ def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
     pgm = client.get(f"/api/recordings/{rid}/exports/map.pgm")
     assert pgm.content.startswith(b"P5\n")
     assert client.get(f"/api/recordings/{rid}/exports/nope.txt").status_code == 404
+    import cv2
+    import numpy as np
+
+    png = client.get(f"/api/recordings/{rid}/map.png")
+    img = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert png.headers["content-type"] == "image/png" and img.ndim == 2 and (img == 0).sum() > 100
     # re-run only the render stage of the imported recording
     r = client.post("/api/jobs", json={"project_id": pid, "recording_id": rid, "stages": ["render"]})
     assert _wait(client, r.json()["id"])["status"] == "done"

@@ -58,6 +58,11 @@ function renderRecordings(recs: Recording[]) {
     cell(row, String(r.summary.horizontal_scans ?? ""));
     cell(row, String(r.summary.horizontal_beams ?? ""));
     cell(row, r.summary.duration_s ? `${Math.round(r.summary.duration_s)} s` : "");
+    const show = document.createElement("button");
+    show.textContent = "Show";
+    show.className = "show-map";
+    show.onclick = () => showMap(r);
+    cell(row, show);
     const links = document.createElement("span");
     for (const name of EXPORTS) {
       const a = document.createElement("a");
@@ -67,6 +72,15 @@ function renderRecordings(recs: Recording[]) {
     }
     cell(row, links);
   }
+}
+
+function showMap(r: Recording) {
+  const fig = $<HTMLElement>("#map-preview");
+  const img = fig.querySelector("img") as HTMLImageElement;
+  img.onerror = () => { fig.hidden = true; showError(`recording ${r.id} has no map yet`); };
+  img.src = `/api/recordings/${r.id}/map.png?t=${Date.now()}`;
+  (fig.querySelector("figcaption") as HTMLElement).textContent = `${r.name}: 2D map (black: walls)`;
+  fig.hidden = false;
 }
 
 async function loadRecordings() {

@@ -21,6 +21,11 @@ def test_create_project_import_and_follow_the_job(server, page, intel_head_in):
     assert db.execute("select count(*) from recording").fetchone()[0] == 1
     assert db.execute("select created_by, status from job").fetchone() == ("ana", "done")
     assert ("ana", "create", "project") in db.execute("select actor, action, entity from event").fetchall()
+    # the map preview shows a real image
+    page.click("#recordings button.show-map")
+    img = page.locator("#map-preview img")
+    expect(img).to_be_visible()
+    page.wait_for_function("document.querySelector('#map-preview img').naturalWidth > 50")
     # an export link downloads the map
     with page.expect_download() as d:
         page.click("#recordings a:text('map.yaml')")

@@ -6,7 +6,8 @@ import zipfile
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, File, Request, UploadFile, status
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -96,6 +97,30 @@ def _unzip(zpath: Path, out: Path) -> Path:
 @router.get("/api/recordings/{recording_id}", response_model=RecordingOut)
 def get_recording(recording_id: int, s: Session = Depends(get_session)):
     return repo.get_or_404(s, m.Recording, recording_id)
+
+
+@router.get("/api/recordings/{recording_id}/map.png")
+def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600):
+    """The fused 2D map as a PNG for the dashboard (occupied black, free white, unknown grey)."""
+    import cv2
+
+    from ...export.occupancy import occupancy_image
+    from ...slam.submaps import fuse, grid_spec
+
+    with store.session() as s:
+        repo.get_or_404(s, m.Recording, recording_id)
+        submaps = repo.load_submaps(s, recording_id)
+        job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
+        cfg = PipelineConfig.model_validate(job.config) if job else PipelineConfig()
+    if not submaps:
+        raise NotFound(f"recording {recording_id} has no map yet: run the slam stage")
+    img, _ = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
+    scale = int(np.ceil(max(img.shape) / max_px))
+    if scale > 1:  # min-pool so that one-cell walls survive the downscale
+        h, w = (img.shape[0] // scale) * scale, (img.shape[1] // scale) * scale
+        img = img[:h, :w].reshape(h // scale, scale, w // scale, scale).min(axis=(1, 3))
+    ok, png = cv2.imencode(".png", img)
+    return Response(png.tobytes(), media_type="image/png")
 
 
 @router.get("/api/recordings/{recording_id}/exports/{name}")
