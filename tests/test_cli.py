@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from datapaths import INTEL, INTEL_RELATIONS, MIT, ROOT
+from datapaths import INTEL, INTEL_RELATIONS, ROOT
 
 COMMANDS = [[], ["import"], ["jobs"], ["cancel"], ["serve"], ["worker"], ["demo"], ["map"], ["eval"], ["eval", "relations"]]
 

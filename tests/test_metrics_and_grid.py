@@ -5,7 +5,7 @@ import pytest
 
 from slamdesk.metrics.relations import evaluate_relations
 from slamdesk.slam import se2
-from slamdesk.slam.grid import CountGrid, GridSpec, integrate_scans, occupancy
+from slamdesk.slam.grid import GridSpec, integrate_scans, occupancy
 
 
 def test_relation_error_of_a_known_perturbation():

@@ -8,7 +8,6 @@ For each reference relation (t1, t2, δ_ref), compare the estimated relative pos
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -12,7 +12,7 @@ import bz2
 import gzip
 import math
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 import numpy as np
 

@@ -336,7 +336,8 @@ def correlative_search(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, si
 
 @njit(cache=True)
 def _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom):
-    """Like _writable_slot, for the parallel integration: the reference counts are read, never
+    """The slot of tile (ti, tj) that this particle may write, for the parallel integration:
+    its own if nobody shares it, else a copy (copy on write). The reference counts are read, never
     written (they are recounted afterwards), and new slots come from this particle's own block
     FREE[bottom:top]. Returns (slot, top); slot -1 if the tile is outside the table or the block
     is used up."""

@@ -7,7 +7,6 @@ reproduces the published raw-odometry error (7.37 m), which checks the reader an
 
 from __future__ import annotations
 
-import numpy as np
 
 from ..config import SlamConfig
 from ..errors import InputError

@@ -330,7 +330,6 @@ def write_simulation(world: World, out: Path, seed: int = 0, base_dir: Path | No
                      duration: float | None = None, progress: Callable[[float, str], None] | None = None) -> Path:
     """Simulate and write the native recording folder, with ground_truth/ (trajectory.tum,
     targets.csv) and the world file used."""
-    import shutil
 
     from ..folder import write_recording_folder
 
