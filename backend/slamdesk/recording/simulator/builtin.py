@@ -72,21 +72,31 @@ def walking_street() -> World:
         "pillar": Appearance(style="bricks", seed=29, colour=(120, 120, 120), tile_size=(1.0, 1.0)),
     }
     walls = []
-    # block A (south of the street) and block B (north), shop fronts facing the street
+    # block A (south of the street) and block B (north): shop fronts 12 m wide facing the street,
+    # each with a recessed doorway (2 m wide, 1 m deep), the same front over and over
+    def shop(x0, y, depth):
+        return Wall(points=[(x0, y), (x0 + 4, y), (x0 + 4, y + depth), (x0 + 6, y + depth), (x0 + 6, y),
+                            (x0 + 12, y)], height=6.0, appearance="shop")
+
     for x0 in range(0, 60, 12):
-        walls.append(Wall(points=[(x0, 0), (x0 + 12, 0)], height=6.0, appearance="shop"))
+        walls.append(shop(x0, 0, -1.0))
         if x0 == 24:  # the corridor's entrance
             walls.append(Wall(points=[(24, 10), (29, 10)], height=6.0, appearance="shop"))
             walls.append(Wall(points=[(31, 10), (36, 10)], height=6.0, appearance="shop"))
         else:
-            walls.append(Wall(points=[(x0, 10), (x0 + 12, 10)], height=6.0, appearance="shop"))
-    walls.append(Wall(points=[(60, 0), (60, -25), (0, -25), (0, 0)], height=6.0, appearance="brick"))
-    walls.append(Wall(points=[(60, 10), (60, 30), (0, 30), (0, 10)], height=6.0, appearance="brick"))
+            walls.append(shop(x0, 10, 1.0))
     # the outer ring: alleys 6 m wide around both blocks
     walls.append(Wall(points=[(-6, -31), (66, -31), (66, 2)], height=6.0, appearance="poster"))
     walls.append(Wall(points=[(66, 8), (66, 36), (-6, 36), (-6, -31)], height=6.0, appearance="poster"))
     # the arcade: a roofed stretch of the west alley, with pillars
-    cyl = [Cylinder(center=(-3.0, y), radius=0.3, height=4.0, appearance="pillar") for y in range(-20, 31, 10)]
+    cyl = [Cylinder(center=(-4.8, float(y)), radius=0.3, height=4.0, appearance="pillar") for y in range(-20, 31, 10)]
+    # lamp posts along the street, staggered, and bollards along the alleys: what a street has
+    cyl += [Cylinder(center=(float(x), 1.2 if (x // 8) % 2 else 8.8), radius=0.12, height=4.5, appearance="pillar")
+            for x in range(4, 60, 8)]
+    cyl += [Cylinder(center=(float(x), y), radius=0.2, height=1.0, appearance="pillar")
+            for x in range(5, 60, 10) for y in (-30.2, 35.2)]
+    cyl += [Cylinder(center=(x, float(y)), radius=0.2, height=1.0, appearance="pillar")
+            for y in range(-25, 35, 10) for x in (65.2,) if y != 5]
     # a long plain corridor (symmetric, featureless) cut through block B, and a dark dead end
     walls.append(Wall(points=[(29, 10), (29, 27)], height=3.0, appearance="plain"))
     walls.append(Wall(points=[(31, 10), (31, 27)], height=3.0, appearance="plain"))
