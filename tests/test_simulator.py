@@ -171,3 +171,24 @@ def test_map_on_simulated_recording_gives_back_the_ground_truth(office, tmp_path
     # no odometry on this rig: LiDAR odometry + the filter, no loop closure stage yet
     assert err.mean() < 0.15 and err.max() < 0.5, (err.mean(), err.max())
     assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 1.0
+
+
+@pytest.mark.parametrize("name", ["office-loop", "walking-street"])
+def test_builtin_paths_do_not_walk_through_walls_or_pillars(name):
+    w, _ = load_world(f"builtin:{name}")
+    cw = compile_world(w)
+    wp = np.array(w.path.waypoints, float)
+    legs = list(zip(wp[:-1], wp[1:]))
+
+    def side(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    for a, b in legs:
+        for s in cw.segs:
+            p, q = s[:2], s[2:4]
+            crosses = side(a, b, p) * side(a, b, q) < 0 and side(p, q, a) * side(p, q, b) < 0
+            assert not crosses, f"leg {a}->{b} crosses the wall {p}->{q}"
+        for c in cw.cyls:
+            ab = b - a
+            t = np.clip((c[:2] - a) @ ab / (ab @ ab), 0, 1)
+            assert np.linalg.norm(c[:2] - (a + t * ab)) > c[2] + 0.3, f"leg {a}->{b} passes through {c[:2]}"

@@ -40,7 +40,7 @@ def office_loop() -> World:
         ceiling_height=2.8,
         appearances=ap,
         walls=walls,
-        boxes=[Box(center=(6.0, -1.9), size=(1.8, 0.6, 1.2), appearance="cabinet"),
+        boxes=[Box(center=(2.5, -2.55), size=(1.8, 0.6, 1.2), appearance="cabinet"),
                Box(center=(19.9, 8.0), size=(0.6, 1.4, 1.8), appearance="cabinet"),
                Box(center=(6.5, -5.5), size=(1.2, 0.8, 0.75), appearance="cabinet")],
         cylinders=[Cylinder(center=(13.0, 12.5), radius=0.25, appearance="pillar"),
@@ -93,9 +93,9 @@ def walking_street() -> World:
     # lamp posts along the street, staggered, and bollards along the alleys: what a street has
     cyl += [Cylinder(center=(float(x), 1.2 if (x // 8) % 2 else 8.8), radius=0.12, height=4.5, appearance="pillar")
             for x in range(4, 60, 8)]
-    cyl += [Cylinder(center=(float(x), y), radius=0.2, height=1.0, appearance="pillar")
+    cyl += [Cylinder(center=(float(x), y), radius=0.2, height=1.2, appearance="pillar")
             for x in range(5, 60, 10) for y in (-30.2, 35.2)]
-    cyl += [Cylinder(center=(x, float(y)), radius=0.2, height=1.0, appearance="pillar")
+    cyl += [Cylinder(center=(x, float(y)), radius=0.2, height=1.2, appearance="pillar")
             for y in range(-25, 35, 10) for x in (65.2,) if y != 5]
     # a long plain corridor (symmetric, featureless) cut through block B, and a dark dead end
     walls.append(Wall(points=[(29, 10), (29, 27)], height=3.0, appearance="plain"))
