@@ -192,3 +192,26 @@ def test_builtin_paths_do_not_walk_through_walls_or_pillars(name):
             ab = b - a
             t = np.clip((c[:2] - a) @ ab / (ab @ ab), 0, 1)
             assert np.linalg.norm(c[:2] - (a + t * ab)) > c[2] + 0.3, f"leg {a}->{b} passes through {c[:2]}"
+
+
+def test_panorama_caster_agrees_with_the_general_caster():
+    """The column-coherent caster of the panoramas gives what the general ray caster gives, on a
+    scene with walls, pillars, boxes and roofs (the arcade of walking-street)."""
+    from slamdesk.recording.simulator import raycast
+
+    w, _ = load_world("builtin:walking-street")
+    cw = compile_world(w)
+    T = world_from_base(np.array([[-3.0, 2.0, 0.3]]))[0] @ mount((0, 0, 1.7))
+    W, H = 96, 48
+    lon = np.pi - 2 * np.pi * (np.arange(W) + 0.5) / W + 0.3
+    lat = np.pi / 2 - np.pi * (np.arange(H) + 0.5) / H
+    LON, LAT = np.meshgrid(lon, lat)
+    d = np.stack([np.cos(LAT) * np.cos(LON), np.cos(LAT) * np.sin(LON), np.sin(LAT)], -1).reshape(-1, 3)
+    t1, k1, i1, u1, v1 = cast(cw, np.broadcast_to(T[:3, 3], d.shape), d)
+    t2, k2, i2, u2, v2 = (a.ravel() for a in raycast.cast_panorama(
+        T[:3, 3].copy(), np.stack([np.cos(lon), np.sin(lon)], 1), np.tan(lat), cw.segs, cw.seg_u0, cw.cyls,
+        cw.tops, cw.ceiling, 1e4))
+    assert (k1 == 2).sum() > 100 and (k1 == 1).sum() > 0 and (k1 == 0).sum() > 100  # roofs, pillars, walls
+    assert np.array_equal(k1, k2) and np.array_equal(i1, i2)
+    hit = np.isfinite(t1)
+    assert np.allclose(t1[hit], t2[hit], atol=1e-9) and np.allclose(u1[hit], u2[hit], atol=1e-9)

@@ -18,6 +18,18 @@ FLOOR = -2
 CEILING = -3
 
 
+@njit(cache=True, inline="always")
+def _on_top(tops, b, x, y):
+    """Whether floor-plane point (x, y) lies on horizontal rectangle b; and its local (u, v)."""
+    px = x - tops[b, 0]
+    py = y - tops[b, 1]
+    cth = math.cos(tops[b, 4])
+    sth = math.sin(tops[b, 4])
+    lx = cth * px + sth * py
+    ly = -sth * px + cth * py
+    return abs(lx) <= tops[b, 2] and abs(ly) <= tops[b, 3], lx, ly
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def cast(origins, dirs, segs, seg_u0, cyls, tops, ceiling, max_t):
     """origins, dirs [R, 3] (dirs need not be unit: t is in units of |dir|).
@@ -92,13 +104,8 @@ def cast(origins, dirs, segs, seg_u0, cyls, tops, ceiling, max_t):
                 t = (tops[b, 5] - oz) / dz
                 if t <= 1e-9 or t >= best:
                     continue
-                px = ox + t * dx - tops[b, 0]
-                py = oy + t * dy - tops[b, 1]
-                cth = math.cos(tops[b, 4])
-                sth = math.sin(tops[b, 4])
-                lx = cth * px + sth * py
-                ly = -sth * px + cth * py
-                if abs(lx) > tops[b, 2] or abs(ly) > tops[b, 3]:
+                inside, lx, ly = _on_top(tops, b, ox + t * dx, oy + t * dy)
+                if not inside:
                     continue
                 best = t
                 bk = 2
@@ -274,13 +281,8 @@ def cast_panorama(origin, col_dirs, tan_lat, segs, seg_u0, cyls, tops, ceiling, 
                     s = (tops[b, 5] - oz) / tl
                     if s <= 1e-9 or s >= sp:
                         continue
-                    px = ox + s * dx - tops[b, 0]
-                    py = oy + s * dy - tops[b, 1]
-                    cth = math.cos(tops[b, 4])
-                    sth = math.sin(tops[b, 4])
-                    lx = cth * px + sth * py
-                    ly = -sth * px + cth * py
-                    if abs(lx) > tops[b, 2] or abs(ly) > tops[b, 3]:
+                    inside, lx, ly = _on_top(tops, b, ox + s * dx, oy + s * dy)
+                    if not inside:
                         continue
                     sp = s
                     pk = 2
