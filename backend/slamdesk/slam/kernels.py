@@ -162,7 +162,7 @@ def hill_climb(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_
 
 @njit(cache=True, fastmath=FASTMATH)
 def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, sina, occ_thr,
-                        kernel, sigma2_score, sigma2_lik, null_lik, gain, dxy, dth,
+                        kernel, sigma2_score, sigma2_lik, null_lik, dxy, dth,
                         prior_x, prior_y, prior_th, prior_ix, prior_iy, prior_ith, mount):
     """The improved proposal around a scan-match mode (Grisetti et al. 2007, eq. 15-18).
 
@@ -189,7 +189,7 @@ def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, s
                 ey = y - prior_y
                 eth = math.atan2(math.sin(th - prior_th), math.cos(th - prior_th))
                 lp = -0.5 * (ex * ex * prior_ix + ey * ey * prior_iy + eth * eth * prior_ith)
-                logs[k] = gain * ll + lp
+                logs[k] = ll + lp
                 xs[k, 0] = x
                 xs[k, 1] = y
                 xs[k, 2] = th
@@ -255,7 +255,7 @@ def propose_particles(TAB, t0, C, shift, res, half, modes, pred, prior_ivar, ran
     for p in prange(P):
         m, c, le = likelihood_gaussian(TAB[p], t0, C, shift, res, half, modes[p, 0], modes[p, 1],
                                        modes[p, 2], ranges, cosa, sina, occ_thr, kernel, sigma2_score,
-                                       sigma2_lik, null_lik, 1.0, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
+                                       sigma2_lik, null_lik, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
                                        prior_ivar[p, 0], prior_ivar[p, 1], prior_ivar[p, 2], mount)
         mu[p] = m
         cov[p] = c

@@ -54,7 +54,7 @@ class ScanMatcher:
         # the likelihood's own spread: no motion prior (zero inverse variances)
         step_xy, step_th = pf.res / 2, math.radians(0.5)
         mu, cov, _ = kernels.likelihood_gaussian(
-            *args, base[0], base[1], base[2], r, pf.cos_m, pf.sin_m, *lik, 1.0, step_xy, step_th,
+            *args, base[0], base[1], base[2], r, pf.cos_m, pf.sin_m, *lik, step_xy, step_th,
             base[0], base[1], base[2], 0.0, 0.0, 0.0, pf.mount)
         # a likelihood sharper than the sampling grid puts all weight on one sample: the grid
         # cannot resolve less than its step (uniform quantisation: step^2 / 12)

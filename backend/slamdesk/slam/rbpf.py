@@ -24,7 +24,7 @@ import numpy as np
 
 from ..config import MapConfig, SlamConfig
 from . import kernels, se2
-from .grid import GridSpec, scan_cells
+from .grid import GridSpec
 
 
 @dataclass
@@ -154,10 +154,20 @@ class ParticleFilter:
     def _integrate(self, ranges: np.ndarray) -> None:
         maps = self.maps
         sensor = se2.compose(self.X, self.mount)
-        hit_lin, free_lin = scan_cells(self.spec, sensor[0], ranges, self.angles, self.max_free)
-        cells = np.concatenate([hit_lin, free_lin])
-        N = self.spec.grid_size
-        ci, cj = np.divmod(cells, N)
+        # The tiles this scan touches (at particle 0's pose), to reserve slots for the parallel
+        # writers: the rays sampled every half tile, not every half cell (that costs more than the
+        # ray casting itself); a tile clipped between two samples is covered by the factor 2.
+        ok = np.isfinite(ranges)
+        r = np.minimum(ranges[ok].astype(np.float64), self.max_free)
+        a = self.angles[ok] + sensor[0, 2]
+        step = maps.n * self.res / 2
+        k = np.arange(int(np.ceil(self.max_free / step)) + 1) * step
+        d = np.minimum(k[None, :], r[:, None])
+        cells = self.spec.cell_of(np.stack([sensor[0, 0] + d * np.cos(a)[:, None],
+                                            sensor[0, 1] + d * np.sin(a)[:, None]], -1).reshape(-1, 2))
+        if cells.size == 0:
+            cells = self.spec.cell_of(sensor[:1, :2])
+        ci, cj = cells[:, 0], cells[:, 1]
         spread = int(np.ceil(np.abs(sensor[:, :2] - sensor[0, :2]).max() / self.res)) + 2
         maps.ensure_covers(int(ci.min()) - spread, int(cj.min()) - spread, int(ci.max()) + spread,
                            int(cj.max()) + spread)

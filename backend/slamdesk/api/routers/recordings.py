@@ -23,7 +23,15 @@ from ..schemas import ImportRequest, JobOut, RecordingOut
 
 router = APIRouter(tags=["recordings"])
 UPLOAD_CHUNK = 1 << 20
-EXPORTS = {"trajectory.tum": "trajectory", "map.pgm": "map", "map.yaml": "map_yaml", "graph.g2o": "graph"}
+# file -> (the product that writes it, its key in export_products' answer)
+EXPORTS = {"trajectory.tum": ("trajectory", "trajectory"), "map.pgm": ("map", "map"),
+           "map.yaml": ("map", "map_yaml"), "graph.g2o": ("graph", "graph")}
+
+
+def _config_of(s, recording_id: int) -> PipelineConfig:
+    """The config the recording was last processed with (the defaults if never)."""
+    job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
+    return PipelineConfig.model_validate(job.config) if job else PipelineConfig()
 
 
 def _queue_import(store: Store, project_id: int, path: Path, options: dict, process: bool, actor: str) -> JobOut:
@@ -110,8 +118,7 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         submaps = repo.load_submaps(s, recording_id)
-        job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
-        cfg = PipelineConfig.model_validate(job.config) if job else PipelineConfig()
+        cfg = _config_of(s, recording_id)
     if not submaps:
         raise NotFound(f"recording {recording_id} has no map yet: run the slam stage")
     img, _ = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
@@ -130,10 +137,10 @@ def download_export(recording_id: int, name: str, store: Store = Depends(get_sto
         raise NotFound(f"no export named {name!r}; available: {', '.join(EXPORTS)}")
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
-        job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
-        cfg = PipelineConfig.model_validate(job.config) if job else PipelineConfig()
+        cfg = _config_of(s, recording_id)
+    product, key = EXPORTS[name]
     out = store.path(f"exports/recording-{recording_id}")
-    files = export_products(store, recording_id, out, cfg)
-    if EXPORTS[name] not in files:
+    files = export_products(store, recording_id, out, cfg, only=(product,))
+    if key not in files:
         raise NotFound(f"recording {recording_id} has no {name} yet: run the render stage")
     return FileResponse(out / name, filename=name)

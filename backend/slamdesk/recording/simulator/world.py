@@ -81,7 +81,6 @@ class RigPath(_M):
     waypoints: list[XY] = Field(min_length=2)
     speed: float = Field(1.0, gt=0, le=3.0, description="m/s, at most 3")
     pauses: list[Pause] = []
-    turn_smoothing: float = Field(0.6, ge=0, description="metres over which corners are rounded")
 
 
 class LightingChange(_M):
@@ -105,7 +104,6 @@ class CameraRig(_M):
     rate_hz: float = Field(5.0, gt=0)
     mount_xyz: tuple[float, float, float] = (0.0, 0.0, 1.7)
     noise: float = Field(2.0, ge=0, description="std of the pixel noise, grey levels")
-    pinhole_front: bool = Field(False, description="also render a pinhole front view")
 
 
 class Rig(_M):
