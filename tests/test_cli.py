@@ -28,7 +28,7 @@ def intel_out(tmp_path_factory):
     reader, the exports and the metric together (the filter's own numbers are in bench/)."""
     out = tmp_path_factory.mktemp("intel")
     cfg = out / "passthrough.toml"
-    cfg.write_text('[slam]\nmethod = "odometry-passthrough"\n')
+    cfg.write_text('[slam]\nmethod = "odometry-passthrough"\nrefine_scans = false\n[loops]\nlidar = false\n')
     r = slamdesk("map", INTEL, "--out", out, "--config", cfg)
     assert r.returncode == 0, r.stderr
     return out
@@ -97,7 +97,7 @@ def test_import_and_jobs(tmp_path, intel_head):
     assert "as recording 1" in r.stdout
     r = slamdesk("jobs", "--data", data, "--json")
     jobs = json.loads(r.stdout)
-    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam"]
+    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam", "loops", "optimise"]
     bad = tmp_path / "bad.clf"
     bad.write_text("FLASER 3 1.0 2.0\n")
     r = slamdesk("import", bad, "--data", data, "--queue")

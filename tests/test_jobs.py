@@ -13,6 +13,7 @@ from slamdesk.jobs import Worker, create_job, request_cancel, run_job
 from slamdesk.jobs.worker import recover_interrupted
 from slamdesk.store import Store, unpack_array
 from slamdesk.store import models as m
+from slamdesk.store import repo
 
 
 def _project(store, name="p"):
@@ -34,13 +35,15 @@ def test_pipeline_runs_stages_in_order_with_progress(tmp_path, intel_head):
     assert stages.index("import") < stages.index("slam")
     with store.session() as s:
         job = s.get(m.Job, job_id)
-        assert job.finished_stages == ["import", "slam"]
+        assert job.finished_stages == ["import", "slam", "loops", "optimise"]
         assert job.report["slam"]["method"] == "rbpf+odometry"
         assert job.report["slam"]["particles"] == 30 and job.report["slam"]["updates"] > 10
         assert all(job.report[st]["seconds"] >= 0 for st in job.stages)
         rec = s.get(m.Recording, job.recording_id)
-        traj = s.scalars(select(m.Trajectory)).one()
-        assert unpack_array(traj.poses).shape == (rec.summary["horizontal_scans"], 3)
+        trajs = s.scalars(select(m.Trajectory).order_by(m.Trajectory.version)).all()
+        assert [(t.kind, t.version) for t in trajs] == [("slam", 0), ("optimised", 1)]
+        assert unpack_array(trajs[-1].poses).shape == (rec.summary["horizontal_scans"], 3)
+        assert job.report["optimise"]["version"] == 1
         assert s.scalar(select(func.count(m.Node.id))) > 5
         assert s.scalar(select(func.count(m.SubmapTile.id))) > 0
         assert {e.action for e in s.scalars(select(m.Event))} >= {"create", "import", "done"}
@@ -76,7 +79,7 @@ def test_odometry_free_log_is_mapped_with_lidar_odometry(tmp_path):
     with store.session() as s:
         job = s.get(m.Job, job_id)
         assert job.report["slam"]["method"] == "rbpf+lidar-odometry"
-        poses = unpack_array(s.scalars(select(m.Trajectory)).one().poses)
+        poses = unpack_array(repo.latest_trajectory(s, job.recording_id)[0].poses)
         assert np.abs(poses[-1, :2]).max() > 1.0  # it moved: not stuck at the origin
 
 

@@ -58,6 +58,11 @@ class SlamConfig(_Section):
     lo_search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
     lo_max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
     lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
+    # scan-to-map refinement of every scan after the graph optimisation (slam/refine.py)
+    refine_scans: bool = True
+    refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")
+    refine_max_shift: float = Field(0.15, gt=0, description="m: a refinement moving a scan further is refused")
+    refine_max_turn_deg: float = Field(3.0, gt=0)
     # -- keyframe nodes and their edges ----------------------------------------------------------
     node_min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
     node_min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")
@@ -77,9 +82,50 @@ class MapConfig(_Section):
     occupied_threshold: float = Field(0.25, gt=0, le=1, description="p(occupied) from which a cell is a wall in map.pgm")
 
 
+class LoopConfig(_Section):
+    """Loop closure: where to look, how to verify, what to accept without review."""
+    lidar: bool = Field(True, description="search LiDAR candidates (nodes close in the estimate, far apart in time)")
+    query_every_m: float = Field(1.0, gt=0, description="a LiDAR query every this many metres of trajectory")
+    min_travel_m: float = Field(10.0, gt=0, description="trajectory between two nodes for them to be a loop")
+    search_radius_m: float = Field(1.5, gt=0, description="nodes this close in the estimate are candidates ...")
+    drift_per_m: float = Field(0.02, ge=0, description="... plus this much per metre travelled between them")
+    max_search_radius_m: float = Field(5.0, gt=0)
+    max_heading_diff_deg: float = Field(90.0, gt=0, description="views turned further apart share too little")
+    window_m: float = Field(0.5, gt=0, description="matching window (either side), growing with drift_per_m")
+    max_window_m: float = Field(2.0, gt=0)
+    window_deg: float = Field(5.0, gt=0)
+    drift_deg_per_m: float = Field(0.05, ge=0)
+    max_window_deg: float = Field(20.0, gt=0)
+    local_map_m: float = Field(8.0, gt=0, description="the earlier pass's local map: nodes this far along the trajectory")
+    local_map_step_m: float = Field(0.5, gt=0, description="... one node per this much trajectory")
+    candidate_min_matched: float = Field(0.4, ge=0, le=1, description="below this matched fraction: no candidate")
+    icp_max_distance: float = Field(0.2, gt=0)
+    icp_iterations: int = Field(30, gt=0)
+    icp_voxel: float = Field(0.03, gt=0)
+    icp_max_jump: float = Field(0.1, gt=0, description="m: ICP moving further than this from the match is not kept")
+    icp_max_jump_deg: float = Field(2.0, gt=0)
+    sigma_floor_xy: float = Field(0.02, gt=0, description="m: the least uncertainty a loop edge claims")
+    sigma_floor_deg: float = Field(0.5, gt=0)
+    # auto-acceptance: all must hold, else the candidate waits for review
+    accept_matched: float = Field(0.75, ge=0, le=1)
+    accept_icp_fitness: float = Field(0.8, ge=0, le=1)
+    accept_icp_rmse: float = Field(0.05, gt=0)
+    accept_max_sigma: float = Field(0.05, gt=0, description="m: the match's largest positional sigma (a corridor slides)")
+
+
+class GraphConfig(_Section):
+    robust_kernel: Literal["cauchy", "huber", "none"] = Field("cauchy", description="on loop edges")
+    robust_scale: float = Field(1.0, gt=0, description="the kernel's width in units of the edge's sigma")
+    click_sigma: float = Field(0.05, gt=0, description="m: a landmark click in a sub-map")
+    control_sigma: float = Field(0.005, gt=0, description="m: a control point's surveyed position")
+    max_iterations: int = Field(100, gt=0)
+
+
 class PipelineConfig(_Section):
     slam: SlamConfig = SlamConfig()
     map: MapConfig = MapConfig()
+    loops: LoopConfig = LoopConfig()
+    graph: GraphConfig = GraphConfig()
 
 
 def load_config(path: str | Path | None) -> PipelineConfig:

@@ -16,16 +16,18 @@ from ..store import repo
 from ..store.models import utcnow
 from . import stages
 
-# The whole pipeline, in order. The stages that are built so far are in STAGES; the others come
-# with their issues (loops and optimise: loop closure and pose graph; cloud: the 3D cloud).
+# The whole pipeline, in order. The stages that are built so far are in STAGES; the cloud comes
+# with its issue.
 PIPELINE_ORDER = ("import", "slam", "loops", "optimise", "render", "cloud")
 STAGES: dict[str, Callable] = {
     "import": stages.stage_import,
     "slam": stages.stage_slam,
+    "loops": stages.stage_loops,
+    "optimise": stages.stage_optimise,
     "render": stages.stage_render,
 }
-# slam writes the sub-maps; render re-renders them after an optimisation, so it runs on request.
-DEFAULT_STAGES = ["import", "slam"]
+# slam and optimise write the sub-maps; render re-renders them (e.g. with another resolution).
+DEFAULT_STAGES = ["import", "slam", "loops", "optimise"]
 HEARTBEAT_S = 2.0
 
 

@@ -9,6 +9,8 @@ import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from ..errors import InputError
 from ..recording import read_recording
 from ..recording.folder import read_recording_folder, write_recording_folder
@@ -61,6 +63,83 @@ def stage_slam(ctx: "StageContext") -> None:
         repo.save_submaps(s, ctx.recording_id, res.submaps, res.nodes, version=0)
         return {"method": res.method, "scans": len(res.poses), "nodes": len(res.nodes), "edges": len(res.edges),
                 "submaps": len(res.submaps), **res.stats}
+
+    ctx.finish(commit)
+
+
+def stage_loops(ctx: "StageContext") -> None:
+    """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
+    from ..loops.lidar import lidar_candidates
+    from ..loops.verify import LoopVerifier
+
+    rec = ctx.recording()
+    cfg = ctx.config
+    with ctx.store.session() as s:
+        nodes = repo.load_nodes(s, ctx.recording_id)
+    if not nodes:
+        raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
+    ctx.progress(0.01, "preparing the loop search")
+    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map)
+    cands = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(0.95 * f, msg)) if cfg.loops.lidar else []
+    accepted = sum(c.status == "accepted" for c in cands)
+
+    def commit(s):
+        out = repo.save_loop_candidates(s, ctx.recording_id, cands)
+        repo.log_event(s, ctx.actor, "loops", "recording", ctx.recording_id, ctx.project_id,
+                       candidates=len(cands), auto_accepted=accepted)
+        return {**out, "lidar": len(cands), "auto_accepted": accepted, "pending": len(cands) - accepted}
+
+    ctx.finish(commit)
+
+
+def stage_optimise(ctx: "StageContext") -> None:
+    """The pose graph with the accepted loops and the landmarks, optimised; every scan's pose
+    corrected and refined against the new map; the sub-maps re-rendered; a new graph version."""
+    from ..graph import GraphOptions, correct_scan_poses, optimise
+    from ..slam.refine import refine_scan_poses
+
+    rec = ctx.recording()
+    cfg = ctx.config
+    with ctx.store.session() as s:
+        nodes, edges, observations, controls = repo.load_graph_inputs(
+            s, ctx.recording_id, cfg.graph.click_sigma, cfg.graph.control_sigma)
+        traj, timestamps, poses = repo.latest_trajectory(s, ctx.recording_id)
+        version = traj.version + 1
+    if not nodes:
+        raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
+    n_loops = sum(e.kind == "loop" for e in edges)
+    ctx.progress(0.05, f"optimising {len(nodes)} nodes, {n_loops} loops, {len(observations)} landmark observations")
+    opts = GraphOptions(cfg.graph.robust_kernel, cfg.graph.robust_scale, cfg.graph.click_sigma,
+                        cfg.graph.max_iterations)
+    result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
+    before = np.stack([n.pose for n in nodes])
+    for n in nodes:
+        n.pose = result.poses[n.index]
+    after = np.stack([n.pose for n in nodes])
+    poses = correct_scan_poses(poses, np.array([n.scan_index for n in nodes]), before, after)
+    refine = None
+    if cfg.slam.refine_scans:
+        ctx.progress(0.3, "refining every scan against the optimised map")
+        poses, refine = refine_scan_poses(rec.horizontal, nodes, poses, cfg.slam, cfg.map)
+    ctx.progress(0.6, "rendering the sub-maps")
+    for n in nodes:
+        n.submap_index = None
+    submaps = build_submaps(rec.horizontal, nodes, cfg.map, lambda f, msg: ctx.progress(0.6 + 0.35 * f, msg))
+    moved = np.hypot(*(after[:, :2] - before[:, :2]).T)
+    down = [r for r in result.residuals if r.kind == "loop" and r.weight < 0.5]
+
+    def commit(s):
+        repo.save_optimisation(s, ctx.recording_id, version, timestamps, poses, nodes, result, edges, ctx.job_id)
+        repo.save_submaps(s, ctx.recording_id, submaps, nodes, version)
+        repo.log_event(s, ctx.actor, "optimise", "recording", ctx.recording_id, ctx.project_id, version=version)
+        return {"version": version, "nodes": len(nodes), "loops": n_loops, "landmark_observations": len(observations),
+                "control_points": len(controls), "iterations": result.iterations,
+                "error_before": result.error_before, "error_after": result.error_after,
+                "graph_seconds": round(result.seconds, 3), "max_node_shift_m": float(moved.max(initial=0.0)),
+                "mean_node_shift_m": float(moved.mean()) if len(moved) else 0.0,
+                "loops_down_weighted": len(down), "submaps": len(submaps),
+                **({"refined_scans": refine.refined, "refine_median_shift_m": refine.median_shift_m,
+                    "refine_median_turn_deg": refine.median_turn_deg} if refine else {})}
 
     ctx.finish(commit)
 

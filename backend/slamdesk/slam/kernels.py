@@ -460,3 +460,71 @@ def recount(TAB, REF, slots):
             FREE[nfree] = s
             nfree += 1
     return FREE, nfree
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def field_search(F, ox, oy, res, x0, y0, th0, ranges, cosa, sina, window_xy, step_xy, window_th, step_th):
+    """Correlative search on a dense likelihood field F[i, j] (cell (i, j) has its corner at
+    (ox + i res, oy + j res)), as in Olson's real-time correlative scan matching: for each
+    rotation the beam endpoints are computed once, and each translation costs one lookup per
+    beam. Returns the best sensor pose (x, y, theta) and its mean field value."""
+    nx = int(window_xy / step_xy)
+    nt = int(window_th / step_th)
+    nb = ranges.shape[0]
+    px = np.empty(nb)
+    py = np.empty(nb)
+    inv = 1.0 / res
+    W, H = F.shape[0], F.shape[1]
+    bx, by, bth = x0, y0, th0
+    best = -1.0
+    valid = 0
+    for k in range(nb):
+        if ranges[k] == ranges[k]:
+            valid += 1
+    if valid == 0:
+        return bx, by, bth, 0.0
+    for it in range(-nt, nt + 1):
+        th = th0 + it * step_th
+        c = math.cos(th)
+        s = math.sin(th)
+        for k in range(nb):
+            r = ranges[k]
+            px[k] = r * (c * cosa[k] - s * sina[k])
+            py[k] = r * (s * cosa[k] + c * sina[k])
+        for ix in range(-nx, nx + 1):
+            x = x0 + ix * step_xy
+            for iy in range(-nx, nx + 1):
+                y = y0 + iy * step_xy
+                sc = 0.0
+                for k in range(nb):
+                    if not (px[k] == px[k]):
+                        continue
+                    i = int(math.floor((x + px[k] - ox) * inv))
+                    j = int(math.floor((y + py[k] - oy) * inv))
+                    if i >= 0 and j >= 0 and i < W and j < H:
+                        sc += F[i, j]
+                if sc > best:
+                    best = sc
+                    bx, by, bth = x, y, th
+    return bx, by, bth, best / valid
+
+
+@njit(cache=True, parallel=True)
+def refine_poses(T, t0, C, shift, res, half, sensor_poses, ranges, cosa, sina, occ_thr, kernel, sigma2_score,
+                 sigma2_lik, null_lik, lstep, astep, iterations):
+    """Hill-climb many scans against one map, in parallel. Returns (sensor poses [N, 3],
+    matched beams [N])."""
+    N = sensor_poses.shape[0]
+    out = np.empty((N, 3))
+    matched = np.zeros(N, np.int64)
+    for n in prange(N):
+        x, y, th, _ = hill_climb(T, t0, C, shift, res, half, sensor_poses[n, 0], sensor_poses[n, 1],
+                                 sensor_poses[n, 2], ranges[n], cosa, sina, occ_thr, kernel, sigma2_score,
+                                 sigma2_lik, null_lik, lstep, astep, iterations)
+        _, _, mt = score_pose(T, t0, C, shift, res, half, x, y, th, ranges[n], cosa, sina, occ_thr, kernel,
+                              sigma2_score, sigma2_lik, null_lik)
+        out[n, 0] = x
+        out[n, 1] = y
+        out[n, 2] = th
+        matched[n] = mt
+    return out, matched

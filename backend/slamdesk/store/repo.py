@@ -3,15 +3,21 @@ algorithm dataclasses and the tables)."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from ..errors import NotFound
+from ..graph import ControlPoint, GraphEdge, GraphResult, LandmarkObservation
 from ..slam.grid import CountGrid, GridSpec
 from ..slam.result import Node, OdometryEdge, SlamResult, Submap
 from . import models as m
 from .arrays import pack_array, unpack_array
+
+if TYPE_CHECKING:
+    from ..loops.verify import LoopCandidate
 
 
 def log_event(s: Session, actor: str, action: str, entity: str, entity_id: int | None,
@@ -31,7 +37,10 @@ def save_slam_result(s: Session, recording_id: int, res: SlamResult, job_id: int
     """Replace the recording's SLAM trajectory, nodes and odometry edges."""
     s.execute(delete(m.Trajectory).where(m.Trajectory.recording_id == recording_id))
     s.execute(delete(m.Node).where(m.Node.recording_id == recording_id))
-    s.execute(delete(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "odometry"))
+    s.execute(delete(m.Edge).where(m.Edge.recording_id == recording_id))
+    # the machine's loop candidates refer to the old nodes; an operator's decisions stay
+    s.execute(delete(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id,
+                                            m.LoopCandidate.decided_by.is_(None)))
     s.add(m.Trajectory(recording_id=recording_id, kind="slam", method=res.method, version=0,
                        timestamps=pack_array(res.timestamps), poses=pack_array(res.poses), job_id=job_id))
     s.add_all(m.Node(recording_id=recording_id, index=n.index, scan_index=n.scan_index, timestamp=n.timestamp,
@@ -87,3 +96,79 @@ def load_submaps(s: Session, recording_id: int) -> list[Submap]:
             g.tiles[(t.ti, t.tj)] = (unpack_array(t.hits), unpack_array(t.misses))
         out.append(Submap(row.index, row.first_scan, row.last_scan, row.anchor_node or 0, g))
     return out
+
+
+# -- loops, the graph, landmarks ----------------------------------------------------------------
+
+def save_loop_candidates(s: Session, recording_id: int, cands: list[LoopCandidate]) -> dict:
+    """Replace the machine's candidates (pending and auto-accepted) with new ones. Candidates an
+    operator decided, and manual ones, stay, and a new candidate for a pair of nodes that an
+    operator already decided is not added again: a decision is never lost."""
+    kept = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id,
+                                                   (m.LoopCandidate.decided_by.is_not(None))
+                                                   | (m.LoopCandidate.method == "manual"))).all()
+    kept_pairs = {(c.node_a, c.node_b) for c in kept}
+    kept_ids = [c.id for c in kept]
+    s.execute(delete(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id,
+                                            m.LoopCandidate.id.not_in(kept_ids)))
+    added = 0
+    for c in cands:
+        if (c.node_a, c.node_b) in kept_pairs:
+            continue
+        s.add(m.LoopCandidate(
+            recording_id=recording_id, node_a=c.node_a, node_b=c.node_b, dx=float(c.delta[0]), dy=float(c.delta[1]),
+            dtheta=float(c.delta[2]), information=np.asarray(c.information).tolist(), method=c.method,
+            image_score=c.image_score, match_score=c.match_score, icp_fitness=c.icp_fitness, icp_rmse=c.icp_rmse,
+            time_gap=c.time_gap, evidence={**c.evidence, "matched_fraction": c.matched_fraction,
+                                           "correction_m": c.correction},
+            status=c.status, reason="auto-accepted: every score above its threshold" if c.status == "accepted" else None))
+        added += 1
+    return {"candidates": added, "kept_decided": len(kept)}
+
+
+def load_graph_inputs(s: Session, recording_id: int, click_sigma: float, control_sigma: float):
+    """(nodes, edges: odometry + accepted loops, landmark observations, control points)."""
+    nodes = load_nodes(s, recording_id)
+    edges = [GraphEdge(e.node_from, e.node_to, e.delta, e.information, "odometry")
+             for e in load_edges(s, recording_id, ("odometry",))]
+    for c in s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id,
+                                                     m.LoopCandidate.status == "accepted")
+                       .order_by(m.LoopCandidate.id)):
+        edges.append(GraphEdge(c.node_a, c.node_b, np.array([c.dx, c.dy, c.dtheta]), np.array(c.information),
+                               "loop", c.id))
+    observations, controls = [], []
+    for lm in s.scalars(select(m.Landmark).where(m.Landmark.recording_id == recording_id,
+                                                 m.Landmark.deleted.is_(False)).order_by(m.Landmark.id)):
+        obs = s.scalars(select(m.Observation).where(m.Observation.landmark_id == lm.id)
+                        .order_by(m.Observation.id)).all()
+        observations += [LandmarkObservation(lm.id, o.node_index, np.array([o.x_local, o.y_local])) for o in obs]
+        if lm.kind == "control" and lm.surveyed_x is not None and lm.surveyed_y is not None:
+            controls.append(ControlPoint(lm.id, np.array([lm.surveyed_x, lm.surveyed_y]), control_sigma))
+    return nodes, edges, observations, controls
+
+
+def save_optimisation(s: Session, recording_id: int, version: int, timestamps: np.ndarray, poses: np.ndarray,
+                      nodes: list[Node], result: GraphResult, edges: list[GraphEdge], job_id: int | None) -> None:
+    """The graph's new version: node poses, a trajectory, residuals on the edges, landmark positions."""
+    s.add(m.Trajectory(recording_id=recording_id, kind="optimised", method="pose-graph", version=version,
+                       timestamps=pack_array(timestamps), poses=pack_array(poses), job_id=job_id))
+    by_index = {n.index: n for n in nodes}
+    for row in s.scalars(select(m.Node).where(m.Node.recording_id == recording_id)):
+        p = by_index[row.index].pose
+        row.x, row.y, row.theta = float(p[0]), float(p[1]), float(p[2])
+    res_of = {(r.kind, edges[r.index].node_from, edges[r.index].node_to, edges[r.index].ref): r
+              for r in result.residuals}
+    for row in s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "odometry")):
+        r = res_of.get(("odometry", row.node_from, row.node_to, None))
+        row.residual = r.mahalanobis if r else None
+    s.execute(delete(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "loop"))
+    for r in result.residuals:
+        e = edges[r.index]
+        if e.kind == "loop":
+            s.add(m.Edge(recording_id=recording_id, kind="loop", node_from=e.node_from, node_to=e.node_to,
+                         dx=float(e.delta[0]), dy=float(e.delta[1]), dtheta=float(e.delta[2]),
+                         information=np.asarray(e.information).tolist(), residual=r.mahalanobis,
+                         loop_candidate_id=e.ref))
+    for lid, xy in result.landmarks.items():
+        lm = s.get(m.Landmark, lid)
+        lm.x, lm.y = float(xy[0]), float(xy[1])

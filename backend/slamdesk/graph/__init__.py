@@ -1,0 +1,8 @@
+"""The pose graph (nodes, odometry and loop edges, virtual landmarks, control points) and its
+optimisation with GTSAM."""
+
+from .pose_graph import (ControlPoint, EdgeResidual, GraphEdge, GraphOptions, GraphResult, LandmarkObservation,
+                         correct_scan_poses, optimise)
+
+__all__ = ["ControlPoint", "EdgeResidual", "GraphEdge", "GraphOptions", "GraphResult", "LandmarkObservation",
+           "correct_scan_poses", "optimise"]

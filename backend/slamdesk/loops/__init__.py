@@ -1,0 +1,1 @@
+"""Loop closure: candidates from the LiDAR (and the camera), verified by scan matching and ICP."""

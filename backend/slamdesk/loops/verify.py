@@ -1,0 +1,165 @@
+"""Geometric verification of a loop candidate: is node b's scan really at the place of node a?
+
+1. A local map of the earlier pass: the scans of the nodes within `local_map_m` of trajectory
+   around node a, at their current poses.
+2. Scan matching of b's scan against it (slam/matcher.py): a brute-force window as wide as the
+   drift may be, then hill climbing; the pose's covariance from the likelihood's spread.
+3. Refinement by point-to-plane ICP (open3d) against the local map's points, with normals from
+   each scan's neighbouring beams (open3d's own normals of a flat scan point up, DESIGN.md).
+The result is the relative pose of b in a's frame, its information, and the evidence a reviewer
+needs: match score, matched fraction, ICP fitness and RMSE, how far the match moved b."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+
+from ..config import LoopConfig, MapConfig, SlamConfig
+from ..recording.model import ScanStream
+from ..slam import se2
+from ..slam.matcher import ScanMatcher
+from ..slam.result import Node
+
+
+@dataclass
+class LoopCandidate:
+    node_a: int  # the earlier node
+    node_b: int  # the later node
+    delta: np.ndarray  # pose of b in a's frame
+    information: np.ndarray  # 3x3
+    method: str  # lidar | visual | manual
+    status: str  # accepted (automatically) | pending
+    match_score: float
+    matched_fraction: float
+    icp_fitness: float
+    icp_rmse: float
+    time_gap: float
+    correction: float  # m: how far verification moved b from where the estimate had it
+    image_score: float | None = None
+    evidence: dict = field(default_factory=dict)
+
+
+def scan_points(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, sensor_pose: np.ndarray,
+                max_gap: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """The scan's points in the map frame and their in-plane normals (towards the sensor),
+    from the neighbouring beams; points whose neighbours are missing or far are dropped."""
+    x = ranges * cos_a
+    y = ranges * sin_a
+    p = np.stack([x, y], 1)
+    prev, nxt = np.roll(p, 1, 0), np.roll(p, -1, 0)
+    t = nxt - prev
+    ok = np.isfinite(p).all(1) & np.isfinite(t).all(1)
+    ok[0] = ok[-1] = False
+    gap = np.maximum(np.linalg.norm(p - prev, axis=1), np.linalg.norm(nxt - p, axis=1))
+    ok &= gap < np.maximum(max_gap, 0.05 * np.nan_to_num(ranges, nan=0.0))
+    n = np.stack([-t[:, 1], t[:, 0]], 1)
+    norm = np.linalg.norm(n, axis=1)
+    ok &= norm > 1e-9
+    p, n = p[ok], n[ok] / norm[ok, None]
+    flip = (n * p).sum(1) > 0  # point the normals back at the sensor
+    n[flip] *= -1
+    c, s = math.cos(sensor_pose[2]), math.sin(sensor_pose[2])
+    R = np.array([[c, -s], [s, c]])
+    return p @ R.T + sensor_pose[:2], n @ R.T
+
+
+class LoopVerifier:
+    def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, slam: SlamConfig, map_cfg: MapConfig):
+        self.scans, self.nodes, self.cfg = scans, nodes, cfg
+        self.mount = se2.from_matrix(scans.T_base_sensor)
+        self.angles = scans.angles()
+        self.cos_a, self.sin_a = np.cos(self.angles), np.sin(self.angles)
+        self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, slam, map_cfg)
+        self.poses = np.stack([n.pose for n in nodes])
+        steps = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
+        self.travelled = np.concatenate([[0.0], np.cumsum(steps)])
+        self._map_of: int | None = None
+        self._target: o3d.geometry.PointCloud | None = None
+
+    def local_map_nodes(self, a: int, exclude_after: float | None = None) -> np.ndarray:
+        """Nodes within `local_map_m` of trajectory around node a."""
+        s = self.travelled
+        sel = np.flatnonzero(np.abs(s - s[a]) <= self.cfg.local_map_m)
+        if exclude_after is not None:
+            sel = sel[s[sel] < exclude_after]
+        # one node per `local_map_step_m` of trajectory is enough to see every wall
+        _, first = np.unique(np.floor(s[sel] / self.cfg.local_map_step_m), return_index=True)
+        return sel[first]
+
+    def _build(self, a: int, exclude_after: float | None) -> None:
+        key = (a, exclude_after)
+        if self._map_of == key:
+            return
+        self.matcher.clear()
+        pts, nrm = [], []
+        for i in self.local_map_nodes(a, exclude_after):
+            n = self.nodes[i]
+            r = self.scans.ranges[n.scan_index]
+            self.matcher.add_scan(n.pose, r)
+            p, q = scan_points(r.astype(np.float64), self.cos_a, self.sin_a, se2.compose(n.pose, self.mount))
+            pts.append(p)
+            nrm.append(q)
+        P, Nn = np.concatenate(pts), np.concatenate(nrm)
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[P, np.zeros(len(P))]))
+        cloud.normals = o3d.utility.Vector3dVector(np.c_[Nn, np.zeros(len(Nn))])
+        self._target = cloud.voxel_down_sample(self.cfg.icp_voxel)
+        self._map_of = key
+
+    def verify(self, a: int, b: int, window_xy: float, window_theta_deg: float, method: str,
+               image_score: float | None = None) -> LoopCandidate | None:
+        """Match node b's scan against the local map around node a. None when the scan finds too
+        little of the map to be a candidate at all."""
+        cfg = self.cfg
+        na, nb = self.nodes[a], self.nodes[b]
+        # the local map is the earlier pass only: never the stretch that leads up to b
+        self._build(a, exclude_after=self.travelled[b] - cfg.min_travel_m / 2)
+        rb = self.scans.ranges[nb.scan_index]
+        m = self.matcher.match(rb, nb.pose, window_xy, window_theta_deg)
+        if m.matched_fraction < cfg.candidate_min_matched:
+            return None
+        # ICP, starting from the scan-match pose
+        sensor = se2.compose(m.pose, self.mount)
+        src_p, _ = scan_points(rb.astype(np.float64), self.cos_a, self.sin_a, np.zeros(3))
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[src_p, np.zeros(len(src_p))]))
+        c, s = math.cos(sensor[2]), math.sin(sensor[2])
+        T0 = np.eye(4)
+        T0[:2, :2] = [[c, -s], [s, c]]
+        T0[:2, 3] = sensor[:2]
+        reg = o3d.pipelines.registration
+        icp = reg.registration_icp(src, self._target, cfg.icp_max_distance, T0,
+                                   reg.TransformationEstimationPointToPlane(),
+                                   reg.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations))
+        T = icp.transformation
+        icp_sensor = np.array([T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])])
+        icp_base = se2.compose(icp_sensor, se2.inverse(self.mount))
+        d_icp = se2.between(m.pose, icp_base)
+        # ICP is kept where it refines the match; a jump means it fell into another basin
+        agrees = math.hypot(d_icp[0], d_icp[1]) <= cfg.icp_max_jump and abs(d_icp[2]) <= math.radians(cfg.icp_max_jump_deg)
+        pose_b = icp_base if (agrees and icp.fitness > 0) else m.pose
+        delta = se2.between(na.pose, pose_b)
+        moved = se2.between(se2.between(na.pose, nb.pose), delta)
+        # the matcher's covariance is the likelihood's spread, optimistic about systematic
+        # error: floor it, so no loop edge claims more than the map can show
+        cov = m.covariance + np.diag([cfg.sigma_floor_xy ** 2, cfg.sigma_floor_xy ** 2,
+                                      math.radians(cfg.sigma_floor_deg) ** 2])
+        # in a's frame: rotate the map-frame xy block by a's heading
+        ca, sa = math.cos(na.pose[2]), math.sin(na.pose[2])
+        R = np.array([[ca, sa, 0], [-sa, ca, 0], [0, 0, 1]])
+        cov_a = R @ cov @ R.T
+        info = np.linalg.inv(cov_a)
+        sig = np.sqrt(np.linalg.eigvalsh(cov[:2, :2]).max())
+        auto = (m.matched_fraction >= cfg.accept_matched and icp.fitness >= cfg.accept_icp_fitness
+                and icp.inlier_rmse <= cfg.accept_icp_rmse and agrees and sig <= cfg.accept_max_sigma)
+        return LoopCandidate(
+            a, b, delta, 0.5 * (info + info.T), method, "accepted" if auto else "pending",
+            float(m.score), float(m.matched_fraction), float(icp.fitness), float(icp.inlier_rmse),
+            float(nb.timestamp - na.timestamp), float(math.hypot(moved[0], moved[1])), image_score,
+            {"window_xy": window_xy, "window_theta_deg": window_theta_deg, "sigma_xy": float(sig),
+             "sigma_theta_deg": float(math.degrees(math.sqrt(cov[2, 2]))),
+             "icp_agrees": bool(agrees), "icp_jump": float(math.hypot(d_icp[0], d_icp[1])),
+             "rotation_change_deg": float(math.degrees(abs(moved[2]))),
+             "travelled_between_m": float(self.travelled[b] - self.travelled[a]),
+             "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": int(len(self.local_map_nodes(a)))})

@@ -1,0 +1,47 @@
+"""Scan-to-map refinement: every scan hill-climbed against the map made of the keyframe nodes'
+scans at their (optimised) poses, the way Cartographer matches every scan against its sub-map.
+
+Between the filter's updates, scans take their poses from the motion source (odometry or LiDAR
+odometry) with the correction interpolated; that motion's rotational error is what the filter's
+per-scan poses keep. A scan that finds the map well, and does not move far, takes the refined
+pose; the others keep theirs (a corridor that slides, a scan that sees little)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import MapConfig, SlamConfig
+from ..recording.model import ScanStream
+from . import se2
+from .matcher import ScanMatcher
+from .result import Node
+
+
+@dataclass
+class RefineStats:
+    scans: int
+    refined: int
+    median_shift_m: float
+    median_turn_deg: float
+
+
+def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, slam: SlamConfig,
+                      map_cfg: MapConfig) -> tuple[np.ndarray, RefineStats]:
+    mount = se2.from_matrix(scans.T_base_sensor)
+    matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg)
+    for n in nodes:
+        matcher.add_scan(n.pose, scans.ranges[n.scan_index])
+    refined, matched = matcher.refine(scans.ranges, poses)
+    d = se2.between(poses, refined)
+    shift = np.hypot(d[:, 0], d[:, 1])
+    turn = np.abs(d[:, 2])
+    ok = ((matched >= slam.refine_min_matched) & (shift <= slam.refine_max_shift)
+          & (turn <= math.radians(slam.refine_max_turn_deg)))
+    out = poses.copy()
+    out[ok] = refined[ok]
+    stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
+                        float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)
+    return out, stats
