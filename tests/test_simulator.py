@@ -4,13 +4,10 @@ and `slamdesk map` on a simulated recording against its ground truth."""
 import hashlib
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from datapaths import ROOT
 from slamdesk.errors import InputError
 from slamdesk.recording import read_recording
 from slamdesk.recording.simulator import compile_world, load_world, render_panorama, simulate
@@ -136,15 +133,6 @@ def test_world_file_errors(tmp_path):
         load_world("builtin:mars")
 
 
-@pytest.fixture(scope="module")
-def office(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sim") / "office"
-    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "simulate", "builtin:office-loop", "--out", str(out),
-                        "--seed", "1"], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    return out
-
-
 def test_simulated_office_loop_recording(office):
     rec = read_recording(office)
     assert rec.source_format == "simulator"
@@ -157,19 +145,17 @@ def test_simulated_office_loop_recording(office):
     assert rate == pytest.approx(30, rel=0.01)
 
 
-def test_map_on_simulated_recording_gives_back_the_ground_truth(office, tmp_path):
-    out = tmp_path / "map"
-    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "map", str(office), "--out", str(out)],
-                       capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
+def test_map_on_simulated_recording_gives_back_the_ground_truth(office, office_map):
     from slamdesk.recording.tum import read_tum
+
+    out = office_map
 
     t, est = read_tum(out / "trajectory.tum")
     gt = read_recording(office).ground_truth
     truth = se2.compose(se2.inverse(gt.poses[0]), gt.poses)  # the map frame is the start pose
     err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
-    # no odometry on this rig: LiDAR odometry + the filter, no loop closure stage yet
-    assert err.mean() < 0.15 and err.max() < 0.5, (err.mean(), err.max())
+    # no odometry on this rig: LiDAR odometry, the filter, loop closure, the graph, refinement
+    assert err.mean() < 0.10 and err.max() < 0.3, (err.mean(), err.max())
     assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 1.0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -73,3 +74,103 @@ class Health(BaseModel):
     database: str
     data_dir: str
     worker: bool
+
+
+class LoopCandidateOut(ORM):
+    id: int
+    recording_id: int
+    node_a: int
+    node_b: int
+    dx: float
+    dy: float
+    dtheta: float
+    method: str
+    image_score: float | None
+    match_score: float | None
+    icp_fitness: float | None
+    icp_rmse: float | None
+    time_gap: float | None
+    evidence: dict
+    status: str
+    decided_by: str | None
+    decided_at: datetime | None
+    reason: str | None
+
+
+class Decision(BaseModel):
+    decision: Literal["approve", "reject"]
+    reason: str = Field("", max_length=2000, description="why; required to reject")
+    expected_status: Literal["pending", "accepted", "rejected"] = Field(
+        "pending", description="the status the reviewer saw: a candidate that changed since is a conflict")
+
+
+class ObservationIn(BaseModel):
+    """A click in a sub-map at map coordinates (x, y); or a position in a node's frame."""
+    submap_index: int | None = None
+    x: float | None = None
+    y: float | None = None
+    node_index: int | None = None
+    x_local: float | None = None
+    y_local: float | None = None
+
+
+class ObservationOut(ORM):
+    id: int
+    node_index: int
+    submap_index: int | None
+    x_local: float
+    y_local: float
+
+
+class LandmarkCreate(BaseModel):
+    name: str = Field("", max_length=200)
+    observations: list[ObservationIn] = Field(min_length=1)
+    surveyed: tuple[float, float, float] | None = Field(None, description="surveyed x, y, z: a control point")
+
+
+class LandmarkUpdate(BaseModel):
+    name: str | None = Field(None, max_length=200)
+    surveyed: tuple[float, float, float] | None = None
+    clear_surveyed: bool = Field(False, description="no longer a control point")
+    observations: list[ObservationIn] | None = Field(None, description="replace the observations (a move)")
+
+
+class LandmarkOut(ORM):
+    id: int
+    recording_id: int
+    name: str
+    kind: str
+    surveyed_x: float | None
+    surveyed_y: float | None
+    surveyed_z: float | None
+    x: float | None
+    y: float | None
+    deleted: bool
+    created_by: str
+    created_at: datetime
+    observations: list[ObservationOut] = []
+
+
+class GraphNodeOut(BaseModel):
+    index: int
+    scan_index: int
+    timestamp: float
+    x: float
+    y: float
+    theta: float
+    submap_index: int | None
+
+
+class GraphEdgeOut(BaseModel):
+    kind: str
+    node_from: int
+    node_to: int
+    residual: float | None
+    loop_candidate_id: int | None
+
+
+class GraphOut(BaseModel):
+    recording_id: int
+    version: int
+    nodes: list[GraphNodeOut]
+    edges: list[GraphEdgeOut]

@@ -16,7 +16,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import config as _numba_config
 from numba import njit, prange
+
+# OpenMP first: the TBB that pip's tbb wheel brings can be older than numba accepts (it warns)
+_numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 # The free check: a match is refused when the cell one step back along the beam is occupied
 # (a wall seen from behind). It takes a clearly occupied cell (p > 0.5) to refuse: a noisy laser

@@ -33,6 +33,14 @@ def get_or_404(s: Session, model, id_: int):
     return obj
 
 
+def config_of_recording(s: Session, recording_id: int):
+    """The config the recording was last processed with (the defaults if never)."""
+    from ..config import PipelineConfig
+
+    job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
+    return PipelineConfig.model_validate(job.config) if job else PipelineConfig()
+
+
 def save_slam_result(s: Session, recording_id: int, res: SlamResult, job_id: int | None) -> None:
     """Replace the recording's SLAM trajectory, nodes and odometry edges."""
     s.execute(delete(m.Trajectory).where(m.Trajectory.recording_id == recording_id))

@@ -14,7 +14,6 @@ from sqlalchemy.orm import Session
 from ...errors import InputError, NotFound
 from ...jobs import create_job
 from ...jobs.products import export_products
-from ...config import PipelineConfig
 from ...store import Store
 from ...store import models as m
 from ...store import repo
@@ -26,12 +25,6 @@ UPLOAD_CHUNK = 1 << 20
 # file -> (the product that writes it, its key in export_products' answer)
 EXPORTS = {"trajectory.tum": ("trajectory", "trajectory"), "map.pgm": ("map", "map"),
            "map.yaml": ("map", "map_yaml"), "graph.g2o": ("graph", "graph")}
-
-
-def _config_of(s, recording_id: int) -> PipelineConfig:
-    """The config the recording was last processed with (the defaults if never)."""
-    job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
-    return PipelineConfig.model_validate(job.config) if job else PipelineConfig()
 
 
 def _queue_import(store: Store, project_id: int, path: Path, options: dict, process: bool, actor: str) -> JobOut:
@@ -118,7 +111,7 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         submaps = repo.load_submaps(s, recording_id)
-        cfg = _config_of(s, recording_id)
+        cfg = repo.config_of_recording(s, recording_id)
     if not submaps:
         raise NotFound(f"recording {recording_id} has no map yet: run the slam stage")
     img, _ = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
@@ -137,7 +130,7 @@ def download_export(recording_id: int, name: str, store: Store = Depends(get_sto
         raise NotFound(f"no export named {name!r}; available: {', '.join(EXPORTS)}")
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
-        cfg = _config_of(s, recording_id)
+        cfg = repo.config_of_recording(s, recording_id)
     product, key = EXPORTS[name]
     out = store.path(f"exports/recording-{recording_id}")
     files = export_products(store, recording_id, out, cfg, only=(product,))

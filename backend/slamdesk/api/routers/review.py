@@ -1,0 +1,230 @@
+"""The review-and-correct workflow: loop candidates and their decisions, virtual landmarks and
+control points, the pose graph, re-optimisation. Every change is logged as an event with who
+made it; decisions are conditional updates, so two reviewers cannot overwrite each other."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Query, Request, status
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from ...errors import Conflict, InputError
+from ...jobs import create_job
+from ...slam import se2
+from ...store import Store
+from ...store import models as m
+from ...store import repo
+from ...store.models import utcnow
+from ..deps import get_actor, get_session, get_store
+from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
+                       LandmarkUpdate, LoopCandidateOut, ObservationIn)
+
+router = APIRouter(tags=["review"])
+STATUSES = ("pending", "accepted", "rejected")
+
+
+# -- loop candidates ------------------------------------------------------------------------------
+
+@router.get("/api/recordings/{recording_id}/loops", response_model=list[LoopCandidateOut])
+def list_loops(recording_id: int, status_: str | None = Query(None, alias="status"), method: str | None = None,
+               s: Session = Depends(get_session)):
+    """The recording's loop candidates, pending first (the review queue), then by id.
+    Filter with ?status=pending|accepted|rejected and ?method=lidar|visual|manual."""
+    repo.get_or_404(s, m.Recording, recording_id)
+    q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)
+    if status_ is not None:
+        if status_ not in STATUSES:
+            raise InputError("status", f"must be one of {', '.join(STATUSES)}, got {status_!r}", field="status")
+        q = q.where(m.LoopCandidate.status == status_)
+    if method is not None:
+        q = q.where(m.LoopCandidate.method == method)
+    rows = s.scalars(q.order_by(m.LoopCandidate.id)).all()
+    return sorted(rows, key=lambda c: (c.status != "pending", c.id))
+
+
+@router.get("/api/loops/{candidate_id}", response_model=LoopCandidateOut)
+def get_loop(candidate_id: int, s: Session = Depends(get_session)):
+    return repo.get_or_404(s, m.LoopCandidate, candidate_id)
+
+
+@router.post("/api/loops/{candidate_id}/decision", response_model=LoopCandidateOut)
+def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    """Approve or reject. The candidate must still have the status the reviewer saw
+    (`expected_status`); if someone else decided it meanwhile the answer is 409 and nothing changes."""
+    cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
+    if body.decision == "reject" and not body.reason.strip():
+        raise InputError("decision", "a rejection needs a reason", field="reason")
+    new = "accepted" if body.decision == "approve" else "rejected"
+    res = s.execute(update(m.LoopCandidate)
+                    .where(m.LoopCandidate.id == candidate_id, m.LoopCandidate.status == body.expected_status)
+                    .values(status=new, decided_by=actor, decided_at=utcnow(), reason=body.reason.strip() or None))
+    if res.rowcount != 1:
+        s.rollback()
+        cand = s.get(m.LoopCandidate, candidate_id)
+        who = f" by {cand.decided_by}" if cand.decided_by else ""
+        raise Conflict(f"loop candidate {candidate_id} is {cand.status}{who}, not {body.expected_status} as expected: "
+                       f"reload it and decide again")
+    repo.log_event(s, actor, body.decision, "loop_candidate", candidate_id, _project_of(s, cand.recording_id),
+                   reason=body.reason, previous=body.expected_status)
+    s.flush()
+    s.refresh(cand)
+    return cand
+
+
+# -- landmarks ------------------------------------------------------------------------------------
+
+def _observation(s: Session, recording_id: int, o: ObservationIn, k: int) -> m.Observation:
+    """A click in a sub-map (map coordinates) becomes a position in the frame of that sub-map's
+    node nearest to the click; or the position is given in a node's frame already."""
+    where = f"observations[{k}]"
+    if o.node_index is not None and o.x_local is not None and o.y_local is not None:
+        node = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id,
+                                              m.Node.index == o.node_index)).first()
+        if node is None:
+            raise InputError(where, f"node {o.node_index} does not exist in recording {recording_id}", field="node_index")
+        return m.Observation(node_index=node.index, submap_index=node.submap_index, x_local=o.x_local,
+                             y_local=o.y_local)
+    if o.submap_index is None or o.x is None or o.y is None:
+        raise InputError(where, "needs submap_index, x and y (a click in a sub-map), or node_index, x_local "
+                                "and y_local", field="observations")
+    nodes = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id,
+                                           m.Node.submap_index == o.submap_index)).all()
+    if not nodes:
+        raise InputError(where, f"sub-map {o.submap_index} does not exist in recording {recording_id}",
+                         field="submap_index")
+    node = min(nodes, key=lambda n: (n.x - o.x) ** 2 + (n.y - o.y) ** 2)
+    local = se2.between([node.x, node.y, node.theta], [o.x, o.y, 0.0])
+    return m.Observation(node_index=node.index, submap_index=o.submap_index, x_local=float(local[0]),
+                         y_local=float(local[1]))
+
+
+def _set_surveyed(lm: m.Landmark, surveyed) -> None:
+    if surveyed is None:
+        lm.kind, lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = "virtual", None, None, None
+    else:
+        lm.kind = "control"
+        lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = (float(v) for v in surveyed)
+
+
+def _estimate(s: Session, lm: m.Landmark) -> None:
+    """Until the next optimisation, the landmark is where its observations put it now."""
+    pts = []
+    for o in lm.observations:
+        node = s.scalars(select(m.Node).where(m.Node.recording_id == lm.recording_id,
+                                              m.Node.index == o.node_index)).first()
+        if node is not None:
+            pts.append(se2.compose([node.x, node.y, node.theta], [o.x_local, o.y_local, 0.0])[:2])
+    if pts:
+        lm.x, lm.y = (float(v) for v in sum(pts) / len(pts))
+
+
+@router.get("/api/recordings/{recording_id}/landmarks", response_model=list[LandmarkOut])
+def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session = Depends(get_session)):
+    repo.get_or_404(s, m.Recording, recording_id)
+    q = select(m.Landmark).where(m.Landmark.recording_id == recording_id)
+    if not include_deleted:
+        q = q.where(m.Landmark.deleted.is_(False))
+    return s.scalars(q.order_by(m.Landmark.id)).all()
+
+
+@router.post("/api/recordings/{recording_id}/landmarks", response_model=LandmarkOut,
+             status_code=status.HTTP_201_CREATED)
+def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depends(get_session),
+                    actor: str = Depends(get_actor)):
+    """A virtual landmark: the same feature clicked in two (or more) sub-maps."""
+    repo.get_or_404(s, m.Recording, recording_id)
+    obs = [_observation(s, recording_id, o, k) for k, o in enumerate(body.observations)]
+    n = s.scalar(select(m.Landmark.id).where(m.Landmark.recording_id == recording_id)
+                 .order_by(m.Landmark.id.desc())) or 0
+    lm = m.Landmark(recording_id=recording_id, name=body.name or f"L{n + 1}", created_by=actor, observations=obs)
+    _set_surveyed(lm, body.surveyed)
+    s.add(lm)
+    s.flush()
+    _estimate(s, lm)
+    repo.log_event(s, actor, "create", "landmark", lm.id, _project_of(s, recording_id),
+                   observations=len(obs), control=body.surveyed is not None)
+    return lm
+
+
+@router.patch("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
+def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends(get_session),
+                    actor: str = Depends(get_actor)):
+    """Rename, move (new observations), type in surveyed coordinates (it becomes a control point)."""
+    lm = repo.get_or_404(s, m.Landmark, landmark_id)
+    if lm.deleted:
+        raise Conflict(f"landmark {landmark_id} is deleted: restore it first")
+    before = _snapshot(lm)
+    if body.name is not None:
+        lm.name = body.name
+    if body.clear_surveyed:
+        _set_surveyed(lm, None)
+    elif body.surveyed is not None:
+        _set_surveyed(lm, body.surveyed)
+    if body.observations is not None:
+        if not body.observations:
+            raise InputError("observations", "a landmark needs at least one observation", field="observations")
+        lm.observations = [_observation(s, lm.recording_id, o, k) for k, o in enumerate(body.observations)]
+        s.flush()
+        _estimate(s, lm)
+    repo.log_event(s, actor, "update", "landmark", lm.id, _project_of(s, lm.recording_id), before=before)
+    return lm
+
+
+@router.delete("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
+def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    """Deleting only marks the landmark (undo: POST .../restore); the next optimisation leaves it out."""
+    lm = repo.get_or_404(s, m.Landmark, landmark_id)
+    lm.deleted = True
+    repo.log_event(s, actor, "delete", "landmark", lm.id, _project_of(s, lm.recording_id))
+    return lm
+
+
+@router.post("/api/landmarks/{landmark_id}/restore", response_model=LandmarkOut)
+def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    lm = repo.get_or_404(s, m.Landmark, landmark_id)
+    lm.deleted = False
+    repo.log_event(s, actor, "restore", "landmark", lm.id, _project_of(s, lm.recording_id))
+    return lm
+
+
+def _snapshot(lm: m.Landmark) -> dict:
+    return {"name": lm.name, "kind": lm.kind, "surveyed": [lm.surveyed_x, lm.surveyed_y, lm.surveyed_z],
+            "observations": [[o.node_index, o.x_local, o.y_local] for o in lm.observations]}
+
+
+# -- the graph and its re-optimisation ------------------------------------------------------------
+
+@router.get("/api/recordings/{recording_id}/graph", response_model=GraphOut)
+def get_graph(recording_id: int, s: Session = Depends(get_session)):
+    repo.get_or_404(s, m.Recording, recording_id)
+    traj, _, _ = repo.latest_trajectory(s, recording_id)
+    nodes = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id).order_by(m.Node.index)).all()
+    edges = s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id).order_by(m.Edge.id)).all()
+    return GraphOut(recording_id=recording_id, version=traj.version,
+                    nodes=[GraphNodeOut(index=n.index, scan_index=n.scan_index, timestamp=n.timestamp, x=n.x, y=n.y,
+                                        theta=n.theta, submap_index=n.submap_index) for n in nodes],
+                    edges=[GraphEdgeOut(kind=e.kind, node_from=e.node_from, node_to=e.node_to, residual=e.residual,
+                                        loop_candidate_id=e.loop_candidate_id) for e in edges])
+
+
+@router.post("/api/recordings/{recording_id}/optimise", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
+def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_store),
+               actor: str = Depends(get_actor)):
+    """Re-optimise the graph with the decisions and landmarks as they are now (a job)."""
+    with store.session() as s:
+        rec = repo.get_or_404(s, m.Recording, recording_id)
+        if s.scalar(select(m.Node.id).where(m.Node.recording_id == recording_id).limit(1)) is None:
+            raise Conflict(f"recording {recording_id} has no pose graph yet: wait for its slam stage")
+        busy = s.scalar(select(m.Job.id).where(m.Job.recording_id == recording_id,
+                                               m.Job.status.in_(("queued", "running"))).limit(1))
+        if busy is not None:
+            raise Conflict(f"job {busy} is still processing recording {recording_id}: wait for it to finish")
+        project_id, cfg = rec.project_id, repo.config_of_recording(s, recording_id)
+    job_id = create_job(store, project_id, recording_id=recording_id, stages_=["optimise"], config=cfg, actor=actor)
+    request.app.state.wake_worker()
+    with store.session() as s:
+        return JobOut.model_validate(s.get(m.Job, job_id))
+
+
+def _project_of(s: Session, recording_id: int) -> int:
+    return s.get(m.Recording, recording_id).project_id

@@ -1,0 +1,163 @@
+"""The pose graph (GTSAM): robust loop edges, virtual landmarks, control points, and the per-scan
+correction; on the simulated office loop against its ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from slamdesk.graph import ControlPoint, GraphEdge, GraphOptions, LandmarkObservation, correct_scan_poses, optimise
+from slamdesk.recording import read_recording
+from slamdesk.slam import se2
+from slamdesk.store import Store, repo
+from slamdesk.store import models as m
+
+
+def _truth(office):
+    gt = read_recording(office).ground_truth
+    return se2.compose(se2.inverse(gt.poses[0]), gt.poses)
+
+
+def _drifting_graph(truth: np.ndarray, seed: int = 0):
+    """Nodes every 0.25 m along the true trajectory and odometry edges that drift the way wheel
+    odometry does (a heading bias per metre, plus noise): the graph's initial estimate is the
+    dead-reckoned chain."""
+    rng = np.random.default_rng(seed)
+    idx = [0]
+    for k in range(1, len(truth)):
+        if np.hypot(*(truth[k, :2] - truth[idx[-1], :2])) >= 0.25:
+            idx.append(k)
+    idx = np.array(idx)
+    nodes_true = truth[idx]
+    edges, est = [], [nodes_true[0]]
+    info = np.diag([1 / 0.02 ** 2, 1 / 0.02 ** 2, 1 / math.radians(0.5) ** 2])
+    for i in range(len(idx) - 1):
+        d = se2.between(nodes_true[i], nodes_true[i + 1])
+        dist = math.hypot(d[0], d[1])
+        noisy = d + np.array([rng.normal(0, 0.005), rng.normal(0, 0.005),
+                              math.radians(0.3) * dist + rng.normal(0, math.radians(0.1))])
+        edges.append(GraphEdge(i, i + 1, noisy, info))
+        est.append(se2.compose(est[-1], noisy))
+    return idx, nodes_true, {i: p for i, p in enumerate(est)}, edges
+
+
+def _errors(poses: dict, nodes_true: np.ndarray) -> np.ndarray:
+    est = np.stack([poses[i] for i in range(len(nodes_true))])
+    return np.hypot(*(est[:, :2] - nodes_true[:, :2]).T)
+
+
+def _observe(nodes_true, node, feature, rng, sigma=0.02):
+    local = se2.between(nodes_true[node], np.array([*feature, 0.0]))[:2]
+    return LandmarkObservation(0, node, local + rng.normal(0, sigma, 2))
+
+
+def test_virtual_landmarks_pull_two_submaps_together(office):
+    """The office loop dead-reckoned with a drifting odometry ends metres from its start; two
+    features clicked in the first and in the last sub-map (the start and the end of the loop
+    see the same corridor) pull the end back, and the whole loop with it."""
+    truth = _truth(office)
+    idx, nodes_true, initial, edges = _drifting_graph(truth)
+    # the node of the second pass nearest to the start: where the loop closes
+    first = 0
+    half = len(idx) // 2
+    last = half + int(np.argmin(np.hypot(*(nodes_true[half:, :2] - nodes_true[first, :2]).T)))
+    assert np.hypot(*(nodes_true[last, :2] - nodes_true[first, :2])) < 0.3
+    drifted = optimise(initial, edges)
+    err0 = _errors(drifted.poses, nodes_true)
+    assert err0[last] > 0.5  # the drift this test removes
+    rng = np.random.default_rng(1)
+    features = [se2.compose(nodes_true[first], [2.0, 1.2, 0])[:2], se2.compose(nodes_true[first], [3.0, -1.0, 0])[:2]]
+    obs = []
+    for lid, f in enumerate(features):
+        for node in (first, last):
+            o = _observe(nodes_true, node, f, rng)
+            o.landmark = lid
+            obs.append(o)
+    fixed = optimise(initial, edges, obs)
+    err1 = _errors(fixed.poses, nodes_true)
+    assert err1[last] < 0.08, err1[last]
+    loop = slice(first, last + 1)
+    assert err1[loop].max() < err0[loop].max() / 3, (err1[loop].max(), err0[loop].max())
+    for lid, f in enumerate(features):  # the landmarks land on the features
+        assert np.linalg.norm(fixed.landmarks[lid] - f) < 0.05
+    assert max(fixed.landmark_residuals.values()) < 0.05
+
+
+def test_control_points_fix_the_map_frame(office):
+    """Surveyed coordinates typed in for three landmarks put the map in the survey's frame."""
+    truth = _truth(office)
+    idx, nodes_true, initial, edges = _drifting_graph(truth, seed=2)
+    survey = np.array([10.0, -5.0, math.radians(30)])  # the survey frame, seen from the map frame
+    rng = np.random.default_rng(3)
+    obs, controls = [], []
+    for lid, node in enumerate([0, len(idx) // 3, 2 * len(idx) // 3]):
+        f = se2.compose(nodes_true[node], [1.5, 0.8, 0])[:2]
+        o = _observe(nodes_true, node, f, rng)
+        o.landmark = lid
+        obs.append(o)
+        controls.append(ControlPoint(lid, se2.between(survey, np.array([*f, 0.0]))[:2], 0.005))
+    res = optimise(initial, edges, obs, controls)
+    for c in controls:
+        assert np.linalg.norm(res.landmarks[c.landmark] - c.xy) < 0.03
+    # every node is where the survey frame has it, up to the drift left between the controls
+    expect = se2.between(survey, nodes_true)
+    got = np.stack([res.poses[i] for i in range(len(idx))])
+    err = np.hypot(*(got[:, :2] - expect[:, :2]).T)
+    free = optimise(initial, edges)  # without the controls: the map frame is the first node's
+    err_free = np.hypot(*(np.stack([free.poses[i] for i in range(len(idx))])[:, :2] - expect[:, :2]).T)
+    assert np.median(err) < 0.3 and np.median(err_free) > 5, (np.median(err), np.median(err_free))
+
+
+@pytest.fixture(scope="module")
+def office_graph(office_map):
+    store = Store(office_map, url=f"sqlite:///{(office_map / 'project.sqlite').as_posix()}")
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        nodes, edges, obs, controls = repo.load_graph_inputs(s, rid, 0.05, 0.005)
+    return nodes, edges
+
+
+def test_robust_kernel_down_weights_a_wrong_loop(office_graph):
+    """A wrong loop (2 m and 20 degrees off) between two nodes of the real graph: the Cauchy kernel
+    leaves the map where the right loops put it; without a kernel the map bends."""
+    nodes, edges = office_graph
+    poses = {n.index: n.pose for n in nodes}
+    n = len(nodes)
+    assert sum(e.kind == "loop" for e in edges) >= 3
+    a, b = n // 4, 3 * n // 4
+    true_delta = se2.between(poses[a], poses[b])
+    wrong = GraphEdge(a, b, true_delta + np.array([2.0, -1.0, math.radians(20)]), np.diag([2500, 2500, 1e4]),
+                      "loop", ref=999)
+    good = optimise(poses, edges)
+    robust = optimise(poses, edges + [wrong], opts=GraphOptions(robust_kernel="cauchy"))
+    plain = optimise(poses, edges + [wrong], opts=GraphOptions(robust_kernel="none"))
+
+    def shift(res):
+        return max(np.hypot(*(res.poses[i][:2] - good.poses[i][:2])) for i in poses)
+
+    # a wrong edge still pulls a little (the kernel's influence falls as 1/residual), on a loop
+    # held by a long chain of odometry edges
+    assert shift(robust) < 0.15 and shift(plain) > 5 * shift(robust), (shift(robust), shift(plain))
+    r = next(r for r in robust.residuals if r.ref == 999)
+    assert r.weight < 0.01 and r.translation > 1.5  # QA sees the edge that fights the others
+    assert all(r.weight > 0.3 for r in robust.residuals if r.kind == "loop" and r.ref != 999)
+
+
+def test_scan_poses_follow_their_nodes():
+    """Scans between two nodes take the nodes' corrections, interpolated; a rigid move of every
+    node moves every scan rigidly."""
+    scans = np.stack([np.linspace(0, 4, 9), np.zeros(9), np.zeros(9)], 1)
+    node_scans = np.array([0, 4, 8])
+    before = scans[node_scans]
+    move = np.array([1.0, 2.0, math.radians(90)])
+    after = se2.compose(move, before)
+    out = correct_scan_poses(scans, node_scans, before, after)
+    assert np.allclose(out, se2.compose(move, scans), atol=1e-9)
+    # only the last node moves up by 1 m: the scan halfway between nodes 1 and 2 moves 0.5 m
+    after = before.copy()
+    after[2, 1] += 1.0
+    out = correct_scan_poses(scans, node_scans, before, after)
+    assert out[6, 1] == pytest.approx(0.5) and out[2, 1] == pytest.approx(0.0)

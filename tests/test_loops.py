@@ -1,0 +1,104 @@
+"""Loop closure from the LiDAR: verification by scan matching and ICP, the candidate search, and
+what the loops stage found on the simulated office loop, against its ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from slamdesk.config import PipelineConfig
+from slamdesk.loops.lidar import lidar_candidates
+from slamdesk.loops.verify import LoopVerifier
+from slamdesk.recording import read_recording
+from slamdesk.slam import se2
+from slamdesk.slam.keyframes import select_nodes
+from slamdesk.store import Store, repo
+from slamdesk.store import models as m
+
+CFG = PipelineConfig()
+
+
+@pytest.fixture(scope="module")
+def office_truth(office):
+    rec = read_recording(office)
+    truth = se2.compose(se2.inverse(rec.ground_truth.poses[0]), rec.ground_truth.poses)
+    return rec, truth
+
+
+def _revisit(nodes, truth):
+    """A node of the first pass and the node of the second pass nearest to it."""
+    P = np.stack([truth[n.scan_index] for n in nodes])
+    a = 5
+    later = np.arange(len(nodes) // 2, len(nodes))
+    b = int(later[np.argmin(np.hypot(*(P[later, :2] - P[a, :2]).T))])
+    return a, b
+
+
+def test_verification_recovers_the_true_relative_pose(office_truth):
+    """Node b's pose is put 0.4 m and 4 degrees off; matching against the first pass's local map
+    finds where it really is."""
+    rec, truth = office_truth
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    a, b = _revisit(nodes, truth)
+    nodes[b].pose = se2.compose(nodes[b].pose, [0.4, -0.3, math.radians(4)])
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    cand = ver.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar")
+    assert cand is not None and cand.status == "accepted"
+    want = se2.between(truth[nodes[a].scan_index], truth[nodes[b].scan_index])
+    d = se2.between(want, cand.delta)
+    assert math.hypot(d[0], d[1]) < 0.03 and abs(math.degrees(d[2])) < 0.3, (d, cand.evidence)
+    assert cand.correction > 0.4  # the evidence says how far the match moved b
+    assert cand.icp_fitness > 0.9 and cand.icp_rmse < 0.03
+
+
+def test_a_wrong_place_is_not_accepted(office_truth):
+    """Node b taken to be where node a is, though it is 10 m away: no candidate, or one for review."""
+    rec, truth = office_truth
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    a = 5
+    P = np.stack([n.pose for n in nodes])
+    far = np.flatnonzero(np.hypot(*(P[:, :2] - P[a, :2]).T) > 10)
+    b = int(far[len(far) // 2])
+    nodes[b].pose = nodes[a].pose.copy()
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    cand = ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual")
+    assert cand is None or cand.status == "pending"
+
+
+def test_candidate_search_finds_the_loop_closure(office_truth):
+    """On the true trajectory, every candidate found joins nodes that see the same place."""
+    rec, truth = office_truth
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    cands = lidar_candidates(ver, CFG.loops)
+    assert len(cands) >= 5
+    for c in cands:
+        want = se2.between(truth[nodes[c.node_a].scan_index], truth[nodes[c.node_b].scan_index])
+        d = se2.between(want, c.delta)
+        assert math.hypot(d[0], d[1]) < 0.05, c
+        assert ver.travelled[c.node_b] - ver.travelled[c.node_a] >= CFG.loops.min_travel_m
+
+
+def test_loops_stage_on_the_office_loop(office_map, office_truth):
+    """What `slamdesk map` stored: candidates with their evidence, the accepted ones as loop edges
+    with residuals, each close to the true relative pose."""
+    _, truth = office_truth
+    store = Store(office_map, url=f"sqlite:///{(office_map / 'project.sqlite').as_posix()}")
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        nodes = {n.index: n for n in repo.load_nodes(s, rid)}
+        cands = s.scalars(select(m.LoopCandidate)).all()
+        accepted = [c for c in cands if c.status == "accepted"]
+        assert len(accepted) >= 5
+        for c in accepted:
+            want = se2.between(truth[nodes[c.node_a].scan_index], truth[nodes[c.node_b].scan_index])
+            d = se2.between(want, np.array([c.dx, c.dy, c.dtheta]))
+            assert math.hypot(d[0], d[1]) < 0.08 and abs(math.degrees(d[2])) < 0.5
+            assert {"matched_fraction", "sigma_xy", "correction_m"} <= set(c.evidence)
+            assert c.icp_fitness is not None and c.time_gap > 0 and c.method == "lidar"
+        loop_edges = s.scalars(select(m.Edge).where(m.Edge.kind == "loop")).all()
+        assert {e.loop_candidate_id for e in loop_edges} == {c.id for c in accepted}
+        assert all(e.residual is not None for e in loop_edges)

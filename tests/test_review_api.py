@@ -1,0 +1,171 @@
+"""The review-and-correct API on the processed office loop: loop decisions (with conflicts between
+reviewers), landmarks with undo, control points, the graph and its re-optimisation."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from slamdesk.api.app import create_app
+from slamdesk.jobs import create_job, request_cancel
+from slamdesk.store import Store
+from slamdesk.store import models as m
+
+
+@pytest.fixture
+def store(office_map, tmp_path):
+    """A copy of the office loop's database (the recording folder itself is shared, read-only)."""
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
+    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
+    return Store(data)
+
+
+@pytest.fixture
+def client(store):
+    with TestClient(create_app(store, worker=True)) as c:
+        c.store = store
+        c.rid = _recording_id(store)
+        yield c
+
+
+def _recording_id(store):
+    with store.session() as s:
+        return s.scalars(select(m.Recording.id)).one()
+
+
+def _wait(client, job_id, timeout=120):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job
+        time.sleep(0.2)
+    raise AssertionError(f"job {job_id} did not finish")
+
+
+def test_loop_candidates_list_and_filters(client):
+    loops = client.get(f"/api/recordings/{client.rid}/loops").json()
+    assert len(loops) >= 5 and all("matched_fraction" in c["evidence"] for c in loops)
+    accepted = client.get(f"/api/recordings/{client.rid}/loops", params={"status": "accepted"}).json()
+    assert accepted and all(c["status"] == "accepted" for c in accepted)
+    r = client.get(f"/api/recordings/{client.rid}/loops", params={"status": "maybe"})
+    assert r.status_code == 422 and "pending, accepted, rejected" in r.json()["detail"]
+    assert client.get("/api/recordings/999/loops").status_code == 404
+    assert client.get("/api/loops/99999").status_code == 404
+    one = client.get(f"/api/loops/{loops[0]['id']}").json()
+    assert one["id"] == loops[0]["id"]
+
+
+def test_two_reviewers_deciding_the_same_candidate(client):
+    cand = client.get(f"/api/recordings/{client.rid}/loops", params={"status": "accepted"}).json()[0]
+    url = f"/api/loops/{cand['id']}/decision"
+    r = client.post(url, json={"decision": "reject", "expected_status": "accepted"})
+    assert r.status_code == 422 and "needs a reason" in r.json()["detail"]
+    r = client.post(url, json={"decision": "reject", "reason": "walls doubled in the overlay",
+                               "expected_status": "accepted"}, headers={"X-Slamdesk-User": "ana"})
+    assert r.status_code == 200, r.text
+    assert r.json()["status"] == "rejected" and r.json()["decided_by"] == "ana" and r.json()["decided_at"]
+    # Ben saw it as accepted too; his decision comes second and must not overwrite Ana's
+    r = client.post(url, json={"decision": "approve", "expected_status": "accepted"}, headers={"X-Slamdesk-User": "ben"})
+    assert r.status_code == 409 and "rejected by ana" in r.json()["detail"]
+    got = client.get(f"/api/loops/{cand['id']}").json()
+    assert got["status"] == "rejected" and got["decided_by"] == "ana" and got["reason"] == "walls doubled in the overlay"
+    # a wrong transition: approving as if it were pending
+    r = client.post(url, json={"decision": "approve", "expected_status": "pending"})
+    assert r.status_code == 409
+    r = client.post(url, json={"decision": "maybe"})
+    assert r.status_code == 422
+    # revisiting a decided one: Ben reloads, sees "rejected", approves
+    r = client.post(url, json={"decision": "approve", "expected_status": "rejected"}, headers={"X-Slamdesk-User": "ben"})
+    assert r.status_code == 200 and r.json()["status"] == "accepted" and r.json()["decided_by"] == "ben"
+    with client.store.session() as s:
+        events = s.scalars(select(m.Event).where(m.Event.entity == "loop_candidate")).all()
+        assert [(e.actor, e.action) for e in events] == [("ana", "reject"), ("ben", "approve")]
+
+
+def test_landmarks_with_undo_and_control_points(client):
+    base = f"/api/recordings/{client.rid}/landmarks"
+    graph = client.get(f"/api/recordings/{client.rid}/graph").json()
+    by_submap = {}
+    for n in graph["nodes"]:
+        by_submap.setdefault(n["submap_index"], n)
+    n0, n3 = by_submap[0], by_submap[max(by_submap)]
+    clicks = [{"submap_index": 0, "x": n0["x"] + 1.0, "y": n0["y"]},
+              {"submap_index": max(by_submap), "x": n3["x"] + 1.0, "y": n3["y"]}]
+    r = client.post(base, json={"name": "door frame", "observations": clicks}, headers={"X-Slamdesk-User": "ana"})
+    assert r.status_code == 201, r.text
+    lm = r.json()
+    assert lm["kind"] == "virtual" and lm["created_by"] == "ana" and len(lm["observations"]) == 2
+    assert {o["submap_index"] for o in lm["observations"]} == {0, max(by_submap)}
+    assert lm["x"] is not None
+    # bad requests
+    assert client.post(base, json={"observations": [{"submap_index": 99, "x": 0, "y": 0}]}).status_code == 422
+    r = client.post(base, json={"observations": [{"x": 0, "y": 0}]})
+    assert r.status_code == 422 and "observations[0]" in r.json()["detail"]
+    assert client.post(base, json={"observations": []}).status_code == 422
+    assert client.patch("/api/landmarks/9999", json={"name": "x"}).status_code == 404
+    # a control point: surveyed coordinates typed in
+    r = client.patch(f"/api/landmarks/{lm['id']}", json={"surveyed": [12.5, 3.25, 1.1]})
+    assert r.status_code == 200 and r.json()["kind"] == "control" and r.json()["surveyed_z"] == 1.1
+    r = client.patch(f"/api/landmarks/{lm['id']}", json={"clear_surveyed": True})
+    assert r.json()["kind"] == "virtual" and r.json()["surveyed_x"] is None
+    # delete, and undo
+    assert client.delete(f"/api/landmarks/{lm['id']}").json()["deleted"] is True
+    assert client.get(base).json() == []
+    assert len(client.get(base, params={"include_deleted": True}).json()) == 1
+    assert client.patch(f"/api/landmarks/{lm['id']}", json={"name": "y"}).status_code == 409
+    assert client.post(f"/api/landmarks/{lm['id']}/restore").json()["deleted"] is False
+    assert [x["name"] for x in client.get(base).json()] == ["door frame"]
+
+
+def test_reoptimise_applies_decisions_and_landmarks(client):
+    rid = client.rid
+    before = client.get(f"/api/recordings/{rid}/graph").json()
+    cand = client.get(f"/api/recordings/{rid}/loops", params={"status": "accepted"}).json()[0]
+    client.post(f"/api/loops/{cand['id']}/decision",
+                json={"decision": "reject", "reason": "test", "expected_status": "accepted"})
+    nodes = before["nodes"]
+    a, b = nodes[10], nodes[-10]
+    lm = client.post(f"/api/recordings/{rid}/landmarks", json={"observations": [
+        {"node_index": a["index"], "x_local": 1.0, "y_local": 0.5},
+        {"node_index": b["index"], "x_local": 1.0, "y_local": 0.5}]}).json()
+    r = client.post(f"/api/recordings/{rid}/optimise", headers={"X-Slamdesk-User": "ana"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, r.json()["id"])
+    assert job["status"] == "done", job["error"]
+    assert job["stages"] == ["optimise"] and job["report"]["optimise"]["landmark_observations"] == 2
+    after = client.get(f"/api/recordings/{rid}/graph").json()
+    assert after["version"] == before["version"] + 1
+    loop_refs = {e["loop_candidate_id"] for e in after["edges"] if e["kind"] == "loop"}
+    assert cand["id"] not in loop_refs and loop_refs
+    got = client.get(f"/api/recordings/{rid}/landmarks").json()[0]
+    assert got["id"] == lm["id"] and got["x"] is not None
+    # the landmark said a and b see the same point from the same offset: they moved towards each other
+    d0 = np.hypot(a["x"] - b["x"], a["y"] - b["y"])
+    a1 = next(n for n in after["nodes"] if n["index"] == a["index"])
+    b1 = next(n for n in after["nodes"] if n["index"] == b["index"])
+    assert np.hypot(a1["x"] - b1["x"], a1["y"] - b1["y"]) < d0
+    with client.store.session() as s:
+        assert s.scalars(select(m.Trajectory.version).order_by(m.Trajectory.version)).all()[-1] == after["version"]
+
+
+def test_reoptimise_refused_while_a_job_runs(store):
+    rid = _recording_id(store)
+    with store.session() as s:
+        pid = s.scalars(select(m.Project.id)).one()
+    job_id = create_job(store, pid, recording_id=rid, stages_=["render"])
+    with TestClient(create_app(store, worker=False)) as idle:  # nobody runs the queued job
+        r = idle.post(f"/api/recordings/{rid}/optimise")
+        assert r.status_code == 409 and f"job {job_id} is still processing" in r.json()["detail"]
+        request_cancel(store, job_id)
+        r = idle.post(f"/api/recordings/{rid}/optimise")
+        assert r.status_code == 202
+        request_cancel(store, r.json()["id"])
+        assert idle.post("/api/recordings/999/optimise").status_code == 404
