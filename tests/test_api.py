@@ -1,11 +1,11 @@
 import json
 import shutil
-import time
 import zipfile
 
 import pytest
 from fastapi.testclient import TestClient
 
+from apitools import wait_job
 from slamdesk.api.app import create_app
 from slamdesk.store import Store
 
@@ -16,16 +16,6 @@ def client(tmp_path):
     with TestClient(create_app(store, worker=True)) as c:
         c.store = store
         yield c
-
-
-def _wait(client, job_id, timeout=60):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        job = client.get(f"/api/jobs/{job_id}").json()
-        if job["status"] in ("done", "failed", "cancelled"):
-            return job
-        time.sleep(0.1)
-    raise AssertionError(f"job {job_id} did not finish: {job}")
 
 
 def test_health_and_openapi(client):
@@ -55,7 +45,7 @@ def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
     r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/intel-head.clf"},
                     headers={"X-Slamdesk-User": "ana"})
     assert r.status_code == 202, r.text
-    job = _wait(client, r.json()["id"])
+    job = wait_job(client, r.json()["id"])
     assert job["status"] == "done" and job["created_by"] == "ana"
     recs = client.get(f"/api/projects/{pid}/recordings").json()
     assert len(recs) == 1 and recs[0]["summary"]["horizontal_scans"] > 100
@@ -73,7 +63,7 @@ def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
     assert png.headers["content-type"] == "image/png" and img.ndim == 2 and (img == 0).sum() > 100
     # re-run only the render stage of the imported recording
     r = client.post("/api/jobs", json={"project_id": pid, "recording_id": rid, "stages": ["render"]})
-    assert _wait(client, r.json()["id"])["status"] == "done"
+    assert wait_job(client, r.json()["id"])["status"] == "done"
 
 
 def test_import_path_outside_data_folder_is_refused(client, intel_head):
@@ -119,7 +109,7 @@ def test_upload_zip_of_recording_folder(client, tmp_path):
     pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
     with open(z, "rb") as f:
         r = client.post(f"/api/projects/{pid}/recordings/upload?process=false", files={"file": ("bag2.zip", f)})
-    job = _wait(client, r.json()["id"])
+    job = wait_job(client, r.json()["id"])
     assert job["status"] == "done", job["error"]
     rec = client.get(f"/api/projects/{pid}/recordings").json()[0]
     assert rec["source_format"] == "ros2-bag" and rec["summary"]["vertical_scans"] == 5
@@ -128,7 +118,7 @@ def test_upload_zip_of_recording_folder(client, tmp_path):
 def test_upload_of_bad_file_fails_job_and_imports_nothing(client, tmp_path):
     pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
     r = client.post(f"/api/projects/{pid}/recordings/upload", files={"file": ("notes.txt", b"hello\n")})
-    job = _wait(client, r.json()["id"])
+    job = wait_job(client, r.json()["id"])
     assert job["status"] == "failed" and "notes.txt: unknown recording format" in job["error"]
     assert client.get(f"/api/projects/{pid}/recordings").json() == []
 

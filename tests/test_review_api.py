@@ -4,13 +4,13 @@ reviewers), landmarks with undo, control points, the graph and its re-optimisati
 from __future__ import annotations
 
 import shutil
-import time
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
+from apitools import wait_job
 from slamdesk.api.app import create_app
 from slamdesk.jobs import create_job, request_cancel
 from slamdesk.store import Store
@@ -38,16 +38,6 @@ def client(store):
 def _recording_id(store):
     with store.session() as s:
         return s.scalars(select(m.Recording.id)).one()
-
-
-def _wait(client, job_id, timeout=120):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        job = client.get(f"/api/jobs/{job_id}").json()
-        if job["status"] in ("done", "failed", "cancelled"):
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} did not finish")
 
 
 def test_loop_candidates_list_and_filters(client):
@@ -138,7 +128,7 @@ def test_reoptimise_applies_decisions_and_landmarks(client):
         {"node_index": b["index"], "x_local": 1.0, "y_local": 0.5}]}).json()
     r = client.post(f"/api/recordings/{rid}/optimise", headers={"X-Slamdesk-User": "ana"})
     assert r.status_code == 202, r.text
-    job = _wait(client, r.json()["id"])
+    job = wait_job(client, r.json()["id"])
     assert job["status"] == "done", job["error"]
     assert job["stages"] == ["optimise"] and job["report"]["optimise"]["landmark_observations"] == 2
     after = client.get(f"/api/recordings/{rid}/graph").json()

@@ -173,17 +173,18 @@ def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends
 @router.delete("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
 def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
     """Deleting only marks the landmark (undo: POST .../restore); the next optimisation leaves it out."""
-    lm = repo.get_or_404(s, m.Landmark, landmark_id)
-    lm.deleted = True
-    repo.log_event(s, actor, "delete", "landmark", lm.id, _project_of(s, lm.recording_id))
-    return lm
+    return _mark_deleted(s, landmark_id, True, actor)
 
 
 @router.post("/api/landmarks/{landmark_id}/restore", response_model=LandmarkOut)
 def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+    return _mark_deleted(s, landmark_id, False, actor)
+
+
+def _mark_deleted(s: Session, landmark_id: int, deleted: bool, actor: str) -> m.Landmark:
     lm = repo.get_or_404(s, m.Landmark, landmark_id)
-    lm.deleted = False
-    repo.log_event(s, actor, "restore", "landmark", lm.id, _project_of(s, lm.recording_id))
+    lm.deleted = deleted
+    repo.log_event(s, actor, "delete" if deleted else "restore", "landmark", lm.id, _project_of(s, lm.recording_id))
     return lm
 
 
