@@ -159,3 +159,15 @@ def test_reoptimise_refused_while_a_job_runs(store):
         assert r.status_code == 202
         request_cancel(store, r.json()["id"])
         assert idle.post("/api/recordings/999/optimise").status_code == 404
+
+
+def test_candidate_images_for_the_reviewer(client):
+    import cv2
+
+    cand = client.get(f"/api/recordings/{client.rid}/loops").json()[0]
+    for side in ("a", "b"):
+        r = client.get(f"/api/loops/{cand['id']}/image/{side}")
+        assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+        img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (512, 1024, 3)
+    assert client.get(f"/api/loops/{cand['id']}/image/c").status_code == 404

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import SlamdeskError
+from .errors import InputError, SlamdeskError
 
 DEMO_PROJECT = "demo"
 
@@ -245,6 +245,44 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_vocabulary(args) -> int:
+    """Train a vocabulary from recordings' camera images and from folders of images."""
+    import cv2
+
+    from .config import LoopConfig
+    from .loops.vocabulary import Vocabulary, orb_features
+    from .loops.visual import describe_camera
+    from .recording import read_recording
+
+    cfg = LoopConfig()
+    descs = []
+    for src in args.sources:
+        p = Path(src)
+        images = sorted(q for q in p.iterdir() if q.suffix.lower() in (".png", ".jpg", ".jpeg")) if p.is_dir() else []
+        if images:
+            for q in images[:: args.every]:
+                img = cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)
+                if img is None:
+                    raise InputError(q, "is not an image OpenCV can read")
+                descs.append(orb_features(img, cfg.orb_features))
+            continue
+        rec = read_recording(p)
+        if not rec.cameras:
+            raise InputError(p, "has no camera images and is not a folder of images")
+        cam = rec.cameras[0]
+        cam.image_paths = cam.image_paths[:: args.every]
+        descs += describe_camera(cam, cfg)
+    if not descs:
+        raise InputError(args.sources[0], "gave no images to train on")
+    t0 = time.perf_counter()
+    voc = Vocabulary.train(descs, k=args.k, levels=args.levels, seed=args.seed)
+    voc.save(args.out)
+    print(f"trained a vocabulary of {voc.num_words} words (k={args.k}, L={args.levels}) on "
+          f"{sum(len(d) for d in descs)} ORB descriptors of {len(descs)} images in {time.perf_counter() - t0:.1f} s; "
+          f"wrote {args.out}")
+    return 0
+
+
 def cmd_eval_relations(args) -> int:
     from .metrics.relations import evaluate_relations, read_relations
     from .recording.tum import read_tum
@@ -320,6 +358,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--duration", type=float, default=None, help="stop after this many seconds of the path")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("vocabulary", help="train the image vocabulary (ORB words) for visual loop candidates")
+    sp.add_argument("sources", nargs="+", help="recordings with camera images, or folders of images")
+    sp.add_argument("--out", required=True, help="the vocabulary file to write (.npz)")
+    sp.add_argument("-k", type=int, default=10, help="branches per node")
+    sp.add_argument("--levels", type=int, default=4, help="depth of the tree")
+    sp.add_argument("--every", type=int, default=1, help="use every n-th image")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.set_defaults(func=cmd_vocabulary)
 
     sp = sub.add_parser("eval", help="accuracy metrics")
     esub = sp.add_subparsers(dest="metric", required=True, metavar="METRIC")

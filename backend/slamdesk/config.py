@@ -85,6 +85,15 @@ class MapConfig(_Section):
 class LoopConfig(_Section):
     """Loop closure: where to look, how to verify, what to accept without review."""
     lidar: bool = Field(True, description="search LiDAR candidates (nodes close in the estimate, far apart in time)")
+    visual: bool = Field(True, description="search visual candidates (when the recording has a camera)")
+    vocabulary: str | None = Field(None, description="a vocabulary file (.npz); None: the one that ships")
+    orb_features: int = Field(500, gt=0, description="ORB features per image")
+    time_window_s: float = Field(30.0, gt=0, description="an image queries those taken this long before it (eq. 11)")
+    min_normalised_score: float = Field(0.7, gt=0, description="L1 score / score against the previous image")
+    island_gap: int = Field(3, ge=0, description="images: matches this close form one island")
+    temporal_consistency: int = Field(2, ge=0, description="earlier queries whose islands must agree")
+    min_gap_images: int = Field(5, ge=1, description="at most one visual candidate per this many images")
+    lidar_window_scans: int = Field(11, ge=1, description="the LiDAR window L^s around an image time")
     query_every_m: float = Field(1.0, gt=0, description="a LiDAR query every this many metres of trajectory")
     min_travel_m: float = Field(10.0, gt=0, description="trajectory between two nodes for them to be a loop")
     search_radius_m: float = Field(1.5, gt=0, description="nodes this close in the estimate are candidates ...")

@@ -71,6 +71,8 @@ def stage_loops(ctx: "StageContext") -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
     from ..loops.lidar import lidar_candidates
     from ..loops.verify import LoopVerifier
+    from ..loops.visual import visual_candidates
+    from ..loops.vocabulary import Vocabulary
 
     rec = ctx.recording()
     cfg = ctx.config
@@ -80,14 +82,28 @@ def stage_loops(ctx: "StageContext") -> None:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     ctx.progress(0.01, "preparing the loop search")
     verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map)
-    cands = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(0.95 * f, msg)) if cfg.loops.lidar else []
+    visual, image_matches = [], []
+    use_camera = cfg.loops.visual and rec.cameras and rec.cameras[0].image_paths
+    lidar_span = (0.5, 0.95) if use_camera else (0.0, 0.95)
+    if use_camera:
+        voc = Vocabulary.load(cfg.loops.vocabulary)
+        visual, image_matches = visual_candidates(rec.cameras[0], rec.horizontal.timestamps, verifier, voc, cfg.loops,
+                                                  lambda f, msg: ctx.progress(0.5 * f, f"visual loops: {msg}"))
+    lidar = []
+    if cfg.loops.lidar:
+        a, b = lidar_span
+        lidar = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(a + (b - a) * f, msg))
+    # a pair of nodes found by both keeps the visual candidate (it has the images)
+    pairs = {(c.node_a, c.node_b) for c in visual}
+    cands = visual + [c for c in lidar if (c.node_a, c.node_b) not in pairs]
     accepted = sum(c.status == "accepted" for c in cands)
 
     def commit(s):
         out = repo.save_loop_candidates(s, ctx.recording_id, cands)
         repo.log_event(s, ctx.actor, "loops", "recording", ctx.recording_id, ctx.project_id,
                        candidates=len(cands), auto_accepted=accepted)
-        return {**out, "lidar": len(cands), "auto_accepted": accepted, "pending": len(cands) - accepted}
+        return {**out, "lidar": len(lidar), "visual": len(visual), "image_matches": len(image_matches),
+                "auto_accepted": accepted, "pending": len(cands) - accepted}
 
     ctx.finish(commit)
 

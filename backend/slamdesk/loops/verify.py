@@ -108,6 +108,16 @@ class LoopVerifier:
         self._target = cloud.voxel_down_sample(self.cfg.icp_voxel)
         self._map_of = key
 
+    def unverified(self, a: int, b: int, method: str, image_score: float | None = None) -> LoopCandidate:
+        """A candidate that scan matching could not confirm, for review: the relative pose of the
+        current estimate, a weak information, no automatic acceptance."""
+        na, nb = self.nodes[a], self.nodes[b]
+        info = np.diag([1.0, 1.0, 1.0 / math.radians(10.0) ** 2])
+        return LoopCandidate(a, b, se2.between(na.pose, nb.pose), info, method, "pending", 0.0, 0.0, 0.0, 0.0,
+                             float(nb.timestamp - na.timestamp), 0.0, image_score,
+                             {"verification": "failed: the scans do not match near the estimate",
+                              "travelled_between_m": float(self.travelled[b] - self.travelled[a])})
+
     def verify(self, a: int, b: int, window_xy: float, window_theta_deg: float, method: str,
                image_score: float | None = None) -> LoopCandidate | None:
         """Match node b's scan against the local map around node a. None when the scan finds too

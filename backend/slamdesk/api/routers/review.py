@@ -4,11 +4,13 @@ made it; decisions are conditional updates, so two reviewers cannot overwrite ea
 
 from __future__ import annotations
 
+import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, status
+from fastapi.responses import FileResponse
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from ...errors import Conflict, InputError
+from ...errors import Conflict, InputError, NotFound
 from ...jobs import create_job
 from ...slam import se2
 from ...store import Store
@@ -45,6 +47,33 @@ def list_loops(recording_id: int, status_: str | None = Query(None, alias="statu
 @router.get("/api/loops/{candidate_id}", response_model=LoopCandidateOut)
 def get_loop(candidate_id: int, s: Session = Depends(get_session)):
     return repo.get_or_404(s, m.LoopCandidate, candidate_id)
+
+
+@router.get("/api/loops/{candidate_id}/image/{side}")
+def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
+    """The camera image of either end of a candidate (side a or b), for the reviewer: the matched
+    image of a visual candidate, else the one nearest in time to the node."""
+    from ...jobs.stages import load_recording_of
+
+    if side not in ("a", "b"):
+        raise NotFound(f"no side {side!r}: a or b")
+    with store.session() as s:
+        cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
+        node_index = cand.node_a if side == "a" else cand.node_b
+        node = s.scalars(select(m.Node).where(m.Node.recording_id == cand.recording_id,
+                                              m.Node.index == node_index)).first()
+        image = cand.evidence.get(f"image_{side}")
+        rid = cand.recording_id
+    rec = load_recording_of(store, rid)
+    if not rec.cameras or not rec.cameras[0].image_paths:
+        raise NotFound(f"recording {rid} has no camera images")
+    cam = rec.cameras[0]
+    if image is None:
+        if node is None:
+            raise NotFound(f"node {node_index} of loop candidate {candidate_id} no longer exists")
+        image = int(np.argmin(np.abs(cam.timestamps - node.timestamp)))
+    path = cam.image_paths[int(image)]
+    return FileResponse(path, media_type="image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png")
 
 
 @router.post("/api/loops/{candidate_id}/decision", response_model=LoopCandidateOut)

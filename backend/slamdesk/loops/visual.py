@@ -1,0 +1,146 @@
+"""Visual loop candidates (the seed paper, section III-C, with DBoW2's safeguards).
+
+1. Every panorama's horizon band (the walls: latitudes within +-45 degrees) is described by ORB
+   and turned into a BoW vector (vocabulary.py).
+2. Each image queries the database of the images taken more than `time_window_s` before it
+   (the paper's eq. 11); the score is normalised by the score against the image just before it
+   in time, as DBoW2 does, so that a feature-poor place cannot win by low scores all round.
+3. Matches above `min_normalised_score` are grouped into islands of neighbouring images; the best
+   island must agree with those of the last `temporal_consistency` queries.
+4. For an image match at (t1, t2): the LiDAR nodes within `lidar_window_scans` scans of t1 and of
+   t2 (the windows L^s; s = 11 for a 30 Hz LiDAR and a 5 Hz camera), and of those the pair at
+   minimum distance in the current estimate (eq. 12), verified by scan matching and ICP."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from ..config import LoopConfig
+from ..recording.model import Camera
+from .verify import LoopCandidate, LoopVerifier
+from .vocabulary import ImageDatabase, Vocabulary, orb_features
+
+Progress = Callable[[float, str], None]
+
+
+def image_band(image: np.ndarray, kind: str) -> np.ndarray:
+    """The part of an image that is described: a panorama's band around the horizon."""
+    if kind == "equirectangular":
+        h = image.shape[0]
+        return image[h // 4: 3 * h - 3 * h // 4]
+    return image
+
+
+def describe_camera(camera: Camera, cfg: LoopConfig, progress: Progress | None = None) -> list[np.ndarray]:
+    out = []
+    n = len(camera.image_paths)
+    for k, p in enumerate(camera.image_paths):
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        out.append(np.zeros((0, 32), np.uint8) if img is None
+                   else orb_features(image_band(img, camera.model.kind), cfg.orb_features))
+        if progress and k % 20 == 0:
+            progress(k / max(n, 1), f"ORB features: image {k}/{n}")
+    return out
+
+
+@dataclass
+class ImageMatch:
+    query: int  # the later image
+    match: int  # the earlier image
+    score: float  # L1 score
+    normalised: float  # score / score against the previous image
+
+
+def image_matches(vectors: list, timestamps: np.ndarray, num_words: int, cfg: LoopConfig) -> list[ImageMatch]:
+    """Loop matches between images, in time order: query, normalise, islands, temporal consistency."""
+    db = ImageDatabase(num_words)
+    out: list[ImageMatch] = []
+    history: list[tuple[int, int] | None] = []  # the best island of each recent query
+    last_emitted = -10 ** 9
+    for i, v in enumerate(vectors):
+        # images older than the window: those before the first within time_window_s of t_i
+        older = int(np.searchsorted(timestamps, timestamps[i] - cfg.time_window_s, side="right"))
+        island = None
+        if older > 0 and i > 0 and v[0].size:
+            scores = db.query(v)
+            prev = scores[i - 1]
+            scores[older:] = 0.0
+            if prev > 0.01:
+                norm = scores / prev
+                good = np.flatnonzero(norm >= cfg.min_normalised_score)
+                if good.size:
+                    # islands: runs of matched images at most island_gap apart; the best by summed score
+                    runs = np.split(good, np.flatnonzero(np.diff(good) > cfg.island_gap) + 1)
+                    best = max(runs, key=lambda r: norm[r].sum())
+                    island = (int(best[0]), int(best[-1]))
+                    j = int(best[np.argmax(norm[best])])
+                    if _consistent(history, island, cfg) and i - last_emitted >= cfg.min_gap_images:
+                        out.append(ImageMatch(i, j, float(scores[j]), float(norm[j])))
+                        last_emitted = i
+        history.append(island)
+        db.add(v)
+    return out
+
+
+def _consistent(history: list, island: tuple[int, int], cfg: LoopConfig) -> bool:
+    """The last `temporal_consistency` queries found islands overlapping (within island_gap) the
+    one before each, ending at this one."""
+    need = cfg.temporal_consistency
+    if need <= 0:
+        return True
+    cur = island
+    for prev in reversed(history[-need:]):
+        if prev is None or prev[0] > cur[1] + cfg.island_gap or cur[0] > prev[1] + cfg.island_gap:
+            return False
+        cur = prev
+    return len(history) >= need
+
+
+def node_window(node_scans: np.ndarray, scan_times: np.ndarray, t: float, s: int) -> np.ndarray:
+    """The nodes among the s scans nearest in time to t (the window L^s); the nearest node if none."""
+    k = int(np.clip(np.searchsorted(scan_times, t), 0, len(scan_times) - 1))
+    lo, hi = k - s // 2, k + s // 2
+    sel = np.flatnonzero((node_scans >= lo) & (node_scans <= hi))
+    if sel.size == 0:
+        sel = np.array([int(np.argmin(np.abs(scan_times[node_scans] - t)))])
+    return sel
+
+
+def min_distance_pair(poses: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> tuple[int, int]:
+    """Eq. 12: the pair (a in wa, b in wb) of nodes nearest to each other in the current estimate."""
+    d = np.hypot(poses[wa, 0][:, None] - poses[wb, 0][None], poses[wa, 1][:, None] - poses[wb, 1][None])
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    return int(wa[i]), int(wb[j])
+
+
+def visual_candidates(camera: Camera, scan_times: np.ndarray, verifier: LoopVerifier, voc: Vocabulary,
+                      cfg: LoopConfig, progress: Progress | None = None) -> tuple[list[LoopCandidate], list[ImageMatch]]:
+    report = progress or (lambda f, m: None)
+    descs = describe_camera(camera, cfg, lambda f, m: report(0.6 * f, m))
+    report(0.6, "BoW vectors")
+    vectors = [voc.bow(d) for d in descs]
+    matches = image_matches(vectors, camera.timestamps, voc.num_words, cfg)
+    node_scans = np.array([n.scan_index for n in verifier.nodes])
+    out = []
+    seen = set()
+    for k, mt in enumerate(matches):
+        wa = node_window(node_scans, scan_times, camera.timestamps[mt.match], cfg.lidar_window_scans)
+        wb = node_window(node_scans, scan_times, camera.timestamps[mt.query], cfg.lidar_window_scans)
+        a, b = min_distance_pair(verifier.poses, wa, wb)
+        if a >= b or (a, b) in seen:
+            continue
+        seen.add((a, b))
+        g = verifier.travelled[b] - verifier.travelled[a]
+        window = min(cfg.window_m + cfg.drift_per_m * g, cfg.max_window_m)
+        window_deg = min(cfg.window_deg + cfg.drift_deg_per_m * g, cfg.max_window_deg)
+        cand = verifier.verify(a, b, window, window_deg, "visual", image_score=mt.normalised)
+        if cand is None:  # the images agree, the scans do not: the reviewer decides
+            cand = verifier.unverified(a, b, "visual", mt.normalised)
+        cand.evidence.update({"image_a": int(mt.match), "image_b": int(mt.query), "image_l1": mt.score})
+        out.append(cand)
+        report(0.7 + 0.3 * (k + 1) / len(matches), f"verified {k + 1}/{len(matches)} image matches")
+    return out, matches
