@@ -1,5 +1,5 @@
-"""The slam stage on the real logs: relation error on Intel (with its odometry, and without),
-wall clock of the stage and peak memory, and the MIT CSAIL map image for docs/.
+"""The whole pipeline (slam, loops, optimise) on the real logs: relation error on Intel (with its
+odometry, and without), wall clock of the stages and peak memory, and the map images for docs/.
 
     .venv/bin/python bench/slam_benchmark.py [--quick]
 
@@ -34,7 +34,8 @@ def run_map(log: Path, out: Path, config: str | None = None) -> dict:
     wall = time.perf_counter() - t0
     report = json.loads((out / "report.json").read_text())
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"wall": wall, "slam_s": report["seconds"]["slam"], "report": report,
+    return {"wall": wall, "slam_s": report["seconds"]["slam"], "loops_s": report["seconds"].get("loops", 0.0),
+            "optimise_s": report["seconds"].get("optimise", 0.0), "report": report,
             "peak_mib": max(peak, before) / 1024}
 
 
@@ -71,6 +72,11 @@ def main() -> None:
                   f"{r['wall']:.1f} s, peak RSS {r['peak_mib']:.0f} MiB; {s['method']}, {s['particles']} particles, "
                   f"{s['updates']} updates, {s['resamples']} resamples, {s['match_failures']} match failures, "
                   f"{s['nodes']} nodes, {s['submaps']} sub-maps")
+            lo, op = r["report"]["stages"].get("loops", {}), r["report"]["stages"].get("optimise", {})
+            print(f"   loops stage {r['loops_s']:.1f} s: {lo.get('lidar', 0)} LiDAR + {lo.get('visual', 0)} visual "
+                  f"candidates, {lo.get('auto_accepted', 0)} accepted automatically; optimise stage "
+                  f"{r['optimise_s']:.1f} s: graph {op.get('graph_seconds', 0):.2f} s, {op.get('loops_down_weighted', 0)} "
+                  f"loops down-weighted, {op.get('refined_scans', 0)} scans refined")
             if rel:
                 print("   relations:", relations(out))
             if log.name.startswith("mit"):

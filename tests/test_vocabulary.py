@@ -103,5 +103,5 @@ def test_visual_matches_on_the_office_loop(office, voc):
         older = cam.timestamps < cam.timestamps[i] - cfg.time_window_s
         revisits += bool(older.any() and np.hypot(*(gt[older, :2] - gt[i, :2]).T).min() < 2.0)
     assert revisits > 20
-    assert len(right) >= 0.8 * len(matches), (len(right), len(matches))
-    assert len(right) >= 0.6 * revisits, (len(right), revisits)
+    assert len(right) >= 0.95 * len(matches), (len(right), len(matches))
+    assert len(right) >= 0.4 * revisits, (len(right), revisits)

@@ -89,9 +89,9 @@ class LoopConfig(_Section):
     vocabulary: str | None = Field(None, description="a vocabulary file (.npz); None: the one that ships")
     orb_features: int = Field(500, gt=0, description="ORB features per image")
     time_window_s: float = Field(30.0, gt=0, description="an image queries those taken this long before it (eq. 11)")
-    min_normalised_score: float = Field(0.7, gt=0, description="L1 score / score against the previous image")
+    min_normalised_score: float = Field(0.9, gt=0, description="L1 score / score against the previous image")
     island_gap: int = Field(3, ge=0, description="images: matches this close form one island")
-    temporal_consistency: int = Field(2, ge=0, description="earlier queries whose islands must agree")
+    temporal_consistency: int = Field(8, ge=0, description="earlier queries whose islands must agree")
     min_gap_images: int = Field(5, ge=1, description="at most one visual candidate per this many images")
     lidar_window_scans: int = Field(11, ge=1, description="the LiDAR window L^s around an image time")
     query_every_m: float = Field(1.0, gt=0, description="a LiDAR query every this many metres of trajectory")
@@ -119,7 +119,9 @@ class LoopConfig(_Section):
     accept_matched: float = Field(0.75, ge=0, le=1)
     accept_icp_fitness: float = Field(0.8, ge=0, le=1)
     accept_icp_rmse: float = Field(0.05, gt=0)
-    accept_max_sigma: float = Field(0.05, gt=0, description="m: the match's largest positional sigma (a corridor slides)")
+    accept_max_sigma: float = Field(0.05, gt=0, description="m: the match's largest positional sigma")
+    accept_min_constraint: float = Field(0.1, ge=0, le=1, description="the scan's walls: smallest / largest "
+                                         "eigenvalue of sum(n n^T) of their normals (a corridor: near 0)")
 
 
 class GraphConfig(_Section):

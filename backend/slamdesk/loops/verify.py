@@ -132,7 +132,11 @@ class LoopVerifier:
             return None
         # ICP, starting from the scan-match pose
         sensor = se2.compose(m.pose, self.mount)
-        src_p, _ = scan_points(rb.astype(np.float64), self.cos_a, self.sin_a, np.zeros(3))
+        src_p, src_n = scan_points(rb.astype(np.float64), self.cos_a, self.sin_a, np.zeros(3))
+        # how well the scan's walls pin down the position in every direction: the eigenvalues of
+        # sum(n n^T) of its normals; a corridor's walls all face one way and leave the other free
+        ev = np.linalg.eigvalsh(src_n.T @ src_n) if len(src_n) >= 3 else np.zeros(2)
+        constraint = float(ev[0] / ev[1]) if ev[1] > 0 else 0.0
         src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[src_p, np.zeros(len(src_p))]))
         c, s = math.cos(sensor[2]), math.sin(sensor[2])
         T0 = np.eye(4)
@@ -162,12 +166,13 @@ class LoopVerifier:
         info = np.linalg.inv(cov_a)
         sig = np.sqrt(np.linalg.eigvalsh(cov[:2, :2]).max())
         auto = (m.matched_fraction >= cfg.accept_matched and icp.fitness >= cfg.accept_icp_fitness
-                and icp.inlier_rmse <= cfg.accept_icp_rmse and agrees and sig <= cfg.accept_max_sigma)
+                and icp.inlier_rmse <= cfg.accept_icp_rmse and agrees and sig <= cfg.accept_max_sigma
+                and constraint >= cfg.accept_min_constraint)
         return LoopCandidate(
             a, b, delta, 0.5 * (info + info.T), method, "accepted" if auto else "pending",
             float(m.score), float(m.matched_fraction), float(icp.fitness), float(icp.inlier_rmse),
             float(nb.timestamp - na.timestamp), float(math.hypot(moved[0], moved[1])), image_score,
-            {"window_xy": window_xy, "window_theta_deg": window_theta_deg, "sigma_xy": float(sig),
+            {"constraint_ratio": constraint, "window_xy": window_xy, "window_theta_deg": window_theta_deg, "sigma_xy": float(sig),
              "sigma_theta_deg": float(math.degrees(math.sqrt(cov[2, 2]))),
              "icp_agrees": bool(agrees), "icp_jump": float(math.hypot(d_icp[0], d_icp[1])),
              "rotation_change_deg": float(math.degrees(abs(moved[2]))),

@@ -209,18 +209,22 @@ class ImageDatabase:
     def query(self, vector: tuple[np.ndarray, np.ndarray], max_image: int | None = None) -> np.ndarray:
         """L1 scores [len(self)] of the query against every image (0 where no word is shared);
         only images with an index below `max_image` if given."""
-        scores = np.zeros(len(self.vectors))
         ids, vals = vector
         if ids.size == 0 or not self.vectors:
-            return scores
-        imgs, acc = [], []
-        for w, v in zip(ids, vals):
-            pi, pw = self._posting(int(w))
+            return np.zeros(len(self.vectors))
+        imgs, pws, reps = [], [], []
+        for w, v in zip(ids.tolist(), vals.tolist()):
+            pi, pw = self._posting(w)
             if pi.size:
                 imgs.append(pi)
-                acc.append(v + pw - np.abs(v - pw))
-        if imgs:
-            np.add.at(scores, np.concatenate(imgs), np.concatenate(acc))
+                pws.append(pw)
+                reps.append((v, pi.size))
+        if not imgs:
+            return np.zeros(len(self.vectors))
+        v = np.repeat([r[0] for r in reps], [r[1] for r in reps])
+        # |v| + |w| - |v - w| = 2 min(v, w) for positive weights
+        scores = np.bincount(np.concatenate(imgs), 2.0 * np.minimum(v, np.concatenate(pws)),
+                             minlength=len(self.vectors))
         scores *= 0.5
         if max_image is not None:
             scores[max_image:] = 0.0
