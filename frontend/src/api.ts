@@ -10,6 +10,14 @@ export interface Job {
   stages: string[]; finished_stages: string[]; fraction: number; message: string; error: string | null;
 }
 
+export interface LoopCandidate {
+  id: number; recording_id: number; node_a: number; node_b: number; method: string; status: string;
+  image_score: number | null; match_score: number | null; icp_fitness: number | null; icp_rmse: number | null;
+  time_gap: number | null; evidence: { matched_fraction?: number; correction_m?: number; [k: string]: unknown };
+  decided_by: string | null; decided_at: string | null; reason: string | null;
+}
+export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
+
 export function user(): string {
   return localStorage.getItem("slamdesk-user") || "";
 }
@@ -45,6 +53,12 @@ export const api = {
   cancel: (jid: number) => call<Job>("POST", `/api/jobs/${jid}/cancel`),
   importPath: (pid: number, path: string) =>
     call<Job>("POST", `/api/projects/${pid}/recordings/import`, { path }),
+  loops: (rid: number, status?: string) =>
+    call<LoopCandidate[]>("GET", `/api/recordings/${rid}/loops${status ? `?status=${status}` : ""}`),
+  decide: (cid: number, decision: "approve" | "reject", expected_status: string, reason = "") =>
+    call<LoopCandidate>("POST", `/api/loops/${cid}/decision`, { decision, expected_status, reason }),
+  graph: (rid: number) => call<Graph>("GET", `/api/recordings/${rid}/graph`),
+  optimise: (rid: number) => call<Job>("POST", `/api/recordings/${rid}/optimise`),
 };
 
 /** Upload with progress (fetch has no upload progress; XHR does). */

@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, upload, type Job, type Project, type Recording } from "./api";
+import { api, upload, type Job, type LoopCandidate, type Project, type Recording } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
 const TERMINAL = new Set(["done", "failed", "cancelled"]);
@@ -63,6 +63,11 @@ function renderRecordings(recs: Recording[]) {
     show.className = "show-map";
     show.onclick = () => showMap(r);
     cell(row, show);
+    const review = document.createElement("button");
+    review.textContent = "Review";
+    review.className = "review-loops";
+    review.onclick = () => openReview(r).catch(showError);
+    cell(row, review);
     const links = document.createElement("span");
     for (const name of EXPORTS) {
       const a = document.createElement("a");
@@ -118,6 +123,102 @@ function jobRow(job: Job): HTMLTableRowElement {
   return row;
 }
 
+// -- loop review ----------------------------------------------------------------------------------
+let reviewing: Recording | null = null;
+let loops: LoopCandidate[] = [];
+let selected = -1;
+
+const fmt = (v: number | null | undefined, digits = 2) => (v === null || v === undefined ? "" : v.toFixed(digits));
+
+async function openReview(r: Recording) {
+  reviewing = r;
+  $("#review-panel").hidden = false;
+  $("#review-title").textContent = `Loop review: ${r.name}`;
+  await Promise.all([loadLoops(), showGraphVersion()]);
+}
+
+async function showGraphVersion() {
+  if (!reviewing) return;
+  const g = await api.graph(reviewing.id);
+  const n = g.edges.filter((e) => e.kind === "loop").length;
+  $("#graph-version").textContent = `graph version ${g.version}, ${n} loop edges`;
+  $("#graph-version").dataset.version = String(g.version);
+}
+
+async function loadLoops() {
+  if (!reviewing) return;
+  loops = await api.loops(reviewing.id, $<HTMLSelectElement>("#loop-filter").value || undefined);
+  const body = $<HTMLTableElement>("#loops").tBodies[0];
+  body.replaceChildren();
+  loops.forEach((c, k) => {
+    const row = body.insertRow();
+    row.dataset.candidateId = String(c.id);
+    row.dataset.status = c.status;
+    row.onclick = () => select(k);
+    cell(row, String(c.id));
+    cell(row, c.method);
+    cell(row, `${c.node_a} → ${c.node_b}`);
+    cell(row, fmt(c.image_score));
+    cell(row, fmt(c.evidence.matched_fraction));
+    cell(row, fmt(c.icp_fitness));
+    cell(row, fmt(c.icp_rmse, 3));
+    cell(row, c.evidence.correction_m === undefined ? "" : `${fmt(c.evidence.correction_m, 3)} m`);
+    cell(row, c.status).className = `status ${c.status}`;
+    cell(row, c.decided_by ? `${c.decided_by}${c.reason ? `: ${c.reason}` : ""}` : "");
+    const actions = document.createElement("span");
+    for (const [label, decision] of [["Approve", "approve"], ["Reject", "reject"]] as const) {
+      const b = document.createElement("button");
+      b.textContent = label;
+      b.className = decision;
+      b.onclick = (ev) => { ev.stopPropagation(); decide(k, decision); };
+      actions.append(b);
+    }
+    cell(row, actions);
+  });
+  if (loops.length) select(Math.min(Math.max(selected, 0), loops.length - 1));
+}
+
+function select(k: number) {
+  if (k < 0 || k >= loops.length) return;
+  selected = k;
+  const body = $<HTMLTableElement>("#loops").tBodies[0];
+  [...body.rows].forEach((r, i) => r.classList.toggle("selected", i === k));
+  const c = loops[k];
+  const fig = $<HTMLElement>("#loop-images");
+  (fig.querySelector(".side-a") as HTMLImageElement).src = `/api/loops/${c.id}/image/a`;
+  (fig.querySelector(".side-b") as HTMLImageElement).src = `/api/loops/${c.id}/image/b`;
+  (fig.querySelector("figcaption") as HTMLElement).textContent =
+    `candidate ${c.id}: node ${c.node_a} (left) and node ${c.node_b} (right), ${fmt(c.time_gap, 0)} s apart`;
+  fig.hidden = false;
+}
+
+async function decide(k: number, decision: "approve" | "reject") {
+  const c = loops[k];
+  const reason = $<HTMLInputElement>("#reason").value.trim();
+  try {
+    await api.decide(c.id, decision, c.status, reason);
+    selected = Math.min(k + 1, loops.length - 1);
+  } catch (e) { showError(e); }
+  await loadLoops();
+}
+
+$<HTMLSelectElement>("#loop-filter").onchange = () => loadLoops().catch(showError);
+$<HTMLButtonElement>("#reoptimise").onclick = async () => {
+  if (!reviewing) return;
+  try {
+    const job = await api.optimise(reviewing.id);
+    jobRow(job);
+    follow(job);
+  } catch (e) { showError(e); }
+};
+document.addEventListener("keydown", (ev) => {
+  if ($("#review-panel").hidden || (ev.target as HTMLElement).tagName === "INPUT") return;
+  if (ev.key === "j") select(selected + 1);
+  else if (ev.key === "k") select(selected - 1);
+  else if (ev.key === "a" && selected >= 0) decide(selected, "approve");
+  else if (ev.key === "r" && selected >= 0) decide(selected, "reject");
+});
+
 function follow(job: Job) {
   if (TERMINAL.has(job.status) || streams.has(job.id)) return;
   const es = new EventSource(`/api/jobs/${job.id}/events`);
@@ -126,7 +227,12 @@ function follow(job: Job) {
   es.addEventListener("end", () => {
     es.close();
     streams.delete(job.id);
+    api.jobs(job.project_id).then((js) => js.filter((j) => j.id === job.id).forEach(jobRow)).catch(showError);
     loadRecordings().catch(showError);
+    if (reviewing && job.recording_id === reviewing.id) {
+      showGraphVersion().catch(showError);
+      loadLoops().catch(showError);
+    }
   });
   es.onerror = () => { es.close(); streams.delete(job.id); setTimeout(() => loadJobs(), 2000); };
 }

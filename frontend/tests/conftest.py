@@ -25,12 +25,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def server(tmp_path):
+def _serve(tmp_path, data: Path):
     if not (ROOT / "backend" / "slamdesk" / "static" / "index.html").is_file():
         pytest.fail("the dashboard is not built: run `npm ci && npm run build` first")
-    data = tmp_path / "data"
-    data.mkdir()
     port = _free_port()
     log = open(tmp_path / "server.log", "w")
     proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port)],
@@ -45,6 +42,30 @@ def server(tmp_path):
             if proc.poll() is not None:
                 raise RuntimeError((tmp_path / "server.log").read_text())
             time.sleep(0.2)
+    return proc, log, url
+
+
+@pytest.fixture
+def server(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    proc, log, url = _serve(tmp_path, data)
+    yield {"url": url, "data": data}
+    proc.terminate()
+    proc.wait(10)
+    log.close()
+
+
+@pytest.fixture
+def office_server(tmp_path, office_map):
+    """A server on a copy of the processed office loop (the recording folder shared, read-only)."""
+    import shutil
+
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
+    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
+    proc, log, url = _serve(tmp_path, data)
     yield {"url": url, "data": data}
     proc.terminate()
     proc.wait(10)

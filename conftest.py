@@ -1,0 +1,32 @@
+"""Fixtures shared by the Python tests (tests/) and the browser tests (frontend/tests/): the
+simulated office loop, and `slamdesk map` on it, made once per session."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="session")
+def office(tmp_path_factory) -> Path:
+    """The built-in office-loop world simulated (seed 1): a recording folder with ground truth."""
+    out = tmp_path_factory.mktemp("sim") / "office"
+    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "simulate", "builtin:office-loop", "--out", str(out),
+                        "--seed", "1"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def office_map(office, tmp_path_factory) -> Path:
+    """`slamdesk map` on the simulated office loop: the products and the project database."""
+    out = tmp_path_factory.mktemp("sim") / "office-map"
+    r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "map", str(office), "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return out

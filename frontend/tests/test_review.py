@@ -1,0 +1,46 @@
+"""Loop review in the dashboard, in a real browser, on the processed office loop: approve one
+candidate, reject another (with a reason), re-optimise; each effect checked in the database."""
+
+import sqlite3
+from pathlib import Path
+
+from playwright.sync_api import expect
+
+SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
+
+
+def test_review_loops_and_reoptimise(office_server, page):
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    page.goto(office_server["url"])
+    page.fill("#user", "ana")
+    page.dispatch_event("#user", "change")
+    page.click("#recordings button.review-loops")
+    rows = page.locator("#loops tbody tr")
+    expect(rows.first).to_be_visible()
+    n = rows.count()
+    assert n == db.execute("select count(*) from loop_candidate").fetchone()[0] and n >= 2
+    expect(page.locator("#graph-version")).to_have_attribute("data-version", "1")
+    # both camera images of the selected candidate are shown
+    page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100")
+    first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
+    rows.nth(0).locator("button.approve").click()
+    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(9)).to_have_text("ana")
+    page.fill("#reason", "the corridors are doubled in the overlay")
+    page.locator(f"#loops tr[data-candidate-id='{second}'] button.reject").click()
+    expect(page.locator(f"#loops tr[data-candidate-id='{second}']")).to_have_attribute("data-status", "rejected")
+    page.screenshot(path=str(SHOTS / "loop-review.png"), full_page=True)
+    assert db.execute("select status, decided_by from loop_candidate where id = ?", (first,)).fetchone() == \
+        ("accepted", "ana")
+    assert db.execute("select status, decided_by, reason from loop_candidate where id = ?", (second,)).fetchone() == \
+        ("rejected", "ana", "the corridors are doubled in the overlay")
+    # keyboard: j moves the selection down
+    page.locator("body").press("j")
+    page.click("#reoptimise")
+    expect(page.locator("#graph-version")).to_have_attribute("data-version", "2", timeout=120_000)
+    job = db.execute("select status, stages, created_by from job order by id desc").fetchone()
+    assert job == ("done", '["optimise"]', "ana")
+    loop_edges = {r[0] for r in db.execute("select loop_candidate_id from edge where kind = 'loop'")}
+    assert first in loop_edges and second not in loop_edges
+    assert db.execute("select max(version) from trajectory").fetchone()[0] == 2
+    page.screenshot(path=str(SHOTS / "after-reoptimise.png"), full_page=True)
