@@ -3,7 +3,6 @@ reviewers), landmarks with undo, control points, the graph and its re-optimisati
 
 from __future__ import annotations
 
-import shutil
 
 import numpy as np
 import pytest
@@ -18,13 +17,8 @@ from slamdesk.store import models as m
 
 
 @pytest.fixture
-def store(office_map, tmp_path):
-    """A copy of the office loop's database (the recording folder itself is shared, read-only)."""
-    data = tmp_path / "data"
-    data.mkdir()
-    shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
-    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
-    return Store(data)
+def store(office_data):
+    return Store(office_data)
 
 
 @pytest.fixture

@@ -49,22 +49,16 @@ def _serve(tmp_path, data: Path):
 def server(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
-    proc, log, url = _serve(tmp_path, data)
-    yield {"url": url, "data": data}
-    proc.terminate()
-    proc.wait(10)
-    log.close()
+    yield from _serving(tmp_path, data)
 
 
 @pytest.fixture
-def office_server(tmp_path, office_map):
-    """A server on a copy of the processed office loop (the recording folder shared, read-only)."""
-    import shutil
+def office_server(tmp_path, office_data):
+    """A server on a copy of the processed office loop."""
+    yield from _serving(tmp_path, office_data)
 
-    data = tmp_path / "data"
-    data.mkdir()
-    shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
-    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
+
+def _serving(tmp_path, data: Path):
     proc, log, url = _serve(tmp_path, data)
     yield {"url": url, "data": data}
     proc.terminate()
