@@ -48,7 +48,7 @@ def image_match_numbers(rec, cfg, voc) -> None:
         revisit[i] = bool(older.any() and np.hypot(*(gt[older, :2] - gt[i, :2]).T).min() < 2.0)
     print(f"{len(vecs)} panoramas, ORB + BoW {1000 * t_desc / len(vecs):.1f} ms per image; "
           f"{int(revisit.sum())} images have a true revisit")
-    for thr in (0.5, 0.7, 0.8, 0.9, 1.0):
+    for thr in (0.5, 0.7, 0.8, 0.85, 0.9, 1.0):
         c = cfg.model_copy(update={"min_normalised_score": thr, "min_gap_images": 1})
         ms = image_matches(vecs, cam.timestamps, voc.num_words, c)
         right = [x for x in ms if np.hypot(*(gt[x.query, :2] - gt[x.match, :2])) < 2.0]

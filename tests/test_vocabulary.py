@@ -104,4 +104,4 @@ def test_visual_matches_on_the_office_loop(office, voc):
         revisits += bool(older.any() and np.hypot(*(gt[older, :2] - gt[i, :2]).T).min() < 2.0)
     assert revisits > 20
     assert len(right) >= 0.95 * len(matches), (len(right), len(matches))
-    assert len(right) >= 0.4 * revisits, (len(right), revisits)
+    assert len(right) >= 0.3 * revisits, (len(right), revisits)

@@ -89,7 +89,7 @@ class LoopConfig(_Section):
     vocabulary: str | None = Field(None, description="a vocabulary file (.npz); None: the one that ships")
     orb_features: int = Field(500, gt=0, description="ORB features per image")
     time_window_s: float = Field(30.0, gt=0, description="an image queries those taken this long before it (eq. 11)")
-    min_normalised_score: float = Field(0.9, gt=0, description="L1 score / score against the previous image")
+    min_normalised_score: float = Field(0.85, gt=0, description="L1 score / score against the previous image")
     island_gap: int = Field(3, ge=0, description="images: matches this close form one island")
     temporal_consistency: int = Field(8, ge=0, description="earlier queries whose islands must agree")
     min_gap_images: int = Field(5, ge=1, description="at most one visual candidate per this many images")
