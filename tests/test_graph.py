@@ -161,3 +161,20 @@ def test_scan_poses_follow_their_nodes():
     after[2, 1] += 1.0
     out = correct_scan_poses(scans, node_scans, before, after)
     assert out[6, 1] == pytest.approx(0.5) and out[2, 1] == pytest.approx(0.0)
+
+
+def test_an_approved_loop_is_trusted_in_full(office):
+    """A right loop with a correction of metres: behind the robust kernel it looks like an
+    outlier and is ignored; approved by a reviewer (robust=False) it closes the loop."""
+    truth = _truth(office)
+    idx, nodes_true, initial, edges = _drifting_graph(truth)
+    half = len(idx) // 2
+    last = half + int(np.argmin(np.hypot(*(nodes_true[half:, :2] - nodes_true[0, :2]).T)))
+    info = np.diag([1 / 0.02 ** 2, 1 / 0.02 ** 2, 1 / math.radians(0.5) ** 2])
+    loop = GraphEdge(0, last, se2.between(nodes_true[0], nodes_true[last]), info, "loop", ref=1)
+    auto = optimise(initial, edges + [loop])
+    loop.robust = False
+    approved = optimise(initial, edges + [loop])
+    assert _errors(auto.poses, nodes_true)[last] > 1.0
+    assert _errors(approved.poses, nodes_true)[last] < 0.1
+    assert next(r for r in approved.residuals if r.ref == 1).weight == 1.0

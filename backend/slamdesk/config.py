@@ -94,6 +94,8 @@ class LoopConfig(_Section):
     temporal_consistency: int = Field(8, ge=0, description="earlier queries whose islands must agree")
     min_gap_images: int = Field(5, ge=1, description="at most one visual candidate per this many images")
     lidar_window_scans: int = Field(11, ge=1, description="the LiDAR window L^s around an image time")
+    visual_window_m: float = Field(2.0, gt=0, description="a visual match is searched this far around the earlier "
+                                   "node's position, wherever the estimate has the later one")
     query_every_m: float = Field(1.0, gt=0, description="a LiDAR query every this many metres of trajectory")
     min_travel_m: float = Field(10.0, gt=0, description="trajectory between two nodes for them to be a loop")
     search_radius_m: float = Field(1.5, gt=0, description="nodes this close in the estimate are candidates ...")
@@ -127,6 +129,8 @@ class LoopConfig(_Section):
 class GraphConfig(_Section):
     robust_kernel: Literal["cauchy", "huber", "none"] = Field("cauchy", description="on loop edges")
     robust_scale: float = Field(1.0, gt=0, description="the kernel's width in units of the edge's sigma")
+    graduated_from: float = Field(30.0, ge=1, description="start the kernel this many times wider, narrowing by "
+                                  "thirds (graduated non-convexity): right loops with large corrections survive")
     click_sigma: float = Field(0.05, gt=0, description="m: a landmark click in a sub-map")
     control_sigma: float = Field(0.005, gt=0, description="m: a control point's surveyed position")
     max_iterations: int = Field(100, gt=0)

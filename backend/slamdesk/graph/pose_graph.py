@@ -3,8 +3,9 @@
 Variables: one Pose2 per keyframe node (x), one Point2 per virtual landmark (l).
 Factors:
   - odometry edges between consecutive nodes, Gaussian with the edge's information;
-  - loop edges, the same but behind a robust kernel (Cauchy or Huber), so one wrong loop that
-    slipped through review is down-weighted instead of bending the whole map;
+  - loop edges, the same but behind a robust kernel (Cauchy or Huber), so one wrong loop that was
+    accepted automatically is down-weighted instead of bending the whole map; a loop a reviewer
+    approved is trusted in full (a robust kernel would also ignore a large, right correction);
   - landmark observations: the landmark's position in the observing node's frame, as bearing and
     range (the operator's click has an isotropic error of `click_sigma` metres);
   - control points: a prior on a landmark's map position (its surveyed coordinates);
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import gtsam
@@ -41,6 +42,7 @@ class GraphEdge:
     information: np.ndarray  # 3x3
     kind: Literal["odometry", "loop"] = "odometry"
     ref: int | None = None  # e.g. the loop candidate it came from
+    robust: bool = True  # for loops: behind the robust kernel (an approved loop is trusted in full)
 
 
 @dataclass
@@ -65,6 +67,10 @@ class GraphOptions:
     max_iterations: int = 100
     relative_tolerance: float = 1e-6
     marginals: bool = False
+    # graduated robustness (as in GNC, Yang et al. 2020): the kernel starts this many times wider
+    # and narrows by thirds, so a right loop with a large correction is not taken for an outlier
+    # at the start, while a wrong one still ends down-weighted
+    graduated_from: float = 1.0
 
 
 @dataclass
@@ -112,6 +118,24 @@ def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
     """Optimise node poses (and landmark positions) starting from `node_poses`."""
     opts = opts or GraphOptions()
     t0 = time.perf_counter()
+    scale = opts.robust_scale * opts.graduated_from
+    first = None
+    if opts.robust_kernel != "none" and any(e.kind == "loop" and e.robust for e in edges):
+        while scale > opts.robust_scale * 1.0001:
+            step = _optimise(node_poses, edges, observations, controls,
+                             replace(opts, robust_scale=scale, marginals=False))
+            first = first or step
+            node_poses = step.poses
+            scale = max(opts.robust_scale, scale / 3.0)
+    out = _optimise(node_poses, edges, observations, controls, opts)
+    if first is not None:
+        out.error_before = first.error_before
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def _optimise(node_poses, edges, observations, controls, opts: GraphOptions) -> GraphResult:
+    t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     for i, p in node_poses.items():
@@ -121,7 +145,7 @@ def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
             raise ValueError(f"edge {k} ({e.kind}) joins node {e.node_from} and {e.node_to}, "
                              f"and not both are in the graph")
         noise = _information_model(e.information)
-        if e.kind == "loop":
+        if e.kind == "loop" and e.robust:
             noise = _robust(noise, opts)
         d = e.delta
         graph.add(gtsam.BetweenFactorPose2(X(e.node_from), X(e.node_to),
@@ -175,7 +199,7 @@ def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
         info = np.asarray(e.information, float)
         maha = float(math.sqrt(max(err @ info @ err, 0.0)))
         weight = 1.0
-        if e.kind == "loop" and opts.robust_kernel != "none":
+        if e.kind == "loop" and e.robust and opts.robust_kernel != "none":
             c = opts.robust_scale
             weight = 1.0 / (1.0 + (maha / c) ** 2) if opts.robust_kernel == "cauchy" else min(1.0, c / max(maha, 1e-12))
         residuals.append(EdgeResidual(k, e.kind, e.ref, maha, weight, float(math.hypot(err[0], err[1])),

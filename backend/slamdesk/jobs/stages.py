@@ -71,7 +71,7 @@ def stage_loops(ctx: "StageContext") -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
     from ..loops.lidar import lidar_candidates
     from ..loops.verify import LoopVerifier
-    from ..loops.visual import visual_candidates
+    from ..loops.visual import camera_vectors, image_agreement, visual_candidates
     from ..loops.vocabulary import Vocabulary
 
     rec = ctx.recording()
@@ -82,17 +82,26 @@ def stage_loops(ctx: "StageContext") -> None:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     ctx.progress(0.01, "preparing the loop search")
     verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map)
-    visual, image_matches = [], []
-    use_camera = cfg.loops.visual and rec.cameras and rec.cameras[0].image_paths
-    lidar_span = (0.5, 0.95) if use_camera else (0.0, 0.95)
-    if use_camera:
+    visual, image_matches, vectors = [], [], None
+    cam = rec.cameras[0] if rec.cameras and rec.cameras[0].image_paths else None
+    if cam is not None and cfg.loops.visual:
         voc = Vocabulary.load(cfg.loops.vocabulary)
-        visual, image_matches = visual_candidates(rec.cameras[0], rec.horizontal.timestamps, verifier, voc, cfg.loops,
-                                                  lambda f, msg: ctx.progress(0.5 * f, f"visual loops: {msg}"))
+        vectors = camera_vectors(cam, voc, cfg.loops, lambda f, msg: ctx.progress(0.3 * f, f"visual loops: {msg}"))
+        visual, image_matches = visual_candidates(cam, vectors, rec.horizontal.timestamps, verifier, voc.num_words,
+                                                  cfg.loops, lambda f, msg: ctx.progress(0.3 + 0.2 * f, msg))
     lidar = []
     if cfg.loops.lidar:
-        a, b = lidar_span
-        lidar = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(a + (b - a) * f, msg))
+        a = 0.5 if vectors is not None else 0.0
+        lidar = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(a + (0.95 - a) * f, msg))
+    if vectors is not None:
+        # where there are images, a LiDAR loop is accepted only if they agree too: repeated
+        # geometry (a row of identical bays) matches scans at the wrong place
+        for c in lidar:
+            c.image_score = image_agreement(vectors, cam.timestamps, nodes[c.node_a].timestamp,
+                                            nodes[c.node_b].timestamp)
+            if c.status == "accepted" and c.image_score < cfg.loops.min_normalised_score:
+                c.status = "pending"
+                c.evidence["held_for_review"] = "the scans match, the camera images at the two nodes do not"
     # a pair of nodes found by both keeps the visual candidate (it has the images)
     pairs = {(c.node_a, c.node_b) for c in visual}
     cands = visual + [c for c in lidar if (c.node_a, c.node_b) not in pairs]
@@ -126,7 +135,7 @@ def stage_optimise(ctx: "StageContext") -> None:
     n_loops = sum(e.kind == "loop" for e in edges)
     ctx.progress(0.05, f"optimising {len(nodes)} nodes, {n_loops} loops, {len(observations)} landmark observations")
     opts = GraphOptions(cfg.graph.robust_kernel, cfg.graph.robust_scale, cfg.graph.click_sigma,
-                        cfg.graph.max_iterations)
+                        cfg.graph.max_iterations, graduated_from=cfg.graph.graduated_from)
     result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
     before = np.stack([n.pose for n in nodes])
     for n in nodes:

@@ -119,15 +119,15 @@ class LoopVerifier:
                               "travelled_between_m": float(self.travelled[b] - self.travelled[a])})
 
     def verify(self, a: int, b: int, window_xy: float, window_theta_deg: float, method: str,
-               image_score: float | None = None) -> LoopCandidate | None:
-        """Match node b's scan against the local map around node a. None when the scan finds too
-        little of the map to be a candidate at all."""
+               image_score: float | None = None, initial: np.ndarray | None = None) -> LoopCandidate | None:
+        """Match node b's scan against the local map around node a, searching around b's current
+        pose (or `initial`). None when the scan finds too little of the map to be a candidate."""
         cfg = self.cfg
         na, nb = self.nodes[a], self.nodes[b]
         # the local map is the earlier pass only: never the stretch that leads up to b
         self._build(a, exclude_after=self.travelled[b] - cfg.min_travel_m / 2)
         rb = self.scans.ranges[nb.scan_index]
-        m = self.matcher.match(rb, nb.pose, window_xy, window_theta_deg)
+        m = self.matcher.match(rb, nb.pose if initial is None else initial, window_xy, window_theta_deg)
         if m.matched_fraction < cfg.candidate_min_matched:
             return None
         # ICP, starting from the scan-match pose

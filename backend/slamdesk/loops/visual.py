@@ -22,7 +22,7 @@ import numpy as np
 from ..config import LoopConfig
 from ..recording.model import Camera
 from .verify import LoopCandidate, LoopVerifier
-from .vocabulary import ImageDatabase, Vocabulary, orb_features
+from .vocabulary import ImageDatabase, Vocabulary, l1_score, orb_features
 
 Progress = Callable[[float, str], None]
 
@@ -117,13 +117,28 @@ def min_distance_pair(poses: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> tupl
     return int(wa[i]), int(wb[j])
 
 
-def visual_candidates(camera: Camera, scan_times: np.ndarray, verifier: LoopVerifier, voc: Vocabulary,
-                      cfg: LoopConfig, progress: Progress | None = None) -> tuple[list[LoopCandidate], list[ImageMatch]]:
+def camera_vectors(camera: Camera, voc: Vocabulary, cfg: LoopConfig, progress: Progress | None = None) -> list:
+    """The BoW vector of every image of the camera."""
+    descs = describe_camera(camera, cfg, progress)
+    return [voc.bow(d) for d in descs]
+
+
+def image_agreement(vectors: list, times: np.ndarray, t_a: float, t_b: float, spread: int = 3) -> float:
+    """How well the images at two times agree: the best L1 score of b's image against a's and its
+    `spread` neighbours, normalised by the score of b's image against the one before it (as the
+    visual search normalises)."""
+    ia = int(np.argmin(np.abs(times - t_a)))
+    ib = int(np.argmin(np.abs(times - t_b)))
+    prev = l1_score(vectors[ib], vectors[ib - 1]) if ib > 0 else 1.0
+    best = max(l1_score(vectors[j], vectors[ib]) for j in range(max(0, ia - spread), min(len(vectors), ia + spread + 1)))
+    return best / prev if prev > 0.01 else 0.0
+
+
+def visual_candidates(camera: Camera, vectors: list, scan_times: np.ndarray, verifier: LoopVerifier,
+                      num_words: int, cfg: LoopConfig,
+                      progress: Progress | None = None) -> tuple[list[LoopCandidate], list[ImageMatch]]:
     report = progress or (lambda f, m: None)
-    descs = describe_camera(camera, cfg, lambda f, m: report(0.6 * f, m))
-    report(0.6, "BoW vectors")
-    vectors = [voc.bow(d) for d in descs]
-    matches = image_matches(vectors, camera.timestamps, voc.num_words, cfg)
+    matches = image_matches(vectors, camera.timestamps, num_words, cfg)
     node_scans = np.array([n.scan_index for n in verifier.nodes])
     out = []
     seen = set()
@@ -135,12 +150,15 @@ def visual_candidates(camera: Camera, scan_times: np.ndarray, verifier: LoopVeri
             continue
         seen.add((a, b))
         g = verifier.travelled[b] - verifier.travelled[a]
-        window = min(cfg.window_m + cfg.drift_per_m * g, cfg.max_window_m)
         window_deg = min(cfg.window_deg + cfg.drift_deg_per_m * g, cfg.max_window_deg)
-        cand = verifier.verify(a, b, window, window_deg, "visual", image_score=mt.normalised)
+        # the images say b stands where a stood, however far the estimate has drifted: search
+        # there (with b's heading), as wide as two viewpoints of one image match can be apart
+        at_a = np.array([verifier.poses[a, 0], verifier.poses[a, 1], verifier.poses[b, 2]])
+        cand = verifier.verify(a, b, cfg.visual_window_m, window_deg, "visual", image_score=mt.normalised,
+                               initial=at_a)
         if cand is None:  # the images agree, the scans do not: the reviewer decides
             cand = verifier.unverified(a, b, "visual", mt.normalised)
         cand.evidence.update({"image_a": int(mt.match), "image_b": int(mt.query), "image_l1": mt.score})
         out.append(cand)
-        report(0.7 + 0.3 * (k + 1) / len(matches), f"verified {k + 1}/{len(matches)} image matches")
+        report((k + 1) / len(matches), f"verified {k + 1}/{len(matches)} image matches")
     return out, matches

@@ -143,7 +143,7 @@ def load_graph_inputs(s: Session, recording_id: int, click_sigma: float, control
                                                      m.LoopCandidate.status == "accepted")
                        .order_by(m.LoopCandidate.id)):
         edges.append(GraphEdge(c.node_a, c.node_b, np.array([c.dx, c.dy, c.dtheta]), np.array(c.information),
-                               "loop", c.id))
+                               "loop", c.id, robust=c.decided_by is None))
     observations, controls = [], []
     for lm in s.scalars(select(m.Landmark).where(m.Landmark.recording_id == recording_id,
                                                  m.Landmark.deleted.is_(False)).order_by(m.Landmark.id)):
