@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from slamdesk.config import PipelineConfig
 from slamdesk.graph import GraphEdge, GraphOptions, optimise
 from slamdesk.slam import se2
 
@@ -44,7 +45,8 @@ def main(n: int = 10_000, loops: int = 500, wrong: float = 0.1, seed: int = 0) -
         edges.append(GraphEdge(a, b, d + rng.normal(0, [0.01, 0.01, 0.005]), info_loop, "loop", ref=made))
         made += 1
     t0 = time.perf_counter()
-    res = optimise(initial, edges, opts=GraphOptions(robust_kernel="cauchy"))
+    opts = GraphOptions(robust_kernel="cauchy", graduated_from=PipelineConfig().graph.graduated_from)
+    res = optimise(initial, edges, opts=opts)
     wall = time.perf_counter() - t0
     est = np.stack([res.poses[i] for i in range(n)])
     err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
@@ -59,6 +61,7 @@ def main(n: int = 10_000, loops: int = 500, wrong: float = 0.1, seed: int = 0) -
     drop = {r.index for r in worst}
     kept = [e for k, e in enumerate(edges) if k not in drop]
     t0 = time.perf_counter()
+    # a re-optimisation starts at the last optimum: no graduation (as the optimise stage does)
     res2 = optimise(res.poses, kept, opts=GraphOptions(robust_kernel="cauchy"))
     wall2 = time.perf_counter() - t0
     print(f"re-optimisation after a review (5 loops rejected), from the current estimate: {wall2:.3f} s "

@@ -123,7 +123,8 @@ def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
     if opts.robust_kernel != "none" and any(e.kind == "loop" and e.robust for e in edges):
         while scale > opts.robust_scale * 1.0001:
             step = _optimise(node_poses, edges, observations, controls,
-                             replace(opts, robust_scale=scale, marginals=False))
+                             replace(opts, robust_scale=scale, marginals=False,
+                                     max_iterations=min(opts.max_iterations, 10)))
             first = first or step
             node_poses = step.poses
             scale = max(opts.robust_scale, scale / 3.0)

@@ -134,8 +134,10 @@ def stage_optimise(ctx: "StageContext") -> None:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     n_loops = sum(e.kind == "loop" for e in edges)
     ctx.progress(0.05, f"optimising {len(nodes)} nodes, {n_loops} loops, {len(observations)} landmark observations")
+    # graduated robustness from the SLAM estimate; a re-optimisation starts at the last optimum,
+    # where the accepted loops already hold (and a loop the reviewer approved is trusted in full)
     opts = GraphOptions(cfg.graph.robust_kernel, cfg.graph.robust_scale, cfg.graph.click_sigma,
-                        cfg.graph.max_iterations, graduated_from=cfg.graph.graduated_from)
+                        cfg.graph.max_iterations, graduated_from=cfg.graph.graduated_from if version == 1 else 1.0)
     result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
     before = np.stack([n.pose for n in nodes])
     for n in nodes:
