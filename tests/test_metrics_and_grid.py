@@ -49,3 +49,23 @@ def test_no_return_beams_mark_nothing():
     spec = GridSpec(0.1, 1024, 16)
     g = integrate_scans(spec, np.zeros((1, 3)), np.array([[np.nan, np.nan]]), np.array([0.0, 1.0]))
     assert g.tiles == {} and g.bounds() is None
+
+
+def test_compiled_counts_equal_the_numpy_reference(office):
+    """The sub-maps' kernel counts exactly what scan_cells counts, on simulated 1,081-beam scans
+    with missing returns, into a grid that already has counts."""
+    from slamdesk.recording import read_recording
+    from slamdesk.recording.model import interpolate_poses
+    from slamdesk.slam.grid import integrate_scans_reference
+
+    rec = read_recording(office)
+    h, gt = rec.horizontal, rec.ground_truth
+    poses = interpolate_poses(gt.timestamps, gt.poses, h.timestamps)[:600:15]
+    spec = GridSpec(0.05, 65536, 32)
+    a = integrate_scans(spec, poses[:20], h.ranges[:600:15][:20], h.angles(), 12.0)
+    b = integrate_scans_reference(spec, poses[:20], h.ranges[:600:15][:20], h.angles(), 12.0)
+    integrate_scans(spec, poses[20:], h.ranges[:600:15][20:], h.angles(), 12.0, a)
+    integrate_scans_reference(spec, poses[20:], h.ranges[:600:15][20:], h.angles(), 12.0, b)
+    assert set(a.tiles) == set(b.tiles) and len(a.tiles) > 10
+    for k in b.tiles:
+        assert np.array_equal(a.tiles[k][0], b.tiles[k][0]) and np.array_equal(a.tiles[k][1], b.tiles[k][1]), k

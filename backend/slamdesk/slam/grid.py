@@ -141,7 +141,45 @@ def scan_cells(spec: GridSpec, pose: np.ndarray, ranges: np.ndarray, angles: np.
 
 def integrate_scans(spec: GridSpec, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
                     max_free_range: float = 30.0, grid: CountGrid | None = None) -> CountGrid:
-    """Add the scans (sensor poses [S, 3], ranges [S, B]) to a count grid."""
+    """Add the scans (sensor poses [S, 3], ranges [S, B]) to a count grid (the counts of
+    scan_cells, from a compiled kernel over a dense window around the scans)."""
+    from . import kernels
+
+    grid = grid or CountGrid(spec)
+    poses = np.asarray(poses, np.float64).reshape(-1, 3)
+    if poses.shape[0] == 0:
+        return grid
+    ranges = np.asarray(ranges, np.float64).reshape(poses.shape[0], -1)
+    ok = np.isfinite(ranges)
+    reach = float(np.max(np.where(ok, ranges, 0.0), initial=0.0)) + 2 * spec.resolution
+    lo = spec.cell_of(poses[:, :2].min(0)[None] - reach)[0]
+    hi = spec.cell_of(poses[:, :2].max(0)[None] + reach)[0]
+    n = spec.tile_size
+    lo, hi = (lo // n) * n, (hi // n + 1) * n - 1  # whole tiles
+    shape = (int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1))
+    H = np.zeros(shape, np.uint32)
+    M = np.zeros(shape, np.uint32)
+    stamp_h = np.zeros(shape, np.int32)
+    stamp_m = np.zeros(shape, np.int32)
+    kernels.count_scans_dense(H, M, stamp_h, stamp_m, int(lo[0]), int(lo[1]), spec.grid_size // 2, spec.resolution,
+                              poses, ranges, np.cos(angles), np.sin(angles), float(max_free_range), 1)
+    T = (H + M).reshape(shape[0] // n, n, shape[1] // n, n).any(axis=(1, 3))
+    for a, b in zip(*np.nonzero(T)):
+        key = (int(lo[0] // n + a), int(lo[1] // n + b))
+        h = H[a * n:(a + 1) * n, b * n:(b + 1) * n]
+        m = M[a * n:(a + 1) * n, b * n:(b + 1) * n]
+        tile = grid.tiles.get(key)
+        if tile is None:
+            grid.tiles[key] = (h.copy(), m.copy())
+        else:
+            tile[0][...] += h
+            tile[1][...] += m
+    return grid
+
+
+def integrate_scans_reference(spec: GridSpec, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+                              max_free_range: float = 30.0, grid: CountGrid | None = None) -> CountGrid:
+    """integrate_scans in plain numpy through scan_cells: the reference the kernel is tested against."""
     grid = grid or CountGrid(spec)
     hits, frees = [], []
     for p, r in zip(poses, ranges):

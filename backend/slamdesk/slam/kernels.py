@@ -532,3 +532,48 @@ def refine_poses(T, t0, C, shift, res, half, sensor_poses, ranges, cosa, sina, o
         out[n, 2] = th
         matched[n] = mt
     return out, matched
+
+
+@njit(cache=True)
+def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, ranges, cosa, sina, max_free,
+                      first_id):
+    """Add scans to dense hit and miss counts H, M [I, J] whose cell (0, 0) is global cell (i0, j0).
+
+    The same counts as grid.scan_cells (the reference): per scan, each cell it hits counts one
+    hit, and each cell its rays cross (sampled every half cell up to the end point, or up to
+    max_free), and that it does not hit, one miss. stamp_h / stamp_m remember the last scan id
+    that counted a cell, so a cell counts once per scan without clearing anything."""
+    inv = 1.0 / res
+    step = res * 0.5
+    I, J = H.shape[0], H.shape[1]
+    for s in range(sensor_poses.shape[0]):
+        sid = first_id + s
+        px = sensor_poses[s, 0]
+        py = sensor_poses[s, 1]
+        c = math.cos(sensor_poses[s, 2])
+        sn = math.sin(sensor_poses[s, 2])
+        for k in range(ranges.shape[1]):
+            r = ranges[s, k]
+            if not (r == r):
+                continue
+            dx = c * cosa[k] - sn * sina[k]
+            dy = sn * cosa[k] + c * sina[k]
+            i = int(math.floor((px + r * dx) * inv)) + half - i0
+            j = int(math.floor((py + r * dy) * inv)) + half - j0
+            if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid:
+                stamp_h[i, j] = sid
+                H[i, j] += 1
+        for k in range(ranges.shape[1]):
+            r = ranges[s, k]
+            if not (r == r):
+                continue
+            dx = c * cosa[k] - sn * sina[k]
+            dy = sn * cosa[k] + c * sina[k]
+            n = int(min(r, max_free) / step)
+            for t in range(n):
+                d = t * step
+                i = int(math.floor((px + d * dx) * inv)) + half - i0
+                j = int(math.floor((py + d * dy) * inv)) + half - j0
+                if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid and stamp_m[i, j] != sid:
+                    stamp_m[i, j] = sid
+                    M[i, j] += 1
