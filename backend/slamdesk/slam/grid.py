@@ -164,16 +164,10 @@ def integrate_scans(spec: GridSpec, poses: np.ndarray, ranges: np.ndarray, angle
     kernels.count_scans_dense(H, M, stamp_h, stamp_m, int(lo[0]), int(lo[1]), spec.grid_size // 2, spec.resolution,
                               poses, ranges, np.cos(angles), np.sin(angles), float(max_free_range), 1)
     T = (H + M).reshape(shape[0] // n, n, shape[1] // n, n).any(axis=(1, 3))
-    for a, b in zip(*np.nonzero(T)):
-        key = (int(lo[0] // n + a), int(lo[1] // n + b))
-        h = H[a * n:(a + 1) * n, b * n:(b + 1) * n]
-        m = M[a * n:(a + 1) * n, b * n:(b + 1) * n]
-        tile = grid.tiles.get(key)
-        if tile is None:
-            grid.tiles[key] = (h.copy(), m.copy())
-        else:
-            tile[0][...] += h
-            tile[1][...] += m
+    new = CountGrid(spec, {(int(lo[0] // n + a), int(lo[1] // n + b)):
+                           (H[a * n:(a + 1) * n, b * n:(b + 1) * n], M[a * n:(a + 1) * n, b * n:(b + 1) * n])
+                           for a, b in zip(*np.nonzero(T))})
+    grid.merge(new)
     return grid
 
 

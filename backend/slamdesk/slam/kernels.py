@@ -546,34 +546,34 @@ def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, r
     inv = 1.0 / res
     step = res * 0.5
     I, J = H.shape[0], H.shape[1]
+    B = ranges.shape[1]
+    dxs = np.empty(B)
+    dys = np.empty(B)
     for s in range(sensor_poses.shape[0]):
         sid = first_id + s
         px = sensor_poses[s, 0]
         py = sensor_poses[s, 1]
         c = math.cos(sensor_poses[s, 2])
         sn = math.sin(sensor_poses[s, 2])
-        for k in range(ranges.shape[1]):
+        for k in range(B):  # the hits first: a cell this scan hits is never one of its misses
+            dxs[k] = c * cosa[k] - sn * sina[k]
+            dys[k] = sn * cosa[k] + c * sina[k]
             r = ranges[s, k]
             if not (r == r):
                 continue
-            dx = c * cosa[k] - sn * sina[k]
-            dy = sn * cosa[k] + c * sina[k]
-            i = int(math.floor((px + r * dx) * inv)) + half - i0
-            j = int(math.floor((py + r * dy) * inv)) + half - j0
+            i = int(math.floor((px + r * dxs[k]) * inv)) + half - i0
+            j = int(math.floor((py + r * dys[k]) * inv)) + half - j0
             if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid:
                 stamp_h[i, j] = sid
                 H[i, j] += 1
-        for k in range(ranges.shape[1]):
+        for k in range(B):
             r = ranges[s, k]
             if not (r == r):
                 continue
-            dx = c * cosa[k] - sn * sina[k]
-            dy = sn * cosa[k] + c * sina[k]
-            n = int(min(r, max_free) / step)
-            for t in range(n):
+            for t in range(int(min(r, max_free) / step)):
                 d = t * step
-                i = int(math.floor((px + d * dx) * inv)) + half - i0
-                j = int(math.floor((py + d * dy) * inv)) + half - j0
+                i = int(math.floor((px + d * dxs[k]) * inv)) + half - i0
+                j = int(math.floor((py + d * dys[k]) * inv)) + half - j0
                 if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid and stamp_m[i, j] != sid:
                     stamp_m[i, j] = sid
                     M[i, j] += 1
