@@ -165,3 +165,19 @@ def test_candidate_images_for_the_reviewer(client):
         img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
         assert img.shape == (512, 1024, 3)
     assert client.get(f"/api/loops/{cand['id']}/image/c").status_code == 404
+
+
+def test_submap_images_and_their_geometry(client):
+    import cv2
+
+    subs = client.get(f"/api/recordings/{client.rid}/submaps").json()
+    assert len(subs) >= 2
+    sm = subs[0]
+    r = client.get(f"/api/recordings/{client.rid}/submaps/{sm['index']}.png")
+    img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert img.shape == (sm["height"], sm["width"])
+    # the start pose (the map origin) lies inside the first sub-map's image, on a free pixel
+    col = int((0.0 - sm["origin"][0]) / sm["resolution"])
+    row = int(sm["height"] - (0.0 - sm["origin"][1]) / sm["resolution"])
+    assert 0 <= col < sm["width"] and 0 <= row < sm["height"] and img[row, col] == 254
+    assert client.get(f"/api/recordings/{client.rid}/submaps/99.png").status_code == 404

@@ -16,6 +16,11 @@ export interface LoopCandidate {
   time_gap: number | null; evidence: { matched_fraction?: number; correction_m?: number; [k: string]: unknown };
   decided_by: string | null; decided_at: string | null; reason: string | null;
 }
+export interface SubmapInfo { index: number; resolution: number; origin: [number, number]; width: number; height: number }
+export interface Landmark {
+  id: number; name: string; kind: string; x: number | null; y: number | null; deleted: boolean;
+  observations: { node_index: number; submap_index: number | null }[];
+}
 export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
 
 export function user(): string {
@@ -59,6 +64,12 @@ export const api = {
     call<LoopCandidate>("POST", `/api/loops/${cid}/decision`, { decision, expected_status, reason }),
   graph: (rid: number) => call<Graph>("GET", `/api/recordings/${rid}/graph`),
   optimise: (rid: number) => call<Job>("POST", `/api/recordings/${rid}/optimise`),
+  submaps: (rid: number) => call<SubmapInfo[]>("GET", `/api/recordings/${rid}/submaps`),
+  landmarks: (rid: number) => call<Landmark[]>("GET", `/api/recordings/${rid}/landmarks?include_deleted=true`),
+  addLandmark: (rid: number, name: string, clicks: { submap_index: number; x: number; y: number }[]) =>
+    call<Landmark>("POST", `/api/recordings/${rid}/landmarks`, { name, observations: clicks }),
+  deleteLandmark: (id: number) => call<Landmark>("DELETE", `/api/landmarks/${id}`),
+  restoreLandmark: (id: number) => call<Landmark>("POST", `/api/landmarks/${id}/restore`),
 };
 
 /** Upload with progress (fetch has no upload progress; XHR does). */

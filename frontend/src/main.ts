@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, upload, type Job, type LoopCandidate, type Project, type Recording } from "./api";
+import { api, upload, type Job, type LoopCandidate, type Project, type Recording, type SubmapInfo } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
 const TERMINAL = new Set(["done", "failed", "cancelled"]);
@@ -134,8 +134,82 @@ async function openReview(r: Recording) {
   reviewing = r;
   $("#review-panel").hidden = false;
   $("#review-title").textContent = `Loop review: ${r.name}`;
-  await Promise.all([loadLoops(), showGraphVersion()]);
+  await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks()]);
 }
+
+// -- virtual landmarks: the same feature clicked in two sub-maps ------------------------------------
+let submaps: SubmapInfo[] = [];
+const clicks: Record<"a" | "b", { submap_index: number; x: number; y: number } | null> = { a: null, b: null };
+
+async function loadSubmaps() {
+  if (!reviewing) return;
+  submaps = await api.submaps(reviewing.id);
+  (["a", "b"] as const).forEach((side, k) => {
+    const sel = $<HTMLSelectElement>(`#submap-${side}`);
+    sel.replaceChildren(...submaps.map((sm) => new Option(`${sm.index}`, String(sm.index))));
+    sel.value = String(k === 0 ? submaps[0]?.index ?? 0 : submaps[submaps.length - 1]?.index ?? 0);
+    sel.onchange = () => showSubmap(side);
+    showSubmap(side);
+  });
+}
+
+function showSubmap(side: "a" | "b") {
+  if (!reviewing) return;
+  const index = Number($<HTMLSelectElement>(`#submap-${side}`).value);
+  const img = $<HTMLImageElement>(`#submap-img-${side}`);
+  img.src = `/api/recordings/${reviewing.id}/submaps/${index}.png`;
+  img.dataset.submap = String(index);
+  clicks[side] = null;
+  (img.parentElement!.querySelector(".marker") as HTMLElement).hidden = true;
+  $<HTMLButtonElement>("#save-landmark").disabled = true;
+  img.onclick = (ev) => {
+    const sm = submaps.find((x) => x.index === index);
+    if (!sm) return;
+    const r = img.getBoundingClientRect();
+    const col = ((ev.clientX - r.left) / r.width) * sm.width;
+    const row = ((ev.clientY - r.top) / r.height) * sm.height;
+    clicks[side] = { submap_index: index, x: sm.origin[0] + col * sm.resolution,
+                     y: sm.origin[1] + (sm.height - row) * sm.resolution };
+    const mk = img.parentElement!.querySelector(".marker") as HTMLElement;
+    mk.style.left = `${ev.clientX - r.left}px`;
+    mk.style.top = `${ev.clientY - r.top}px`;
+    mk.hidden = false;
+    $<HTMLButtonElement>("#save-landmark").disabled = !(clicks.a && clicks.b);
+  };
+}
+
+async function loadLandmarks() {
+  if (!reviewing) return;
+  const body = $<HTMLTableElement>("#landmarks").tBodies[0];
+  body.replaceChildren();
+  for (const lm of await api.landmarks(reviewing.id)) {
+    const row = body.insertRow();
+    row.dataset.landmarkId = String(lm.id);
+    row.dataset.deleted = String(lm.deleted);
+    cell(row, String(lm.id));
+    cell(row, lm.deleted ? `${lm.name} (deleted)` : lm.name);
+    cell(row, lm.kind);
+    cell(row, lm.observations.map((o) => o.submap_index).join(", "));
+    cell(row, fmt(lm.x));
+    cell(row, fmt(lm.y));
+    const b = document.createElement("button");
+    b.textContent = lm.deleted ? "Undo delete" : "Delete";
+    b.className = lm.deleted ? "restore" : "delete";
+    b.onclick = () => (lm.deleted ? api.restoreLandmark(lm.id) : api.deleteLandmark(lm.id))
+      .then(loadLandmarks).catch(showError);
+    cell(row, b);
+  }
+}
+
+$<HTMLButtonElement>("#save-landmark").onclick = async () => {
+  if (!reviewing || !clicks.a || !clicks.b) return;
+  try {
+    await api.addLandmark(reviewing.id, $<HTMLInputElement>("#landmark-name").value.trim(), [clicks.a, clicks.b]);
+    showSubmap("a");
+    showSubmap("b");
+    await loadLandmarks();
+  } catch (e) { showError(e); }
+};
 
 async function showGraphVersion() {
   if (!reviewing) return;

@@ -44,3 +44,31 @@ def test_review_loops_and_reoptimise(office_server, page):
     assert first in loop_edges and second not in loop_edges
     assert db.execute("select max(version) from trajectory").fetchone()[0] == 2
     page.screenshot(path=str(SHOTS / "after-reoptimise.png"), full_page=True)
+
+
+def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, page):
+    db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    page.goto(office_server["url"])
+    page.click("#recordings button.review-loops")
+    last = db.execute('select max("index") from submap').fetchone()[0]
+    expect(page.locator("#submap-b")).to_have_value(str(last))
+    for side in ("a", "b"):
+        page.wait_for_function(f"document.querySelector('#submap-img-{side}').naturalWidth > 50")
+    page.fill("#landmark-name", "pillar corner")
+    page.locator("#submap-img-a").click(position={"x": 40, "y": 30})
+    expect(page.locator("#save-landmark")).to_be_disabled()
+    page.locator("#submap-img-b").click(position={"x": 60, "y": 45})
+    page.click("#save-landmark")
+    row = page.locator("#landmarks tbody tr").first
+    expect(row).to_have_attribute("data-deleted", "false")
+    lm = db.execute("select id, name, kind, deleted from landmark").fetchone()
+    assert lm[1:] == ("pillar corner", "virtual", 0)
+    obs = db.execute("select submap_index from observation where landmark_id = ? order by id", (lm[0],)).fetchall()
+    assert [o[0] for o in obs] == [0, last]
+    page.screenshot(path=str(SHOTS / "landmark.png"), full_page=True)
+    row.locator("button.delete").click()
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "true")
+    assert db.execute("select deleted from landmark").fetchone()[0] == 1
+    page.locator("#landmarks tbody tr button.restore").click()
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "false")
+    assert db.execute("select deleted from landmark").fetchone()[0] == 0

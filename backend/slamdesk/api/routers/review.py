@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, status
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
@@ -220,6 +220,42 @@ def _mark_deleted(s: Session, landmark_id: int, deleted: bool, actor: str) -> m.
 def _snapshot(lm: m.Landmark) -> dict:
     return {"name": lm.name, "kind": lm.kind, "surveyed": [lm.surveyed_x, lm.surveyed_y, lm.surveyed_z],
             "observations": [[o.node_index, o.x_local, o.y_local] for o in lm.observations]}
+
+
+# -- sub-maps, for placing landmarks --------------------------------------------------------------
+
+@router.get("/api/recordings/{recording_id}/submaps")
+def list_submaps(recording_id: int, s: Session = Depends(get_session)):
+    """Each sub-map's image geometry: pixel (col, row) of its PNG is at map x = origin_x +
+    (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
+    repo.get_or_404(s, m.Recording, recording_id)
+    out = []
+    for row in s.scalars(select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)):
+        i0, j0, i1, j1 = row.bounds
+        half = row.grid_size // 2
+        out.append({"index": row.index, "first_scan": row.first_scan, "last_scan": row.last_scan,
+                    "anchor_node": row.anchor_node, "version": row.version, "resolution": row.resolution,
+                    "origin": [(i0 - half) * row.resolution, (j0 - half) * row.resolution],
+                    "width": i1 - i0 + 1, "height": j1 - j0 + 1})
+    return out
+
+
+@router.get("/api/recordings/{recording_id}/submaps/{index}.png")
+def submap_image(recording_id: int, index: int, store: Store = Depends(get_store)):
+    """One sub-map as a PNG at full resolution (occupied black, free white, unknown grey)."""
+    import cv2
+
+    from ...export.occupancy import occupancy_image
+
+    with store.session() as s:
+        repo.get_or_404(s, m.Recording, recording_id)
+        cfg = repo.config_of_recording(s, recording_id)
+        sm = next((x for x in repo.load_submaps(s, recording_id) if x.index == index), None)
+    if sm is None:
+        raise NotFound(f"recording {recording_id} has no sub-map {index}")
+    img, _ = occupancy_image(sm.grid, cfg.map.occupied_threshold)
+    ok, png = cv2.imencode(".png", img)
+    return Response(png.tobytes(), media_type="image/png")
 
 
 # -- the graph and its re-optimisation ------------------------------------------------------------
