@@ -76,7 +76,8 @@ class LoopVerifier:
         self.poses = np.stack([n.pose for n in nodes])
         steps = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
         self.travelled = np.concatenate([[0.0], np.cumsum(steps)])
-        self._map_of: int | None = None
+        self._map_of: tuple | None = None  # (node a, exclusion) of the local map built last
+        self._map_nodes = 0
         self._target: o3d.geometry.PointCloud | None = None
 
     def local_map_nodes(self, a: int, exclude_after: float | None = None) -> np.ndarray:
@@ -95,7 +96,9 @@ class LoopVerifier:
             return
         self.matcher.clear()
         pts, nrm = [], []
-        for i in self.local_map_nodes(a, exclude_after):
+        sel = self.local_map_nodes(a, exclude_after)
+        self._map_nodes = len(sel)
+        for i in sel:
             n = self.nodes[i]
             r = self.scans.ranges[n.scan_index]
             self.matcher.add_scan(n.pose, r)
@@ -177,4 +180,4 @@ class LoopVerifier:
              "icp_agrees": bool(agrees), "icp_jump": float(math.hypot(d_icp[0], d_icp[1])),
              "rotation_change_deg": float(math.degrees(abs(moved[2]))),
              "travelled_between_m": float(self.travelled[b] - self.travelled[a]),
-             "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": int(len(self.local_map_nodes(a)))})
+             "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": self._map_nodes})

@@ -1,7 +1,7 @@
 """Visual loop candidates (the seed paper, section III-C, with DBoW2's safeguards).
 
-1. Every panorama's horizon band (the walls: latitudes within +-45 degrees) is described by ORB
-   and turned into a BoW vector (vocabulary.py).
+1. Every panorama below latitude +45 degrees (the walls and the floor; the ceiling is left out)
+   is described by ORB and turned into a BoW vector (vocabulary.py).
 2. Each image queries the database of the images taken more than `time_window_s` before it
    (the paper's eq. 11); the score is normalised by the score against the image just before it
    in time, as DBoW2 does, so that a feature-poor place cannot win by low scores all round.
@@ -28,10 +28,10 @@ Progress = Callable[[float, str], None]
 
 
 def image_band(image: np.ndarray, kind: str) -> np.ndarray:
-    """The part of an image that is described: a panorama's band around the horizon."""
+    """The part of an image that is described: a panorama below latitude +45 degrees (the
+    ceiling, the same everywhere, is left out)."""
     if kind == "equirectangular":
-        h = image.shape[0]
-        return image[h // 4: 3 * h - 3 * h // 4]
+        return image[image.shape[0] // 4:]
     return image
 
 

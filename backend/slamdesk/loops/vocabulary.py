@@ -111,7 +111,6 @@ class Vocabulary:
                 stack.append((child, desc[assign == c], depth + 1))
         word_of_node = np.array(word_of_node, np.int32)
         leaves = np.flatnonzero(word_of_node == -2)
-        word_of_node[word_of_node >= -1] = -1
         word_of_node[leaves] = np.arange(len(leaves))
         voc = cls(k, levels, np.stack(centres), np.array(children, np.int32), word_of_node, np.ones(len(leaves)))
         # idf over the training images
