@@ -136,11 +136,27 @@ class GraphConfig(_Section):
     max_iterations: int = Field(100, gt=0)
 
 
+class CloudConfig(_Section):
+    enabled: bool = Field(True, description="build the 3D cloud (when the recording has a vertical LiDAR)")
+    max_range: float = Field(15.0, gt=0, description="m: beams beyond are left out (sparse, and far from any camera)")
+    colour: bool = Field(True, description="colour from the camera images (when the recording has them)")
+    colour_window_s: float = Field(0.5, gt=0, description="an image colours the points scanned this close in time")
+    occlusion_window_s: float = Field(1.5, gt=0, description="... its depth buffer holds the points this close")
+    depth_cell_deg: float = Field(1.5, gt=0, description="the depth buffer's cell, in degrees of view")
+    occlusion_tolerance_m: float = Field(0.10, ge=0, description="a point this far behind the nearest in its cell "
+                                         "is still seen ...")
+    occlusion_tolerance_rel: float = Field(0.05, ge=0, description="... or this fraction of its depth")
+    voxel_size: float = Field(0.0, ge=0, description="m: one point per voxel (mean position and colour); 0: all points")
+    outlier_neighbours: int = Field(0, ge=0, description="statistical outlier removal over this many neighbours; 0: off")
+    outlier_std_ratio: float = Field(2.0, gt=0)
+
+
 class PipelineConfig(_Section):
     slam: SlamConfig = SlamConfig()
     map: MapConfig = MapConfig()
     loops: LoopConfig = LoopConfig()
     graph: GraphConfig = GraphConfig()
+    cloud: CloudConfig = CloudConfig()
 
 
 def load_config(path: str | Path | None) -> PipelineConfig:

@@ -16,8 +16,7 @@ from ..store import repo
 from ..store.models import utcnow
 from . import stages
 
-# The whole pipeline, in order. The stages that are built so far are in STAGES; the cloud comes
-# with its issue.
+# The whole pipeline, in order.
 PIPELINE_ORDER = ("import", "slam", "loops", "optimise", "render", "cloud")
 STAGES: dict[str, Callable] = {
     "import": stages.stage_import,
@@ -25,9 +24,11 @@ STAGES: dict[str, Callable] = {
     "loops": stages.stage_loops,
     "optimise": stages.stage_optimise,
     "render": stages.stage_render,
+    "cloud": stages.stage_cloud,
 }
-# slam and optimise write the sub-maps; render re-renders them (e.g. with another resolution).
-DEFAULT_STAGES = ["import", "slam", "loops", "optimise"]
+# slam and optimise write the sub-maps; render re-renders them (e.g. with another resolution);
+# cloud builds the 3D cloud from the latest trajectory (it does nothing without a vertical LiDAR).
+DEFAULT_STAGES = ["import", "slam", "loops", "optimise", "cloud"]
 HEARTBEAT_S = 2.0
 
 

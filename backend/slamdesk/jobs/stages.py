@@ -192,6 +192,59 @@ def stage_render(ctx: "StageContext") -> None:
     ctx.finish(commit)
 
 
+def stage_cloud(ctx: "StageContext") -> None:
+    """The 3D cloud: the vertical scans along the latest trajectory, coloured from the panoramas,
+    thinned and cleaned as configured, kept as a file the database points to."""
+    from ..cloud import ColourOptions, assemble, colour_cloud, remove_outliers, voxel_downsample
+
+    cfg = ctx.config.cloud
+    rec = ctx.recording()
+    if not cfg.enabled or rec.vertical is None:
+        why = "disabled in the config" if not cfg.enabled else "the recording has no vertical LiDAR"
+        ctx.progress(1.0, f"no cloud: {why}")
+        ctx.finish(lambda s: {"points": 0, "skipped": why})
+        return
+    with ctx.store.session() as s:
+        traj, t, poses = repo.latest_trajectory(s, ctx.recording_id)
+        version = traj.version
+    ctx.progress(0.02, f"placing {rec.vertical.num_scans} vertical scans along trajectory version {version}")
+    cloud = assemble(rec.vertical, t, poses, max_range=cfg.max_range)
+    stats: dict = {"assembled": len(cloud)}
+    if cfg.colour and rec.cameras and len(cloud):
+        opts = ColourOptions(cfg.colour_window_s, cfg.occlusion_window_s, cfg.depth_cell_deg, cfg.occlusion_tolerance_m,
+                             cfg.occlusion_tolerance_rel, max_range=cfg.max_range)
+        stats.update(colour_cloud(cloud, rec.vertical.timestamps, rec.cameras[0], t, poses, opts,
+                                  progress=lambda f, msg: ctx.progress(0.1 + 0.7 * f, msg)))
+    if cfg.voxel_size > 0:
+        ctx.progress(0.82, f"voxel grid {cfg.voxel_size} m")
+        cloud = voxel_downsample(cloud, cfg.voxel_size)
+    if cfg.outlier_neighbours > 0:
+        ctx.progress(0.86, "removing outliers")
+        cloud = remove_outliers(cloud, cfg.outlier_neighbours, cfg.outlier_std_ratio)
+    ctx.progress(0.9, f"saving {len(cloud):,} points")
+    rel = f"clouds/recording-{ctx.recording_id}-v{version}-{uuid.uuid4().hex[:8]}.npz"
+    path = ctx.store.path(rel)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cloud.save(path)
+    lo = cloud.xyz.min(axis=0).tolist() if len(cloud) else [0.0] * 3
+    hi = cloud.xyz.max(axis=0).tolist() if len(cloud) else [0.0] * 3
+    summary = {**stats, "points": len(cloud), "coloured_points": int(cloud.coloured.sum()), "bounds_min": lo,
+               "bounds_max": hi, "graph_version": version, "camera": rec.cameras[0].name if rec.cameras else None}
+    stale: list[str] = []
+
+    def commit(s):
+        stale.extend(repo.save_cloud(s, ctx.recording_id, rel, len(cloud), version, summary))
+        return summary
+
+    try:
+        ctx.finish(commit)
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
+    for old in stale:
+        ctx.store.path(old).unlink(missing_ok=True)
+
+
 def load_recording_of(store, recording_id: int):
     with store.session() as s:
         row = repo.get_or_404(s, m.Recording, recording_id)

@@ -207,6 +207,7 @@ class Cloud(Base):
     path: Mapped[str] = mapped_column(Text)  # relative to the data folder
     num_points: Mapped[int] = mapped_column(Integer)
     graph_version: Mapped[int] = mapped_column(Integer, default=0)
+    summary: Mapped[dict] = mapped_column(JSON, default=dict)  # counts, bounds, how it was built
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

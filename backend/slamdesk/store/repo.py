@@ -106,6 +106,26 @@ def load_submaps(s: Session, recording_id: int) -> list[Submap]:
     return out
 
 
+def save_cloud(s: Session, recording_id: int, path: str, num_points: int, version: int, summary: dict) -> list[str]:
+    """Record the recording's new cloud file; the older ones' rows go, and their paths are
+    returned for the caller to delete once the transaction holds (only the latest is kept:
+    each is hundreds of MB)."""
+    old = list(s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)))
+    for row in old:
+        s.delete(row)
+    s.add(m.Cloud(recording_id=recording_id, path=path, num_points=num_points, graph_version=version,
+                  summary=summary))
+    return [row.path for row in old if row.path != path]
+
+
+def latest_cloud(s: Session, recording_id: int) -> m.Cloud:
+    row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id).order_by(m.Cloud.id.desc())).first()
+    if row is None:
+        raise NotFound(f"recording {recording_id} has no cloud yet: run the cloud stage "
+                       "(it needs a vertical LiDAR)")
+    return row
+
+
 # -- loops, the graph, landmarks ----------------------------------------------------------------
 
 def save_loop_candidates(s: Session, recording_id: int, cands: list[LoopCandidate]) -> dict:

@@ -24,7 +24,8 @@ router = APIRouter(tags=["recordings"])
 UPLOAD_CHUNK = 1 << 20
 # file -> (the product that writes it, its key in export_products' answer)
 EXPORTS = {"trajectory.tum": ("trajectory", "trajectory"), "map.pgm": ("map", "map"),
-           "map.yaml": ("map", "map_yaml"), "graph.g2o": ("graph", "graph")}
+           "map.yaml": ("map", "map_yaml"), "graph.g2o": ("graph", "graph"),
+           **{name: (name, name) for name in ("cloud.ply", "cloud.las", "cloud.laz", "cloud.e57")}}
 
 
 def _queue_import(store: Store, project_id: int, path: Path, options: dict, process: bool, actor: str) -> JobOut:
@@ -125,7 +126,8 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
 
 @router.get("/api/recordings/{recording_id}/exports/{name}")
 def download_export(recording_id: int, name: str, store: Store = Depends(get_store)):
-    """The products: trajectory.tum, map.pgm, map.yaml, graph.g2o (written from the current state)."""
+    """The products, written from the current state: trajectory.tum, map.pgm, map.yaml, graph.g2o,
+    and the cloud as cloud.ply, cloud.las, cloud.laz or cloud.e57."""
     if name not in EXPORTS:
         raise NotFound(f"no export named {name!r}; available: {', '.join(EXPORTS)}")
     with store.session() as s:
@@ -135,5 +137,18 @@ def download_export(recording_id: int, name: str, store: Store = Depends(get_sto
     out = store.path(f"exports/recording-{recording_id}")
     files = export_products(store, recording_id, out, cfg, only=(product,))
     if key not in files:
-        raise NotFound(f"recording {recording_id} has no {name} yet: run the render stage")
+        stage = "cloud" if name.startswith("cloud.") else "slam"
+        raise NotFound(f"recording {recording_id} has no {name} yet: run the {stage} stage")
     return FileResponse(out / name, filename=name)
+
+
+@router.get("/api/recordings/{recording_id}/cloud")
+def cloud_summary(recording_id: int, store: Store = Depends(get_store)) -> dict:
+    """The latest cloud: how many points, how many coloured, its bounds, the graph version it
+    was built from, and the export names."""
+    with store.session() as s:
+        repo.get_or_404(s, m.Recording, recording_id)
+        row = repo.latest_cloud(s, recording_id)
+        return {"id": row.id, "num_points": row.num_points, "graph_version": row.graph_version,
+                "created_at": row.created_at.isoformat(), **row.summary,
+                "exports": [n for n in EXPORTS if n.startswith("cloud.")]}

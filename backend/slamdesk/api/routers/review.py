@@ -286,7 +286,7 @@ def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_s
         if busy is not None:
             raise Conflict(f"job {busy} is still processing recording {recording_id}: wait for it to finish")
         project_id, cfg = rec.project_id, repo.config_of_recording(s, recording_id)
-    job_id = create_job(store, project_id, recording_id=recording_id, stages_=["optimise"], config=cfg, actor=actor)
+    job_id = create_job(store, project_id, recording_id=recording_id, stages_=["optimise", "cloud"], config=cfg, actor=actor)
     request.app.state.wake_worker()
     with store.session() as s:
         return JobOut.model_validate(s.get(m.Job, job_id))

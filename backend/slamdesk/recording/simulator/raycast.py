@@ -319,3 +319,40 @@ def cast_panorama(origin, col_dirs, tan_lat, segs, seg_u0, cyls, tops, ceiling, 
                 U[r, c] = pu
                 V[r, c] = pv
     return T, kind, index, U, V
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def surface_distance(points, segs, cyls, tops, ceiling):
+    """Distance [P] from each 3D point to the nearest surface of the world (walls as vertical
+    rectangles, cylinder mantles, horizontal tops, the floor, the ceiling): ground truth for
+    judging a cloud."""
+    P = points.shape[0]
+    out = np.empty(P)
+    for p in prange(P):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        best = abs(z)
+        if ceiling > 0.0:
+            best = min(best, abs(z - ceiling))
+        for s in range(segs.shape[0]):
+            ex = segs[s, 2] - segs[s, 0]
+            ey = segs[s, 3] - segs[s, 1]
+            L2 = ex * ex + ey * ey
+            a = 0.0 if L2 < 1e-18 else ((x - segs[s, 0]) * ex + (y - segs[s, 1]) * ey) / L2
+            a = min(max(a, 0.0), 1.0)
+            qx = segs[s, 0] + a * ex - x
+            qy = segs[s, 1] + a * ey - y
+            dz = max(segs[s, 4] - z, 0.0, z - segs[s, 5])
+            best = min(best, math.sqrt(qx * qx + qy * qy + dz * dz))
+        for c in range(cyls.shape[0]):
+            rho = math.sqrt((x - cyls[c, 0]) ** 2 + (y - cyls[c, 1]) ** 2)
+            dr = abs(rho - cyls[c, 2])
+            dz = max(cyls[c, 3] - z, 0.0, z - cyls[c, 4])
+            best = min(best, math.sqrt(dr * dr + dz * dz))
+        for b in range(tops.shape[0]):
+            _, lx, ly = _on_top(tops, b, x, y)
+            ox = max(abs(lx) - tops[b, 2], 0.0)
+            oy = max(abs(ly) - tops[b, 3], 0.0)
+            dz = z - tops[b, 5]
+            best = min(best, math.sqrt(ox * ox + oy * oy + dz * dz))
+        out[p] = best
+    return out
