@@ -245,6 +245,50 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_simulate_calibration(args) -> int:
+    from .recording.simulator.calibration import simulate_captures, write_captures
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise SlamdeskError(f"{out}: exists and is not empty; choose a new folder")
+    t0 = time.perf_counter()
+    write_captures(simulate_captures(args.captures, args.seed), out)
+    print(f"simulated {args.captures} checkerboard captures (seed {args.seed}) into {out} in "
+          f"{time.perf_counter() - t0:.1f} s; the true extrinsic is in {out / 'ground_truth' / 'extrinsic.json'}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """The LiDAR-camera extrinsic from a folder of checkerboard captures."""
+    import cv2
+
+    from .cloud.calibration import CalibrationError, calibrate, check_image, transform_error
+    from .recording.simulator.calibration import read_captures
+
+    folder = Path(args.captures)
+    caps = read_captures(folder)
+    try:
+        res, views = calibrate(caps)
+    except CalibrationError as e:
+        raise SlamdeskError(f"{folder}: {e}") from None
+    out = Path(args.out) if args.out else folder / "extrinsic.json"
+    report = res.to_dict()
+    if caps.true_T_base_camera is not None:
+        dt, dr = transform_error(res.T_base_camera, caps.true_T_base_camera)
+        report["error_vs_truth"] = {"translation_m": dt, "rotation_deg": dr}
+    out.write_text(json.dumps(report, indent=2))
+    check = Path(args.check) if args.check else out.with_name("calibration-check.png")
+    cv2.imwrite(str(check), check_image(caps, res.T_camera_lidar, views))
+    print(f"{len(res.boards_used)} of {len(caps.images)} captures used; point-to-plane RMS "
+          f"{100 * res.rms_m:.2f} cm, corner reprojection {res.reprojection_px:.2f} px; 1-sigma "
+          f"{res.sigma_rotation_deg:.3f} deg, {1000 * res.sigma_translation_m:.1f} mm")
+    if "error_vs_truth" in report:
+        e = report["error_vs_truth"]
+        print(f"against the simulated truth: {1000 * e['translation_m']:.1f} mm, {e['rotation_deg']:.3f} deg")
+    print(f"wrote {out} (T_base_camera for the recording) and the check image {check}")
+    return 0
+
+
 def cmd_vocabulary(args) -> int:
     """Train a vocabulary from recordings' camera images and from folders of images."""
     import cv2
@@ -358,6 +402,19 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--duration", type=float, default=None, help="stop after this many seconds of the path")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("simulate-calibration", help="simulate checkerboard captures for the LiDAR-camera "
+                        "calibration, with a known extrinsic")
+    sp.add_argument("--out", required=True, help="the capture folder to write")
+    sp.add_argument("--captures", type=int, default=24)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.set_defaults(func=cmd_simulate_calibration)
+
+    sp = sub.add_parser("calibrate", help="estimate the LiDAR-camera extrinsic from checkerboard captures")
+    sp.add_argument("captures", help="a capture folder (calibration.json, capture_NN.png, scans.npz)")
+    sp.add_argument("--out", help="the result JSON (default: CAPTURES/extrinsic.json)")
+    sp.add_argument("--check", help="the back-projection check image (default: next to the result)")
+    sp.set_defaults(func=cmd_calibrate)
 
     sp = sub.add_parser("vocabulary", help="train the image vocabulary (ORB words) for visual loop candidates")
     sp.add_argument("sources", nargs="+", help="recordings with camera images, or folders of images")
