@@ -32,12 +32,35 @@ from slamdesk.recording.tum import read_tum
 from slamdesk.slam import se2
 
 
+def calibration_numbers(seeds: int) -> None:
+    from slamdesk.cloud.calibration import calibrate, transform_error
+    from slamdesk.recording.simulator.calibration import simulate_captures
+
+    errs = []
+    for seed in range(seeds):
+        c = simulate_captures(seed=seed)
+        t0 = time.perf_counter()
+        res, _ = calibrate(c)
+        dt, dr = transform_error(res.T_base_camera, c.true_T_base_camera)
+        errs.append((dt, dr))
+        print(f"calibration seed {seed}: {len(res.boards_used)}/{len(c.images)} boards, {1000 * dt:.1f} mm, "
+              f"{dr:.3f} deg (1-sigma {res.sigma_rotation_deg:.3f} deg; nominal was off by "
+              f"{1000 * transform_error(c.T_base_camera, c.true_T_base_camera)[0]:.0f} mm, "
+              f"{transform_error(c.T_base_camera, c.true_T_base_camera)[1]:.2f} deg), {time.perf_counter() - t0:.1f} s")
+    e = np.array(errs)
+    print(f"calibration over {seeds} seeds: worst {1000 * e[:, 0].max():.1f} mm, {e[:, 1].max():.3f} deg "
+          f"(the bar: 10 mm, 0.2 deg)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--recording", type=Path)
     ap.add_argument("--world", default="builtin:office-loop")
     ap.add_argument("--trajectory", type=Path, help="a slamdesk trajectory.tum; default: the true trajectory")
+    ap.add_argument("--calibration-seeds", type=int, default=5, help="simulated calibrations to run (0: none)")
     args = ap.parse_args()
+    if args.calibration_seeds:
+        calibration_numbers(args.calibration_seeds)
     rec_dir = args.recording
     if rec_dir is None:
         rec_dir = Path(tempfile.mkdtemp()) / "sim"

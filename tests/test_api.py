@@ -94,7 +94,7 @@ def test_upload_and_live_progress_events(client, intel_head):
     assert events[-1] == ("end", {"status": "done"})
     progress = [d for k, d in events if k == "progress"]
     assert progress[-1]["status"] == "done"
-    assert {d["stage"] for d in progress} - {None} <= {"import", "slam", "loops", "optimise"}
+    assert {d["stage"] for d in progress} - {None} <= {"import", "slam", "loops", "optimise", "cloud"}
 
 
 def test_upload_zip_of_recording_folder(client, tmp_path):

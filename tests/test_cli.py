@@ -97,7 +97,7 @@ def test_import_and_jobs(tmp_path, intel_head):
     assert "as recording 1" in r.stdout
     r = slamdesk("jobs", "--data", data, "--json")
     jobs = json.loads(r.stdout)
-    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam", "loops", "optimise"]
+    assert jobs[0]["status"] == "done" and jobs[0]["finished_stages"] == ["import", "slam", "loops", "optimise", "cloud"]
     bad = tmp_path / "bad.clf"
     bad.write_text("FLASER 3 1.0 2.0\n")
     r = slamdesk("import", bad, "--data", data, "--queue")

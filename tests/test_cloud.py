@@ -200,6 +200,29 @@ def test_the_cloud_stage_on_the_office_loop(office, office_map):
     T = world_from_base(gt.poses[:1])[0]  # the map frame is the start pose
     pts = cloud.xyz[::20] @ T[:3, :3].T + T[:3, 3]
     d = surface_distance(compile_world(world), pts)
-    assert np.median(d) < 0.02 and (d < 0.05).mean() > 0.85, (np.median(d), (d < 0.05).mean())
+    assert np.median(d) < 0.015 and (d < 0.05).mean() > 0.95, (np.median(d), (d < 0.05).mean())  # the issue's bar
     pc = o3d.io.read_point_cloud(str(office_map / "cloud.ply"))
     assert len(pc.points) == len(cloud)
+
+
+def test_pinhole_projection_matches_opencv():
+    """A pinhole camera with distortion projects as cv2.projectPoints does (OpenCV's optical frame)."""
+    import cv2
+
+    from slamdesk.cloud import kernels
+
+    rng = np.random.default_rng(5)
+    pts = np.c_[rng.uniform(-1, 1, (500, 2)), rng.uniform(2, 6, 500)]
+    K = dict(fx=600.0, fy=590.0, cx=320.0, cy=240.0)
+    dist = np.array([-0.21, 0.05, 0.001, -0.002, 0.01])
+    intr = np.array([K["fx"], K["fy"], K["cx"], K["cy"], *dist])
+    U, V, D, _ = kernels.project_window(pts, 0, len(pts), np.eye(3), np.zeros(3), kernels.PINHOLE, intr, 640, 480, 8)
+    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3),
+                               np.array([[K["fx"], 0, K["cx"]], [0, K["fy"], K["cy"]], [0, 0, 1]]), dist)
+    ref = ref.reshape(-1, 2)
+    inside = (ref[:, 0] >= 0) & (ref[:, 0] < 639) & (ref[:, 1] >= 0) & (ref[:, 1] < 479)
+    assert inside.sum() > 100
+    np.testing.assert_allclose(U[inside], ref[inside, 0], atol=1e-6)
+    np.testing.assert_allclose(V[inside], ref[inside, 1], atol=1e-6)
+    np.testing.assert_allclose(D[inside], pts[inside, 2])
+    assert np.isinf(D[~inside]).all()

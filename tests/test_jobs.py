@@ -35,7 +35,7 @@ def test_pipeline_runs_stages_in_order_with_progress(tmp_path, intel_head):
     assert stages.index("import") < stages.index("slam")
     with store.session() as s:
         job = s.get(m.Job, job_id)
-        assert job.finished_stages == ["import", "slam", "loops", "optimise"]
+        assert job.finished_stages == ["import", "slam", "loops", "optimise", "cloud"]
         assert job.report["slam"]["method"] == "rbpf+odometry"
         assert job.report["slam"]["particles"] == 30 and job.report["slam"]["updates"] > 10
         assert all(job.report[st]["seconds"] >= 0 for st in job.stages)
@@ -106,8 +106,8 @@ def test_unknown_stage_is_refused(tmp_path, intel_head):
     from slamdesk.errors import InputError
 
     store = Store(tmp_path / "data")
-    with pytest.raises(InputError, match="unknown or not yet available stage 'cloud'"):
-        create_job(store, _project(store), input_path=str(intel_head), stages_=["import", "cloud"])
+    with pytest.raises(InputError, match="unknown or not yet available stage 'colour'"):
+        create_job(store, _project(store), input_path=str(intel_head), stages_=["import", "colour"])
 
 
 def test_job_killed_mid_stage_resumes_from_last_finished_stage(tmp_path, intel_lines):

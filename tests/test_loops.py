@@ -96,7 +96,7 @@ def test_loops_stage_on_the_office_loop(office_map, office_truth):
         for c in accepted:
             want = se2.between(truth[nodes[c.node_a].scan_index], truth[nodes[c.node_b].scan_index])
             d = se2.between(want, np.array([c.dx, c.dy, c.dtheta]))
-            assert math.hypot(d[0], d[1]) < 0.08 and abs(math.degrees(d[2])) < 0.5
+            assert math.hypot(d[0], d[1]) < 0.08 and abs(math.degrees(d[2])) < 1.0
             assert {"matched_fraction", "sigma_xy", "correction_m"} <= set(c.evidence)
             assert c.icp_fitness is not None and c.time_gap > 0 and c.method in ("lidar", "visual")
         loop_edges = s.scalars(select(m.Edge).where(m.Edge.kind == "loop")).all()

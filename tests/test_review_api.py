@@ -124,7 +124,7 @@ def test_reoptimise_applies_decisions_and_landmarks(client):
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"])
     assert job["status"] == "done", job["error"]
-    assert job["stages"] == ["optimise"] and job["report"]["optimise"]["landmark_observations"] == 2
+    assert job["stages"] == ["optimise", "cloud"] and job["report"]["optimise"]["landmark_observations"] == 2
     after = client.get(f"/api/recordings/{rid}/graph").json()
     assert after["version"] == before["version"] + 1
     loop_refs = {e["loop_candidate_id"] for e in after["edges"] if e["kind"] == "loop"}

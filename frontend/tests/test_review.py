@@ -39,7 +39,7 @@ def test_review_loops_and_reoptimise(office_server, page):
     page.click("#reoptimise")
     expect(page.locator("#graph-version")).to_have_attribute("data-version", "2", timeout=120_000)
     job = db.execute("select status, stages, created_by from job order by id desc").fetchone()
-    assert job == ("done", '["optimise"]', "ana")
+    assert job == ("done", '["optimise", "cloud"]', "ana")
     loop_edges = {r[0] for r in db.execute("select loop_candidate_id from edge where kind = 'loop'")}
     assert first in loop_edges and second not in loop_edges
     assert db.execute("select max(version) from trajectory").fetchone()[0] == 2

@@ -13,7 +13,7 @@ from .. import __version__
 from ..errors import Conflict, InputError, NotFound
 from ..jobs import Worker
 from ..store import Store
-from .routers import jobs, projects, recordings, review
+from .routers import jobs, projects, recordings, review, survey
 from .schemas import Health
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
@@ -58,6 +58,7 @@ def create_app(store: Store, worker: bool = True) -> FastAPI:
     app.include_router(recordings.router)
     app.include_router(jobs.router)
     app.include_router(review.router)
+    app.include_router(survey.router)
 
     if (STATIC / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")

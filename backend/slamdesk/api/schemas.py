@@ -174,3 +174,78 @@ class GraphOut(BaseModel):
     version: int
     nodes: list[GraphNodeOut]
     edges: list[GraphEdgeOut]
+
+
+# -- survey: targets, spans, the report ------------------------------------------------------------
+
+class TargetCreate(BaseModel):
+    name: str = Field(min_length=1, max_length=200)
+    role: Literal["control", "check", "clicked"] = "clicked"
+    x: float | None = Field(None, description="map x where it was clicked; without x and y it is not located yet")
+    y: float | None = None
+    z: float = 0.0
+    surveyed: tuple[float, float, float] | None = Field(None, description="surveyed x, y, z")
+
+
+class TargetUpdate(BaseModel):
+    name: str | None = Field(None, min_length=1, max_length=200)
+    role: Literal["control", "check", "clicked"] | None = None
+    x: float | None = Field(None, description="move it: the new map x (with y)")
+    y: float | None = None
+    z: float | None = None
+    surveyed: tuple[float, float, float] | None = None
+    clear_surveyed: bool = False
+
+
+class TargetOut(BaseModel):
+    id: int
+    name: str
+    role: str
+    source: str
+    located: bool
+    x: float | None  # in the current map
+    y: float | None
+    z: float | None
+    node_index: int | None
+    surveyed: tuple[float, float, float] | None
+    created_by: str
+
+
+class CsvImport(BaseModel):
+    csv: str = Field(min_length=1, description="the file's text")
+    role: Literal["control", "check"] = Field("check", description="targets: the role of rows that name none")
+    name: str = Field("import.csv", description="the file's name, for error messages")
+
+
+class SpanCreate(BaseModel):
+    a: str = Field(min_length=1, description="a target's name")
+    b: str = Field(min_length=1)
+    name: str = Field("", max_length=200)
+    reference: float | None = Field(None, gt=0, description="m; none: from the targets' surveyed coordinates")
+    reference_kind: Literal["3d", "horizontal"] = "3d"
+    tolerance: float = Field(0.05, gt=0)
+
+
+class SpanUpdate(BaseModel):
+    name: str | None = Field(None, max_length=200)
+    reference: float | None = Field(None, gt=0)
+    clear_reference: bool = False
+    reference_kind: Literal["3d", "horizontal"] | None = None
+    tolerance: float | None = Field(None, gt=0)
+
+
+class SpanOut(BaseModel):
+    id: int
+    name: str
+    target_a: str
+    target_b: str
+    horizontal_m: float | None
+    distance_3d_m: float | None
+    reference_m: float | None
+    reference_source: str  # typed | surveyed | none
+    reference_kind: str
+    tolerance_m: float
+    error_m: float | None
+    error_pct: float | None
+    passed: bool | None
+    graph_version: int

@@ -31,7 +31,8 @@ def X(i: int) -> int:
 
 
 def L(i: int) -> int:
-    return gtsam.symbol("l", i)
+    """A landmark's key; negative ids are survey targets (their own letter: keys are unsigned)."""
+    return gtsam.symbol("l", i) if i >= 0 else gtsam.symbol("t", -i)
 
 
 @dataclass

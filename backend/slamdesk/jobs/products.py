@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from sqlalchemy import select
 
 from ..cloud import Cloud
@@ -56,3 +57,54 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
             write_cloud(cloud, out / product)
             written[product] = product
     return written
+
+
+def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tuple[dict, np.ndarray | None]:
+    """The accuracy report of a recording from the database as it is now (the current graph
+    version): (the report as a dict, the map with the targets drawn, BGR)."""
+    from ..export.occupancy import occupancy_image
+    from ..survey import ReportInputs, ReportTarget, build_report, draw_targets
+    from ..store.models import utcnow
+
+    with store.session() as s:
+        rec = repo.get_or_404(s, m.Recording, recording_id)
+        project = s.get(m.Project, rec.project_id).name
+        traj, _, _ = repo.latest_trajectory(s, recording_id)
+        nodes = repo.load_nodes(s, recording_id)
+        pos = repo.target_positions(s, recording_id, nodes)
+        targets = []
+        controls = 0
+        for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)):
+            surveyed = None if t.surveyed_x is None else [t.surveyed_x, t.surveyed_y, t.surveyed_z or 0.0]
+            p = pos[t.id]
+            controls += t.role == "control" and surveyed is not None and p is not None
+            targets.append(ReportTarget(t.name, t.role, None if p is None else [float(v) for v in p], surveyed))
+        spans = [res for _, res, _ in repo.span_results(s, recording_id)]
+        cands = list(s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)))
+        loops = {"candidates": len(cands),
+                 "auto_accepted": sum(c.status == "accepted" and c.decided_by is None for c in cands),
+                 "approved": sum(c.status == "accepted" and c.decided_by is not None for c in cands),
+                 "rejected": sum(c.status == "rejected" for c in cands),
+                 "pending": sum(c.status == "pending" for c in cands),
+                 "visual": sum(c.method == "visual" for c in cands), "lidar": sum(c.method == "lidar" for c in cands)}
+        by_id = {c.id: c for c in cands}
+        loop_edges = []
+        for e in s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "loop")
+                           .order_by(m.Edge.residual.desc())):
+            c = by_id.get(e.loop_candidate_id)
+            loop_edges.append({"candidate": e.loop_candidate_id, "node_from": e.node_from, "node_to": e.node_to,
+                               "method": c.method if c else None, "decided_by": c.decided_by if c else None,
+                               "residual": e.residual})
+        submaps = repo.load_submaps(s, recording_id)
+    # with two or more control points the map is in the survey frame: check points compare directly
+    frame = "survey" if controls >= 2 else "map"
+    if frame == "survey":
+        for t in targets:
+            if t.role == "check" and t.map_xyz is not None and t.surveyed_xyz is not None:
+                t.error_m = float(np.hypot(t.map_xyz[0] - t.surveyed_xyz[0], t.map_xyz[1] - t.surveyed_xyz[1]))
+    img, origin = (None, (0.0, 0.0))
+    if submaps:
+        img, origin = occupancy_image(fuse(submaps, grid_spec(config.map)), config.map.occupied_threshold)
+    inputs = ReportInputs(project, rec.name, recording_id, traj.version, utcnow().isoformat(timespec="seconds"),
+                          targets, spans, loops, loop_edges, img, origin, config.map.resolution, frame)
+    return build_report(inputs), draw_targets(inputs)

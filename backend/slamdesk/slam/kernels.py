@@ -22,10 +22,11 @@ from numba import njit, prange
 # OpenMP first: the TBB that pip's tbb wheel brings can be older than numba accepts (it warns)
 _numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
-# The free check: a match is refused when the cell one step back along the beam is occupied
-# (a wall seen from behind). It takes a clearly occupied cell (p > 0.5) to refuse: a noisy laser
-# (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, whose front cells are partly hit.
-FREE_CHECK_OCCUPIED = 0.5
+# No "free check" (refusing a cell whose neighbour one step back along the beam is occupied):
+# a noisy laser (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, the check then
+# matches only the front cell, whose mean hit point lies ~2 cm in front of the wall, and each
+# scan inserted at the pose it gave pushed the walls further: the simulated office loop came
+# out 0.28% short. Without it Intel improves too (0.0217 -> 0.0211 m).
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
 
 
@@ -45,8 +46,7 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
     table T). Tiles are 2**shift cells wide.
 
     For each beam: the nearest mean hit point among the occupied cells of a (2k+1)^2 window
-    around the endpoint, counting only cells whose neighbour one cell back along the beam is not
-    occupied (a wall seen from the other side does not match). Returns (score, loglik, matched).
+    around the endpoint. Returns (score, loglik, matched).
     """
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
@@ -58,9 +58,6 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
     lti = -1
     ltj = -1
     lsl = -1
-    fti = -1
-    ftj = -1
-    fsl = -1
     for k in range(ranges.shape[0]):
         r = ranges[k]
         if not (r == r):  # NaN: no return
@@ -71,8 +68,6 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
         hy = py + r * dy
         hi = int(math.floor(hx * inv_res)) + half
         hj = int(math.floor(hy * inv_res)) + half
-        oi = int(math.floor((hx - res * dx) * inv_res)) + half - hi
-        oj = int(math.floor((hy - res * dy) * inv_res)) + half - hj
         best = 1e30
         for xx in range(-kernel, kernel + 1):
             ci = hi + xx
@@ -93,18 +88,6 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
                     continue
                 if h <= occ_thr * (h + C[lsl, a, b, 1]):
                     continue
-                gi = ci + oi
-                gj = cj + oj
-                gti = gi >> shift
-                gtj = gj >> shift
-                if gti != fti or gtj != ftj:
-                    fti = gti
-                    ftj = gtj
-                    fsl = _slot2(T, t0, gti, gtj)
-                if fsl >= 0:
-                    fh = C[fsl, gi & mask, gj & mask, 0]
-                    if fh > 0 and fh > FREE_CHECK_OCCUPIED * (fh + C[fsl, gi & mask, gj & mask, 1]):
-                        continue
                 mx = (ci - half) * res + C[lsl, a, b, 2] / h
                 my = (cj - half) * res + C[lsl, a, b, 3] / h
                 d2 = (hx - mx) * (hx - mx) + (hy - my) * (hy - my)

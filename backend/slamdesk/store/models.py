@@ -212,29 +212,47 @@ class Cloud(Base):
 
 
 class Target(Base):
+    """A named point: in the map (anchored to the nearest node, so it follows the map when the
+    graph is re-optimised), with surveyed coordinates where it was surveyed. A control point's
+    surveyed coordinates enter the optimisation; a check point's never do (it validates)."""
+
     __tablename__ = "target"
     id: Mapped[int] = mapped_column(primary_key=True)
     project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    recording_id: Mapped[int | None] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
     name: Mapped[str] = mapped_column(String(200))
-    x: Mapped[float] = mapped_column(Float)
+    x: Mapped[float] = mapped_column(Float)  # map position when last located / computed
     y: Mapped[float] = mapped_column(Float)
     z: Mapped[float] = mapped_column(Float, default=0.0)
     role: Mapped[str] = mapped_column(String(20), default="clicked")  # control | check | clicked
     source: Mapped[str] = mapped_column(String(40), default="")
+    node_index: Mapped[int | None] = mapped_column(Integer)  # the anchor; None: not located in the map
+    x_local: Mapped[float | None] = mapped_column(Float)  # in the anchor node's frame
+    y_local: Mapped[float | None] = mapped_column(Float)
+    surveyed_x: Mapped[float | None] = mapped_column(Float)
+    surveyed_y: Mapped[float | None] = mapped_column(Float)
+    surveyed_z: Mapped[float | None] = mapped_column(Float)
+    created_by: Mapped[str] = mapped_column(String(100), default="")
     __table_args__ = (UniqueConstraint("project_id", "name", name="uq_target_name"),)
 
 
 class Measurement(Base):
+    """A span between two targets, with its reference distance (a total station's) if known."""
+
     __tablename__ = "measurement"
     id: Mapped[int] = mapped_column(primary_key=True)
     project_id: Mapped[int] = mapped_column(ForeignKey("project.id", ondelete="CASCADE"), index=True)
+    recording_id: Mapped[int | None] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
     name: Mapped[str] = mapped_column(String(200))
     target_a: Mapped[int] = mapped_column(ForeignKey("target.id", ondelete="CASCADE"))
     target_b: Mapped[int] = mapped_column(ForeignKey("target.id", ondelete="CASCADE"))
     reference_distance: Mapped[float | None] = mapped_column(Float)
-    horizontal_distance: Mapped[float | None] = mapped_column(Float)
+    reference_kind: Mapped[str] = mapped_column(String(20), default="3d")  # 3d | horizontal
+    tolerance: Mapped[float] = mapped_column(Float, default=0.05)
+    horizontal_distance: Mapped[float | None] = mapped_column(Float)  # at graph_version
     distance_3d: Mapped[float | None] = mapped_column(Float)
     graph_version: Mapped[int] = mapped_column(Integer, default=0)
+    created_by: Mapped[str] = mapped_column(String(100), default="")
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

@@ -126,6 +126,49 @@ def latest_cloud(s: Session, recording_id: int) -> m.Cloud:
     return row
 
 
+# -- survey: targets and spans ----------------------------------------------------------------------
+
+def target_positions(s: Session, recording_id: int, nodes: list[Node] | None = None) -> dict[int, np.ndarray | None]:
+    """Every target's position in the current map (its anchor node's latest pose), None where
+    it is not located."""
+    from ..survey import Anchor, locate
+
+    nodes = load_nodes(s, recording_id) if nodes is None else nodes
+    pose_of = {n.index: n.pose for n in nodes}
+    out = {}
+    for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id)):
+        if t.node_index is None or t.node_index not in pose_of:
+            out[t.id] = None
+        else:
+            out[t.id] = locate(Anchor(t.node_index, np.array([t.x_local, t.y_local]), t.z), pose_of[t.node_index])
+    return out
+
+
+def span_results(s: Session, recording_id: int):
+    """[(measurement row, SpanResult, reference source)] in the current map. A span without a
+    typed reference takes the distance between its targets' surveyed coordinates, if both have
+    them."""
+    from ..survey import measure
+
+    pos = target_positions(s, recording_id)
+    targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
+    out = []
+    for row in s.scalars(select(m.Measurement).where(m.Measurement.recording_id == recording_id)
+                         .order_by(m.Measurement.id)):
+        a, b = targets[row.target_a], targets[row.target_b]
+        ref, source = row.reference_distance, "typed"
+        if ref is None:
+            source = "none"
+            if a.surveyed_x is not None and b.surveyed_x is not None:
+                d = np.array([b.surveyed_x - a.surveyed_x, b.surveyed_y - a.surveyed_y,
+                              (b.surveyed_z or 0.0) - (a.surveyed_z or 0.0)])
+                ref = float(np.linalg.norm(d) if row.reference_kind == "3d" else np.hypot(d[0], d[1]))
+                source = "surveyed"
+        res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
+        out.append((row, res, source))
+    return out
+
+
 # -- loops, the graph, landmarks ----------------------------------------------------------------
 
 def save_loop_candidates(s: Session, recording_id: int, cands: list[LoopCandidate]) -> dict:
@@ -172,6 +215,13 @@ def load_graph_inputs(s: Session, recording_id: int, click_sigma: float, control
         observations += [LandmarkObservation(lm.id, o.node_index, np.array([o.x_local, o.y_local])) for o in obs]
         if lm.kind == "control" and lm.surveyed_x is not None and lm.surveyed_y is not None:
             controls.append(ControlPoint(lm.id, np.array([lm.surveyed_x, lm.surveyed_y]), control_sigma))
+    # survey targets that are control points, located in the map: one observation each (their
+    # anchor), as landmarks with negative ids; check points never enter (they validate)
+    for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id, m.Target.role == "control",
+                                              m.Target.node_index.is_not(None), m.Target.surveyed_x.is_not(None))
+                       .order_by(m.Target.id)):
+        observations.append(LandmarkObservation(-t.id, t.node_index, np.array([t.x_local, t.y_local])))
+        controls.append(ControlPoint(-t.id, np.array([t.surveyed_x, t.surveyed_y]), control_sigma))
     return nodes, edges, observations, controls
 
 
@@ -198,5 +248,7 @@ def save_optimisation(s: Session, recording_id: int, version: int, timestamps: n
                          information=np.asarray(e.information).tolist(), residual=r.mahalanobis,
                          loop_candidate_id=e.ref))
     for lid, xy in result.landmarks.items():
+        if lid < 0:  # a control target: it follows its anchor node
+            continue
         lm = s.get(m.Landmark, lid)
         lm.x, lm.y = float(xy[0]), float(xy[1])

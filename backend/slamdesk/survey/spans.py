@@ -1,0 +1,103 @@
+"""Spans: a pair of targets, its horizontal and 3D distances in the map, and how they compare
+with a reference distance (a total station's) against a tolerance."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+DEFAULT_TOLERANCE = 0.05  # m: the paper's figure
+REFERENCE_KINDS = ("3d", "horizontal")
+
+
+@dataclass
+class SpanResult:
+    name: str
+    target_a: str
+    target_b: str
+    horizontal_m: float | None  # None: a target is not located in the map yet
+    distance_3d_m: float | None
+    reference_m: float | None
+    reference_kind: str
+    tolerance_m: float
+    error_m: float | None  # measured - reference (signed)
+    error_pct: float | None
+    passed: bool | None  # None: nothing to compare
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def measure(name: str, a: str, b: str, pa, pb, reference: float | None, reference_kind: str = "3d",
+            tolerance: float = DEFAULT_TOLERANCE) -> SpanResult:
+    """The span between map points pa and pb (xyz, or None where a target is not located)."""
+    if reference_kind not in REFERENCE_KINDS:
+        raise ValueError(f"reference kind must be one of {REFERENCE_KINDS}, not {reference_kind!r}")
+    if pa is None or pb is None:
+        return SpanResult(name, a, b, None, None, reference, reference_kind, tolerance, None, None, None)
+    d = np.asarray(pb, np.float64) - np.asarray(pa, np.float64)
+    horizontal = float(math.hypot(d[0], d[1]))
+    d3 = float(np.linalg.norm(d))
+    err = pct = passed = None
+    if reference is not None:
+        measured = d3 if reference_kind == "3d" else horizontal
+        err = measured - reference
+        pct = 100.0 * err / reference if reference > 0 else None
+        passed = abs(err) <= tolerance
+    return SpanResult(name, a, b, horizontal, d3, reference, reference_kind, tolerance, err, pct, passed)
+
+
+def summarise(results: list[SpanResult]) -> dict:
+    """Mean signed error, RMSE, largest absolute error, and the pass count over the spans that
+    have a reference."""
+    errs = np.array([r.error_m for r in results if r.error_m is not None], float)
+    return {"spans": len(results), "with_reference": int(errs.size),
+            "mean_error_m": float(errs.mean()) if errs.size else None,
+            "mean_abs_error_m": float(np.abs(errs).mean()) if errs.size else None,
+            "rmse_m": float(np.sqrt(np.mean(errs ** 2))) if errs.size else None,
+            "max_abs_error_m": float(np.abs(errs).max()) if errs.size else None,
+            "passed": sum(1 for r in results if r.passed), "failed": sum(1 for r in results if r.passed is False),
+            "not_located": sum(1 for r in results if r.distance_3d_m is None)}
+
+
+def read_references_csv(text: str, name: str = "references.csv") -> list[tuple[str, str, float, str, float]]:
+    """`a,b,distance[,kind[,tolerance]]` rows: reference distances between two targets (kind 3d,
+    the slope distance a total station measures, or horizontal; tolerance in m)."""
+    out = []
+    for lineno, row in enumerate(csv.reader(io.StringIO(text)), start=1):
+        cells = [c.strip() for c in row]
+        if not cells or not "".join(cells) or cells[0].startswith("#"):
+            continue
+        if lineno == 1 and cells[0].lower() in ("a", "from", "target_a"):
+            continue
+        if len(cells) < 3:
+            raise InputError(name, f"expected a,b,distance[,kind[,tolerance]], got {len(cells)} fields", line=lineno)
+        try:
+            dist = float(cells[2])
+        except ValueError:
+            raise InputError(name, f"{cells[2]!r} is not a number", line=lineno, field="distance") from None
+        if not (dist > 0 and math.isfinite(dist)):
+            raise InputError(name, "the distance must be positive", line=lineno, field="distance")
+        kind = cells[3].lower() if len(cells) > 3 and cells[3] else "3d"
+        if kind not in REFERENCE_KINDS:
+            raise InputError(name, f"kind must be 3d or horizontal, not {cells[3]!r}", line=lineno, field="kind")
+        tol = DEFAULT_TOLERANCE
+        if len(cells) > 4 and cells[4]:
+            try:
+                tol = float(cells[4])
+            except ValueError:
+                raise InputError(name, f"{cells[4]!r} is not a number", line=lineno, field="tolerance") from None
+            if tol <= 0:
+                raise InputError(name, "the tolerance must be positive", line=lineno, field="tolerance")
+        if cells[0] == cells[1]:
+            raise InputError(name, "a span needs two different targets", line=lineno, field="b")
+        out.append((cells[0], cells[1], dist, kind, tol))
+    if not out:
+        raise InputError(name, "holds no reference distances (expected a,b,distance rows)")
+    return out
