@@ -1,0 +1,181 @@
+"""Survey accuracy: target and reference CSVs, spans, the report; the API on the processed office
+loop, with the simulated targets located where the map puts them; control points in the graph."""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import re
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from apitools import wait_job
+from slamdesk.api.app import create_app
+from slamdesk.errors import InputError
+from slamdesk.recording import read_recording
+from slamdesk.recording.simulator.truth import target_in_map
+from slamdesk.store import Store, repo
+from slamdesk.store import models as m
+from slamdesk.survey import anchor_point, locate, measure, read_references_csv, read_targets_csv, summarise
+
+
+def test_targets_csv_reads_and_names_its_errors():
+    rows = read_targets_csv("id,x,y,z\nT1,1,2,3\nT2, 4.5 ,5,6,control\n# a comment\n")
+    assert [(r.name, r.role) for r in rows] == [("T1", "check"), ("T2", "control")]
+    np.testing.assert_allclose(rows[1].xyz, [4.5, 5, 6])
+    with pytest.raises(InputError, match=r"t.csv, line 3, field y: 'x2' is not a number"):
+        read_targets_csv("id,x,y,z\nT1,1,2,3\nT2,1,x2,3\n", name="t.csv")
+    with pytest.raises(InputError, match="line 2: expected id,x,y,z"):
+        read_targets_csv("T1,1,2,3\nT2,1,2\n")
+    with pytest.raises(InputError, match="appears twice"):
+        read_targets_csv("T1,1,2,3\nT1,1,2,3\n")
+    with pytest.raises(InputError, match="role must be control or check"):
+        read_targets_csv("T1,1,2,3,prism\n")
+
+
+def test_references_csv_and_span_arithmetic():
+    refs = read_references_csv("a,b,distance\nT1,T2,10.0\nT1,T3,5,horizontal,0.02\n")
+    assert refs == [("T1", "T2", 10.0, "3d", 0.05), ("T1", "T3", 5.0, "horizontal", 0.02)]
+    with pytest.raises(InputError, match="line 1, field distance: the distance must be positive"):
+        read_references_csv("T1,T2,-1\n")
+    s = measure("s", "A", "B", [0, 0, 0], [3, 4, 12], reference=13.03)
+    assert s.horizontal_m == pytest.approx(5.0) and s.distance_3d_m == pytest.approx(13.0)
+    assert s.error_m == pytest.approx(-0.03) and s.error_pct == pytest.approx(-0.2302, abs=1e-3) and s.passed
+    h = measure("h", "A", "B", [0, 0, 0], [3, 4, 12], reference=5.06, reference_kind="horizontal")
+    assert h.error_m == pytest.approx(-0.06) and h.passed is False
+    assert measure("n", "A", "B", None, [1, 1, 1], 2.0).passed is None
+    sm = summarise([s, h, measure("x", "A", "B", [0, 0, 0], [1, 0, 0], None)])
+    assert sm["with_reference"] == 2 and sm["passed"] == 1 and sm["failed"] == 1
+    assert sm["rmse_m"] == pytest.approx(np.sqrt((0.03 ** 2 + 0.06 ** 2) / 2))
+
+
+def test_an_anchored_target_follows_its_node():
+    nodes = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, np.pi / 2]])
+    a = anchor_point([5.0, 1.0, 1.5], np.array([10, 11]), nodes)
+    assert a.node_index == 11
+    np.testing.assert_allclose(locate(a, nodes[1]), [5.0, 1.0, 1.5], atol=1e-12)
+    # the node moves and turns: the target moves with it
+    np.testing.assert_allclose(locate(a, [6.0, 0.0, np.pi]), [5.0, 0.0, 1.5], atol=1e-12)
+
+
+@pytest.fixture
+def client(office_data):
+    store = Store(office_data)
+    with TestClient(create_app(store, worker=True)) as c:
+        c.store = store
+        with store.session() as s:
+            c.rid = s.scalars(select(m.Recording.id)).one()
+        yield c
+
+
+def _clicks(office, store, rid):
+    """Each simulated target where the processed map puts it (what a perfect click gives)."""
+    rec = read_recording(office)
+    with store.session() as s:
+        _, t, poses = repo.latest_trajectory(s, rid)
+    gt = rec.ground_truth
+    return {tg.id: target_in_map([tg.x, tg.y, tg.z], rec.vertical, gt.timestamps, gt.poses, t, poses)[0]
+            for tg in gt.targets}
+
+
+def test_the_office_loop_spans_are_within_the_tolerance(client, office):
+    """The ground-truth targets imported as check points, clicked where the map puts them, every
+    pair a span measured against the surveyed distances; the report counts them against the 5 cm
+    bar (the paper's), and its CSV and HTML carry the same numbers. Measured on this map: RMSE
+    2.6 cm, 42 of 45 within 5 cm, the worst 6.1 cm (the bar is not met everywhere yet: the
+    filter's along-corridor error, see docs/benchmarks.md)."""
+    rid = client.rid
+    targets_csv = (office / "ground_truth" / "targets.csv").read_text()
+    got = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": targets_csv, "name": "targets.csv"})
+    assert got.status_code == 200, got.text
+    assert len(got.json()) == 10 and not any(t["located"] for t in got.json())
+    clicks = _clicks(office, client.store, rid)
+    for t in got.json():
+        x, y, z = clicks[t["name"]]
+        r = client.patch(f"/api/targets/{t['id']}", json={"x": x, "y": y, "z": z}, headers={"X-Slamdesk-User": "sam"})
+        assert r.status_code == 200 and r.json()["located"], r.text
+    names = sorted(clicks)
+    for a, b in itertools.combinations(names, 2):
+        assert client.post(f"/api/recordings/{rid}/spans", json={"a": a, "b": b}).status_code == 201
+    spans = client.get(f"/api/recordings/{rid}/spans").json()
+    assert len(spans) == 45 and all(s["reference_source"] == "surveyed" for s in spans)
+    errors = np.array([s["error_m"] for s in spans])
+    assert np.abs(errors).max() < 0.08 and np.sqrt(np.mean(errors ** 2)) < 0.035, errors
+    within = int((np.abs(errors) <= 0.05).sum())
+    assert within >= 40
+    report = client.get(f"/api/recordings/{rid}/report").json()
+    assert report["summary"]["passed"] == within and report["summary"]["failed"] == 45 - within
+    assert report["summary"]["all_within_tolerance"] == (within == 45)
+    assert report["graph_version"] == spans[0]["graph_version"] == 1
+    assert report["loops"]["auto_accepted"] >= 5 and len(report["loop_edges"]) >= 5
+    rows = list(csv.DictReader(io.StringIO(client.get(f"/api/recordings/{rid}/report.csv").text)))
+    rows = [r for r in rows if not r["name"].startswith("#")]
+    assert len(rows) == 45
+    assert float(rows[0]["error_m"]) == pytest.approx(spans[0]["error_m"], abs=1e-4)
+    page = client.get(f"/api/recordings/{rid}/report.html").text
+    verdict = "all spans within the tolerance" if within == 45 else f"{45 - within} span(s) outside the tolerance"
+    assert verdict in page and "data:image/png;base64," in page
+    embedded = json.loads(re.search(r'<script type="application/json" id="report">(.*?)</script>', page, re.S)
+                          .group(1).replace("&quot;", '"').replace("&#x27;", "'").replace("&amp;", "&")
+                          .replace("&lt;", "<").replace("&gt;", ">"))
+    assert embedded["summary"]["rmse_m"] == pytest.approx(report["summary"]["rmse_m"])
+    with client.store.session() as s:
+        ev = s.scalars(select(m.Event).where(m.Event.entity == "target", m.Event.action == "update")).all()
+        assert len(ev) == 10 and ev[0].actor == "sam"
+
+
+def test_survey_api_refuses_bad_requests(client):
+    rid = client.rid
+    assert client.post(f"/api/recordings/{rid}/targets", json={"name": "A", "x": 1.0}).status_code == 422
+    assert client.post(f"/api/recordings/{rid}/targets", json={"name": "C", "role": "control"}).status_code == 422
+    assert client.post(f"/api/recordings/{rid}/targets", json={"name": "A", "x": 1.0, "y": 2.0}).status_code == 201
+    assert client.post(f"/api/recordings/{rid}/targets", json={"name": "A", "x": 1.0, "y": 2.0}).status_code == 409
+    assert client.post(f"/api/recordings/999/targets", json={"name": "B"}).status_code == 404
+    bad = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": "T1,1,2\n", "name": "t.csv"})
+    assert bad.status_code == 422 and "t.csv, line 1" in bad.text
+    assert client.post(f"/api/recordings/{rid}/spans", json={"a": "A", "b": "A"}).status_code == 422
+    r = client.post(f"/api/recordings/{rid}/spans", json={"a": "A", "b": "nope"})
+    assert r.status_code == 422 and "no target named 'nope'" in r.text
+    assert client.patch("/api/targets/999", json={"name": "x"}).status_code == 404
+    assert client.delete("/api/spans/999").status_code == 404
+    # a span typed by hand, its reference changed, deleted with its target
+    client.post(f"/api/recordings/{rid}/targets", json={"name": "B", "x": 4.0, "y": 6.0, "z": 0.0})
+    span = client.post(f"/api/recordings/{rid}/spans", json={"a": "A", "b": "B", "reference": 5.01}).json()
+    assert span["distance_3d_m"] == pytest.approx(5.0, abs=1e-9) and span["error_m"] == pytest.approx(-0.01)
+    upd = client.patch(f"/api/spans/{span['id']}", json={"reference": 5.2}).json()
+    assert upd["passed"] is False and upd["reference_source"] == "typed"
+    tid = next(t["id"] for t in client.get(f"/api/recordings/{rid}/targets").json() if t["name"] == "B")
+    assert client.delete(f"/api/targets/{tid}").status_code == 204
+    assert client.get(f"/api/recordings/{rid}/spans").json() == []
+    with client.store.session() as s:
+        ev = s.scalars(select(m.Event).where(m.Event.entity == "target", m.Event.action == "delete")).one()
+        assert ev.details["spans"][0]["reference"] == 5.2  # what was deleted is kept in the event
+
+
+def test_control_points_put_the_map_in_the_survey_frame(client, office):
+    """Three targets as control points (their surveyed coordinates in the world frame), the rest
+    as check points: after re-optimising, the map is in the survey frame and the check points
+    sit within a few cm of their surveyed positions; the check points never entered the graph."""
+    rid = client.rid
+    text = (office / "ground_truth" / "targets.csv").read_text().splitlines()
+    header, rows = text[0], text[1:]
+    marked = [r + (",control" if i in (0, 4, 7) else ",check") for i, r in enumerate(rows)]
+    got = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": "\n".join([header, *marked])}).json()
+    clicks = _clicks(office, client.store, rid)
+    for t in got:
+        x, y, z = clicks[t["name"]]
+        assert client.patch(f"/api/targets/{t['id']}", json={"x": x, "y": y, "z": z}).status_code == 200
+    with client.store.session() as s:
+        _, _, obs, controls = repo.load_graph_inputs(s, rid, 0.05, 0.005)
+        assert len(controls) == 3 and all(c.landmark < 0 for c in controls)
+    job = client.post(f"/api/recordings/{rid}/optimise").json()
+    assert wait_job(client, job["id"])["status"] == "done"
+    report = client.get(f"/api/recordings/{rid}/report").json()
+    assert report["frame"] == "survey" and report["graph_version"] == 2
+    assert report["check_points"]["count"] == 7
+    assert report["check_points"]["max_m"] < 0.06, report["targets"]
