@@ -135,7 +135,7 @@ def test_survey_api_refuses_bad_requests(client):
     assert client.post(f"/api/recordings/{rid}/targets", json={"name": "C", "role": "control"}).status_code == 422
     assert client.post(f"/api/recordings/{rid}/targets", json={"name": "A", "x": 1.0, "y": 2.0}).status_code == 201
     assert client.post(f"/api/recordings/{rid}/targets", json={"name": "A", "x": 1.0, "y": 2.0}).status_code == 409
-    assert client.post(f"/api/recordings/999/targets", json={"name": "B"}).status_code == 404
+    assert client.post("/api/recordings/999/targets", json={"name": "B"}).status_code == 404
     bad = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": "T1,1,2\n", "name": "t.csv"})
     assert bad.status_code == 422 and "t.csv, line 1" in bad.text
     assert client.post(f"/api/recordings/{rid}/spans", json={"a": "A", "b": "A"}).status_code == 422
