@@ -21,6 +21,16 @@ export interface Landmark {
   id: number; name: string; kind: string; x: number | null; y: number | null; deleted: boolean;
   observations: { node_index: number; submap_index: number | null }[];
 }
+export interface Target {
+  id: number; name: string; role: string; source: string; located: boolean; x: number | null; y: number | null;
+  z: number | null; node_index: number | null; surveyed: [number, number, number] | null; created_by: string;
+}
+export interface Span {
+  id: number; name: string; target_a: string; target_b: string; horizontal_m: number | null;
+  distance_3d_m: number | null; reference_m: number | null; reference_source: string; reference_kind: string;
+  tolerance_m: number; error_m: number | null; error_pct: number | null; passed: boolean | null; graph_version: number;
+}
+export interface MapGeometry { origin: [number, number]; resolution: number; width: number; height: number }
 export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
 
 export function user(): string {
@@ -70,6 +80,20 @@ export const api = {
     call<Landmark>("POST", `/api/recordings/${rid}/landmarks`, { name, observations: clicks }),
   deleteLandmark: (id: number) => call<Landmark>("DELETE", `/api/landmarks/${id}`),
   restoreLandmark: (id: number) => call<Landmark>("POST", `/api/landmarks/${id}/restore`),
+  mapGeometry: (rid: number) => call<MapGeometry>("GET", `/api/recordings/${rid}/map.json`),
+  targets: (rid: number) => call<Target[]>("GET", `/api/recordings/${rid}/targets`),
+  addTarget: (rid: number, body: { name: string; role?: string; x?: number; y?: number; z?: number }) =>
+    call<Target>("POST", `/api/recordings/${rid}/targets`, body),
+  moveTarget: (id: number, x: number, y: number) => call<Target>("PATCH", `/api/targets/${id}`, { x, y }),
+  deleteTarget: (id: number) => call<void>("DELETE", `/api/targets/${id}`),
+  importTargets: (rid: number, csv: string, role: string, name: string) =>
+    call<Target[]>("POST", `/api/recordings/${rid}/targets/import`, { csv, role, name }),
+  spans: (rid: number) => call<Span[]>("GET", `/api/recordings/${rid}/spans`),
+  addSpan: (rid: number, body: { a: string; b: string; name?: string; reference?: number }) =>
+    call<Span>("POST", `/api/recordings/${rid}/spans`, body),
+  deleteSpan: (id: number) => call<void>("DELETE", `/api/spans/${id}`),
+  importSpans: (rid: number, csv: string, name: string) =>
+    call<Span[]>("POST", `/api/recordings/${rid}/spans/import`, { csv, name }),
 };
 
 /** Upload with progress (fetch has no upload progress; XHR does). */

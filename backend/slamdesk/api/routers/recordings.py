@@ -101,11 +101,8 @@ def get_recording(recording_id: int, s: Session = Depends(get_session)):
     return repo.get_or_404(s, m.Recording, recording_id)
 
 
-@router.get("/api/recordings/{recording_id}/map.png")
-def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600):
-    """The fused 2D map as a PNG for the dashboard (occupied black, free white, unknown grey)."""
-    import cv2
-
+def _map_image(store: Store, recording_id: int, max_px: int):
+    """The fused map image (min-pooled down to max_px), its lower-left corner and cell size."""
     from ...export.occupancy import occupancy_image
     from ...slam.submaps import fuse, grid_spec
 
@@ -115,13 +112,31 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
         cfg = repo.config_of_recording(s, recording_id)
     if not submaps:
         raise NotFound(f"recording {recording_id} has no map yet: run the slam stage")
-    img, _ = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
-    scale = int(np.ceil(max(img.shape) / max_px))
+    img, origin = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
+    scale = max(int(np.ceil(max(img.shape) / max(max_px, 1))), 1)
     if scale > 1:  # min-pool so that one-cell walls survive the downscale
         h, w = (img.shape[0] // scale) * scale, (img.shape[1] // scale) * scale
-        img = img[:h, :w].reshape(h // scale, scale, w // scale, scale).min(axis=(1, 3))
+        # crop from the top: the lower-left corner (the origin) stays where it was
+        img = img[img.shape[0] - h:, :w].reshape(h // scale, scale, w // scale, scale).min(axis=(1, 3))
+    return img, origin, cfg.map.resolution * scale
+
+
+@router.get("/api/recordings/{recording_id}/map.png")
+def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600):
+    """The fused 2D map as a PNG for the dashboard (occupied black, free white, unknown grey);
+    its geometry is `map.json` with the same max_px."""
+    import cv2
+
+    img, _, _ = _map_image(store, recording_id, max_px)
     ok, png = cv2.imencode(".png", img)
     return Response(png.tobytes(), media_type="image/png")
+
+
+@router.get("/api/recordings/{recording_id}/map.json")
+def map_geometry(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600) -> dict:
+    """Where map.png lies in the map frame: its lower-left corner, metres per pixel, size."""
+    img, origin, res = _map_image(store, recording_id, max_px)
+    return {"origin": list(origin), "resolution": res, "width": int(img.shape[1]), "height": int(img.shape[0])}
 
 
 @router.get("/api/recordings/{recording_id}/exports/{name}")
