@@ -35,11 +35,12 @@ def office_map(office, tmp_path_factory) -> Path:
 @pytest.fixture
 def office_data(office_map, tmp_path) -> Path:
     """A data folder holding a copy of the processed office loop's database; the recording
-    folder is shared with the original (read-only)."""
+    folder and the cloud files are shared with the original (read-only)."""
     import shutil
 
     data = tmp_path / "data"
     data.mkdir()
     shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
-    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
+    for shared in ("recordings", "clouds"):
+        (data / shared).symlink_to(office_map / shared, target_is_directory=True)
     return data

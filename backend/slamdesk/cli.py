@@ -151,7 +151,9 @@ def cmd_worker(args) -> int:
 def cmd_serve(args) -> int:
     from .api.app import serve
 
-    serve(args.data, args.host, args.port, worker=not args.no_worker)
+    serve(args.data, args.host, args.port, worker=not args.no_worker,
+          viewer_port=None if getattr(args, "no_viewer", False) else getattr(args, "viewer_port", 8080),
+          viewer_points=getattr(args, "viewer_points", 200_000))
     return 0
 
 
@@ -373,6 +375,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--host", default="127.0.0.1")
     sp.add_argument("--port", type=int, default=8000)
     sp.add_argument("--no-worker", action="store_true", help="do not run jobs in this process")
+    sp.add_argument("--viewer-port", type=int, default=8080, help="the 3D viewer's port (viser; the next free one "
+                    "if taken)")
+    sp.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    sp.add_argument("--viewer-points", type=int, default=200_000, help="cloud points sent to the browser (an "
+                    "even sample; picking and exports use all)")
     sp.set_defaults(func=cmd_serve)
 
     sp = sub.add_parser("worker", help="run queued jobs (a worker outside the server)")
@@ -385,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--input", default=None, help="a recording to use instead of the simulated office-loop survey")
     sp.add_argument("--host", default="127.0.0.1")
     sp.add_argument("--port", type=int, default=8000)
-    sp.set_defaults(func=cmd_demo, no_worker=False)
+    sp.add_argument("--viewer-port", type=int, default=8080)
+    sp.set_defaults(func=cmd_demo, no_worker=False, no_viewer=False)
 
     sp = sub.add_parser("map", help="the whole pipeline, headless, then the exports")
     sp.add_argument("input", help="recording: CARMEN log, ROS bag or recording folder")

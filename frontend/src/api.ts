@@ -80,6 +80,7 @@ export const api = {
     call<Landmark>("POST", `/api/recordings/${rid}/landmarks`, { name, observations: clicks }),
   deleteLandmark: (id: number) => call<Landmark>("DELETE", `/api/landmarks/${id}`),
   restoreLandmark: (id: number) => call<Landmark>("POST", `/api/landmarks/${id}/restore`),
+  viewer: () => call<{ url: string | null }>("GET", "/api/viewer"),
   mapGeometry: (rid: number) => call<MapGeometry>("GET", `/api/recordings/${rid}/map.json`),
   targets: (rid: number) => call<Target[]>("GET", `/api/recordings/${rid}/targets`),
   addTarget: (rid: number, body: { name: string; role?: string; x?: number; y?: number; z?: number }) =>

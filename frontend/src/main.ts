@@ -553,6 +553,12 @@ userInput.onchange = () => localStorage.setItem("slamdesk-user", userInput.value
 
 (async () => {
   try {
+    const v = await api.viewer();
+    if (v.url) {
+      const a = $<HTMLAnchorElement>("#viewer-link");
+      a.href = v.url;
+      a.hidden = false;
+    }
     const projects = await api.projects();
     const m = /^#project-(\d+)$/.exec(location.hash);
     const p = projects.find((x) => m && x.id === Number(m[1])) ?? (projects.length === 1 ? projects[0] : undefined);

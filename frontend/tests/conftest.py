@@ -25,13 +25,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _serve(tmp_path, data: Path):
+def _serve(tmp_path, data: Path, viewer: bool = False):
     if not (ROOT / "backend" / "slamdesk" / "static" / "index.html").is_file():
         pytest.fail("the dashboard is not built: run `npm ci && npm run build` first")
     port = _free_port()
     log = open(tmp_path / "server.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port)],
-                            stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    extra = ["--viewer-port", str(_free_port()), "--viewer-points", "50000"] if viewer else ["--no-viewer"]
+    proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
+                             *extra], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
     url = f"http://127.0.0.1:{port}"
     deadline = time.time() + 30
     while time.time() < deadline:
@@ -58,8 +59,14 @@ def office_server(tmp_path, office_data):
     yield from _serving(tmp_path, office_data)
 
 
-def _serving(tmp_path, data: Path):
-    proc, log, url = _serve(tmp_path, data)
+@pytest.fixture
+def office_viewer_server(tmp_path, office_data):
+    """A server with the 3D viewer on a copy of the processed office loop."""
+    yield from _serving(tmp_path, office_data, viewer=True)
+
+
+def _serving(tmp_path, data: Path, viewer: bool = False):
+    proc, log, url = _serve(tmp_path, data, viewer)
     yield {"url": url, "data": data}
     proc.terminate()
     proc.wait(10)

@@ -19,7 +19,7 @@ from .schemas import Health
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
 
-def create_app(store: Store, worker: bool = True) -> FastAPI:
+def create_app(store: Store, worker: bool = True, viewer_url: str | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         w = Worker(store).start() if worker else None
@@ -54,6 +54,11 @@ def create_app(store: Store, worker: bool = True) -> FastAPI:
         return Health(status="ok", version=__version__, database=store.engine.url.get_backend_name(),
                       data_dir=str(store.data_dir), worker=getattr(app.state, "worker", None) is not None)
 
+    @app.get("/api/viewer", tags=["health"])
+    def viewer():
+        """Where the 3D viewer (viser) listens, if this server started one."""
+        return {"url": viewer_url}
+
     app.include_router(projects.router)
     app.include_router(recordings.router)
     app.include_router(jobs.router)
@@ -70,9 +75,22 @@ def create_app(store: Store, worker: bool = True) -> FastAPI:
     return app
 
 
-def serve(data: str | None, host: str, port: int, worker: bool = True) -> None:
+def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_port: int | None = 8080,
+          viewer_points: int = 200_000) -> None:
+    """The API and the dashboard (uvicorn), the job worker and the viser viewer, in one process."""
     import uvicorn
 
     store = Store(data)
-    print(f"slamdesk {__version__}: data {store.data_dir}; dashboard http://{host}:{port}/  API http://{host}:{port}/docs")
-    uvicorn.run(create_app(store, worker=worker), host=host, port=port, log_level="info")
+    viewer, viewer_url = None, None
+    if viewer_port:
+        from ..viewer import MapViewer
+
+        viewer = MapViewer(store, host=host, port=viewer_port, max_cloud_points=viewer_points)
+        viewer_url = f"http://{host}:{viewer.port}"
+    print(f"slamdesk {__version__}: data {store.data_dir}; dashboard http://{host}:{port}/  API "
+          f"http://{host}:{port}/docs" + (f"  viewer {viewer_url}" if viewer_url else ""))
+    try:
+        uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url), host=host, port=port, log_level="info")
+    finally:
+        if viewer is not None:
+            viewer.stop()

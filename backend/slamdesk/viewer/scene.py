@@ -1,0 +1,164 @@
+"""What the viewer shows, read from the store as plain arrays (no viser here, so it is testable
+alone): sub-maps as tinted RGBA images, the trajectory, nodes, graph edges by kind, landmarks,
+targets, camera positions, and the cloud thinned to a level of detail in a local frame."""
+
+from __future__ import annotations
+
+import colorsys
+from dataclasses import dataclass, field
+
+import numpy as np
+from sqlalchemy import select
+
+from ..cloud import Cloud
+from ..export.occupancy import OCCUPIED, UNKNOWN, occupancy_image
+from ..recording.model import interpolate_poses
+from ..store import Store
+from ..store import models as m
+from ..store import repo
+
+EDGE_COLOURS = {"odometry": (150, 150, 150), "accepted": (30, 160, 70), "pending": (240, 150, 0),
+                "rejected": (210, 40, 40)}
+
+
+@dataclass
+class SubmapImage:
+    index: int
+    rgba: np.ndarray  # [H, W, 4] uint8, row 0 at the top (largest y)
+    centre: np.ndarray  # (x, y) of the image centre in the map frame
+    size: tuple[float, float]  # metres (width, height)
+
+
+@dataclass
+class SceneData:
+    recording_id: int
+    graph_version: int
+    submaps: list[SubmapImage]
+    trajectory: np.ndarray  # [N, 3] every scan's pose
+    nodes: np.ndarray  # [K, 3]
+    edges: dict[str, np.ndarray]  # kind -> [E, 2, 3] segment end points
+    landmarks: list[tuple[str, np.ndarray]]
+    targets: list[tuple[str, str, np.ndarray]]  # name, role, xyz
+    cameras: np.ndarray  # [C, 3] camera centres
+    cloud_points: np.ndarray | None = None  # [P, 3] float32 in the local frame (relative to cloud_origin)
+    cloud_colours: np.ndarray | None = None  # [P, 3] uint8
+    cloud_origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cloud_total: int = 0
+    cloud_full: Cloud | None = None  # for picking: every point, float64
+
+
+def submap_colour(k: int) -> tuple[int, int, int]:
+    """A distinct colour per sub-map (golden-angle hues), as the paper's Fig. 4."""
+    r, g, b = colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.75, 0.85)
+    return int(255 * r), int(255 * g), int(255 * b)
+
+
+def submap_rgba(grey: np.ndarray, colour: tuple[int, int, int] | None) -> np.ndarray:
+    """An occupancy image as RGBA: walls black (or in the sub-map's colour), free space faint,
+    unknown transparent, so that sub-maps can be stacked."""
+    out = np.zeros(grey.shape + (4,), np.uint8)
+    wall = grey == OCCUPIED
+    free = (grey != OCCUPIED) & (grey != UNKNOWN)
+    out[free] = (255, 255, 255, 60)
+    out[wall, :3] = colour if colour is not None else (0, 0, 0)
+    out[wall, 3] = 255
+    return out
+
+
+def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000, coloured_submaps: bool = True,
+               seed: int = 0) -> SceneData:
+    with store.session() as s:
+        rec = repo.get_or_404(s, m.Recording, recording_id)
+        cfg = repo.config_of_recording(s, recording_id)
+        traj, t, poses = repo.latest_trajectory(s, recording_id)
+        nodes = repo.load_nodes(s, recording_id)
+        node_pose = {n.index: n.pose for n in nodes}
+        subs = []
+        for sm in repo.load_submaps(s, recording_id):
+            img, origin = occupancy_image(sm.grid, cfg.map.occupied_threshold)
+            res = cfg.map.resolution
+            size = (img.shape[1] * res, img.shape[0] * res)
+            centre = np.array([origin[0] + size[0] / 2, origin[1] + size[1] / 2])
+            subs.append(SubmapImage(sm.index, submap_rgba(img, submap_colour(sm.index) if coloured_submaps else None),
+                                    centre, size))
+        edges: dict[str, list] = {k: [] for k in EDGE_COLOURS}
+        for e in repo.load_edges(s, recording_id, ("odometry",)):
+            edges["odometry"].append((node_pose[e.node_from], node_pose[e.node_to]))
+        for c in s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)):
+            if c.node_a in node_pose and c.node_b in node_pose:
+                edges[c.status].append((node_pose[c.node_a], node_pose[c.node_b]))
+        lms = [(lm.name or f"landmark {lm.id}", np.array([lm.x, lm.y, 0.0]))
+               for lm in s.scalars(select(m.Landmark).where(m.Landmark.recording_id == recording_id,
+                                                            m.Landmark.deleted.is_(False)))
+               if lm.x is not None]
+        pos = repo.target_positions(s, recording_id, nodes)
+        tgs = [(tg.name, tg.role, pos[tg.id]) for tg in
+               s.scalars(select(m.Target).where(m.Target.recording_id == recording_id)) if pos[tg.id] is not None]
+        cloud_row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)
+                              .order_by(m.Cloud.id.desc())).first()
+        cloud_path = store.path(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
+        folder = store.path(rec.folder)
+    seg = {k: (np.array([[[a[0], a[1], 0.0], [b[0], b[1], 0.0]] for a, b in v]) if v else np.zeros((0, 2, 3)))
+           for k, v in edges.items()}
+    cams = np.zeros((0, 3))
+    meta = folder / "recording.json"
+    if meta.is_file():
+        import json
+
+        cam = (json.loads(meta.read_text()).get("cameras") or [None])[0]
+        if cam:
+            from ..recording.folder import read_recording_folder
+
+            c = read_recording_folder(folder).cameras[0]
+            inside = (c.timestamps >= t.min()) & (c.timestamps <= t.max())
+            base = interpolate_poses(t, poses, c.timestamps[inside])
+            T = np.asarray(c.T_base_camera)
+            cams = np.c_[base[:, 0] + np.cos(base[:, 2]) * T[0, 3] - np.sin(base[:, 2]) * T[1, 3],
+                         base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
+                         np.full(len(base), T[2, 3])]
+    scene = SceneData(recording_id, traj.version, subs, poses, np.stack([n.pose for n in nodes]) if nodes
+                      else np.zeros((0, 3)), seg, lms, tgs, cams)
+    if cloud_path is not None and cloud_path.is_file():
+        cloud = Cloud.load(cloud_path)
+        scene.cloud_full, scene.cloud_total = cloud, len(cloud)
+        pts, cols = level_of_detail(cloud, max_cloud_points, seed)
+        scene.cloud_origin = np.round(cloud.xyz.mean(axis=0), 1)
+        scene.cloud_points = (pts - scene.cloud_origin).astype(np.float32)  # float32 near the origin: mm steps
+        scene.cloud_colours = cols
+    return scene
+
+
+def level_of_detail(cloud: Cloud, max_points: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """At most max_points of the cloud, an even random sample (the browser renders a few hundred
+    thousand points smoothly; the full cloud stays on the server for picking and exports).
+    Uncoloured points show grey."""
+    n = len(cloud)
+    idx = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points,
+                                                                                         replace=False))
+    cols = cloud.rgb[idx].copy()
+    cols[~cloud.coloured[idx]] = (128, 128, 128)
+    return cloud.xyz[idx], cols
+
+
+def pick(origin, direction, cloud: Cloud | None, max_distance: float = 0.05) -> tuple[np.ndarray, str]:
+    """The point a click ray selects: the cloud point nearest the ray (within max_distance of
+    it, the nearest to the eye among those), else the ray's hit on the ground plane z = 0.
+    Returns (xyz, "cloud" | "ground")."""
+    o = np.asarray(origin, np.float64)
+    d = np.asarray(direction, np.float64)
+    d = d / np.linalg.norm(d)
+    if cloud is not None and len(cloud):
+        v = cloud.xyz - o
+        along = v @ d
+        ahead = along > 0
+        perp2 = np.einsum("ij,ij->i", v, v) - along ** 2
+        near = ahead & (perp2 <= max_distance ** 2)
+        if near.any():
+            k = np.flatnonzero(near)[np.argmin(along[near])]
+            return cloud.xyz[k].copy(), "cloud"
+    if abs(d[2]) < 1e-9:
+        raise ValueError("the click ray runs parallel to the ground")
+    s = -o[2] / d[2]
+    if s <= 0:
+        raise ValueError("the click ray points away from the ground")
+    return o + s * d, "ground"

@@ -1,0 +1,60 @@
+"""The viewer's scene from the store, its picking, and its measure tool saving a span through the
+survey API's functions (the browser side is frontend/tests/test_viewer.py)."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+
+from slamdesk.cloud import Cloud
+from slamdesk.store import Store
+from slamdesk.viewer import MapViewer, level_of_detail, load_scene, pick
+
+
+def _cloud(xyz):
+    n = len(xyz)
+    return Cloud(np.asarray(xyz, float), np.full((n, 3), 200, np.uint8), np.ones(n, bool), np.zeros(n, np.int32),
+                 np.zeros(n, np.int32))
+
+
+def test_a_click_picks_the_nearest_cloud_point_along_the_ray_else_the_floor():
+    cloud = _cloud([[5.0, 0.01, 1.0], [8.0, 0.0, 1.0], [5.0, 2.0, 1.0]])
+    xyz, where = pick([0, 0, 1.0], [1, 0, 0], cloud)
+    assert where == "cloud" and np.allclose(xyz, [5.0, 0.01, 1.0])  # the nearer of the two on the ray
+    xyz, where = pick([0, 0, 2.0], [1, 0, -1], cloud)
+    assert where == "ground" and np.allclose(xyz, [2.0, 0.0, 0.0])
+    with pytest.raises(ValueError):
+        pick([0, 0, 2.0], [1, 0, 0.5], None)  # up, away from the floor
+
+
+def test_level_of_detail_is_an_even_sample_with_uncoloured_points_grey():
+    c = _cloud(np.random.default_rng(0).normal(size=(10_000, 3)))
+    c.coloured[:5000] = False
+    pts, cols = level_of_detail(c, 1000)
+    assert len(pts) == 1000 and 300 < (cols == 128).all(axis=1).sum() < 700
+
+
+def test_the_viewer_scene_and_a_measured_span(office_data):
+    store = Store(office_data)
+    scene = load_scene(store, 1, max_cloud_points=20_000)
+    assert scene.graph_version == 1 and len(scene.submaps) >= 2 and len(scene.edges["accepted"]) >= 5
+    assert scene.cloud_points.dtype == np.float32 and len(scene.cloud_points) == 20_000
+    assert scene.cloud_total > 1_000_000 and np.abs(scene.cloud_points).max() < 50  # local frame
+    assert scene.submaps[0].rgba.shape[2] == 4
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    v = MapViewer(store, port=port, max_cloud_points=20_000)
+    try:
+        assert v.port == port and v.handles["cloud"] and v.handles["sub-maps"]
+        assert v.add_measure_point([1.0, 1.0, 0.0]) is None
+        got = v.add_measure_point([4.0, 5.0, 1.2])
+        assert got["horizontal_m"] == pytest.approx(5.0) and got["distance_3d_m"] == pytest.approx(np.hypot(5, 1.2))
+        span = v.save_measurement("door to pillar")
+        assert span["name"] == "door to pillar" and span["distance_3d_m"] == pytest.approx(got["distance_3d_m"])
+        v.show(1)  # a refresh shows the two new targets
+        assert len(v.handles["targets"]) == 4  # a marker and a label each
+    finally:
+        v.stop()
