@@ -3,6 +3,7 @@ simulated office loop, and `slamdesk map` on it, made once per session."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -35,12 +36,16 @@ def office_map(office, tmp_path_factory) -> Path:
 @pytest.fixture
 def office_data(office_map, tmp_path) -> Path:
     """A data folder holding a copy of the processed office loop's database; the recording
-    folder and the cloud files are shared with the original (read-only)."""
+    folder is shared with the original (read-only), the cloud files are hard links."""
     import shutil
 
     data = tmp_path / "data"
     data.mkdir()
     shutil.copy(office_map / "project.sqlite", data / "project.sqlite")
-    for shared in ("recordings", "clouds"):
-        (data / shared).symlink_to(office_map / shared, target_is_directory=True)
+    (data / "recordings").symlink_to(office_map / "recordings", target_is_directory=True)
+    # the cloud files hard-linked, not the folder shared: a re-optimisation here replaces its cloud
+    # and deletes the old file, which must not take the original's away
+    (data / "clouds").mkdir()
+    for f in (office_map / "clouds").iterdir():
+        os.link(f, data / "clouds" / f.name)
     return data

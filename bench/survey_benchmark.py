@@ -43,7 +43,10 @@ def main() -> None:
     ap.add_argument("--recording", type=Path)
     ap.add_argument("--map", type=Path, help="a `slamdesk map` output folder (project.sqlite) of the recording")
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--controls", default="", help="targets to import as control points (comma-separated); the "
+                    "graph is re-optimised with them and only the others are measured")
     args = ap.parse_args()
+    controls = {c for c in args.controls.split(",") if c}
     tmp = Path(tempfile.mkdtemp())
     rec_dir = args.recording or tmp / "sim"
     if args.recording is None:
@@ -64,26 +67,37 @@ def main() -> None:
     gt = rec.ground_truth
     out = args.out or Path("out") / f"survey-{rec.name}"
     out.mkdir(parents=True, exist_ok=True)
-    with TestClient(create_app(store, worker=False)) as c:
+    with TestClient(create_app(store, worker=True)) as c:
         with store.session() as s:
             rid = s.scalars(select(m.Recording.id)).one()
             _, t, poses = repo.latest_trajectory(s, rid)
-        targets = c.post(f"/api/recordings/{rid}/targets/import",
-                         json={"csv": (rec_dir / "ground_truth" / "targets.csv").read_text(), "name": "targets.csv"})
+        lines = (rec_dir / "ground_truth" / "targets.csv").read_text().splitlines()
+        marked = [lines[0]] + [f"{ln},{'control' if ln.split(',')[0] in controls else 'check'}" for ln in lines[1:]]
+        targets = c.post(f"/api/recordings/{rid}/targets/import", json={"csv": "\n".join(marked), "name": "targets.csv"})
         targets.raise_for_status()
         by_name = {tg.id: tg for tg in gt.targets}
         for row in targets.json():
             tg = by_name[row["name"]]
             xyz, _ = target_in_map([tg.x, tg.y, tg.z], rec.vertical, gt.timestamps, gt.poses, t, poses)
             c.patch(f"/api/targets/{row['id']}", json={"x": xyz[0], "y": xyz[1], "z": xyz[2]}).raise_for_status()
-        for a, b in itertools.combinations(sorted(by_name), 2):
+        if controls:
+            job = c.post(f"/api/recordings/{rid}/optimise").json()
+            t0 = time.perf_counter()
+            url = f"/api/jobs/{job['id']}"
+            while (status := c.get(url).json()["status"]) not in ("done", "failed", "cancelled"):
+                time.sleep(1)
+            print(f"re-optimised with control points {sorted(controls)}: {status} in {time.perf_counter() - t0:.1f} s")
+        checks = sorted(n for n in by_name if n not in controls)
+        for a, b in itertools.combinations(checks, 2):
             c.post(f"/api/recordings/{rid}/spans", json={"a": a, "b": b}).raise_for_status()
         report = c.get(f"/api/recordings/{rid}/report").json()
         (out / "report.json").write_text(json.dumps(report, indent=2))
         (out / "report.csv").write_text(c.get(f"/api/recordings/{rid}/report.csv").text)
         (out / "report.html").write_text(c.get(f"/api/recordings/{rid}/report.html").text)
     print(f"{rec.name}: graph version {report['graph_version']}, {len(report['spans'])} spans between "
-          f"{len(gt.targets)} targets")
+          f"{len(checks)} check points" + (f"; {len(controls)} control points" if controls else "")
+          + (f"; check points vs surveyed: RMSE {100 * report['check_points']['rmse_m']:.1f} cm, max "
+             f"{100 * report['check_points']['max_m']:.1f} cm" if report["check_points"]["count"] else ""))
     print(f"{'span':<10}{'reference':>11}{'measured':>11}{'error':>10}")
     for sp in sorted(report["spans"], key=lambda x: -abs(x["error_m"]))[:10]:
         print(f"{sp['name']:<10}{sp['reference_m']:>11.4f}{sp['distance_3d_m']:>11.4f}{100 * sp['error_m']:>+8.1f} cm")
