@@ -87,6 +87,17 @@ def main() -> None:
     print(f"{n:,} points from {rec.vertical.num_scans} vertical scans; assembly {t1 - t0:.2f} s, colouring "
           f"{t2 - t1:.2f} s ({stats['images']} panoramas, decoding included): "
           f"{n / (t2 - t0) / 1e6:.2f} M points/s")
+    from slamdesk.cloud.colour import read_rgb
+
+    t3 = time.perf_counter()
+    images = [read_rgb(p) for p in rec.cameras[0].image_paths]
+    t4 = time.perf_counter()
+    again = assemble(rec.vertical, traj_t, traj)
+    colour_cloud(again, rec.vertical.timestamps, rec.cameras[0], traj_t, traj, load_image=lambda k: images[k])
+    t5 = time.perf_counter()
+    print(f"  the same with the panoramas decoded beforehand ({t4 - t3:.2f} s for {len(images)}): assembly + "
+          f"colouring {t5 - t4:.2f} s, {n / (t5 - t4) / 1e6:.2f} M points/s")
+    del images
     d = surface_distance(cw, cloud.xyz)
     within = (d < 0.05).mean()
     print(f"distance to the true surfaces: median {100 * np.median(d):.1f} cm, 95th percentile "

@@ -100,9 +100,14 @@ def colour_cloud(cloud: Cloud, scan_times: np.ndarray, camera: Camera, traj_t: n
             T_cm = np.linalg.inv(T_mc[j])
             R, t = np.ascontiguousarray(T_cm[:3, :3]), np.ascontiguousarray(T_cm[:3, 3])
             H, W = img.shape[:2]
-            U, V, D, C = kernels.project_window(xyz, zlo, zhi, R, t, kind, intr, W, H, cell)
-            Z = kernels.depth_buffer(D, C, ((H + cell - 1) // cell) * ((W + cell - 1) // cell))
-            kernels.colour_from_image(U, V, D, C, zlo, lo, hi, kind, img, Z, opt.tolerance_m, opt.tolerance_rel,
+            # the depth buffer: every point of the colouring window, every other one around it (its
+            # cells span several beams: half of them find the same nearest surface)
+            U, V, D, C = kernels.project_window(xyz, lo, hi, R, t, kind, intr, W, H, cell)
+            Z = np.full(((H + cell - 1) // cell) * ((W + cell - 1) // cell), np.inf)
+            kernels.depth_into(Z, D, C)
+            for a, b in ((zlo, lo), (hi, zhi)):
+                kernels.depth_into(Z, *kernels.project_window(xyz, a, b, R, t, kind, intr, W, H, cell, 2)[2:])
+            kernels.colour_from_image(U, V, D, C, lo, lo, hi, kind, img, Z, opt.tolerance_m, opt.tolerance_rel,
                                       opt.min_range, opt.max_range, int(k), best, rgb, src)
             used += 1
             if j % 20 == 0:

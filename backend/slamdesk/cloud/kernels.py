@@ -99,11 +99,11 @@ def _cell(u, v, cell, gh, gw):
 
 
 @njit(cache=True, parallel=True)
-def project_window(xyz, lo, hi, R, t, kind, intr, W, H, cell):
-    """The points [lo, hi) in the image: pixel u, v, depth (inf where the camera cannot see the
-    point: behind a pinhole camera, outside its image) and the depth-buffer cell (flat index of
-    the cell x cell blocks)."""
-    n = hi - lo
+def project_window(xyz, lo, hi, R, t, kind, intr, W, H, cell, stride=1):
+    """The points lo, lo + stride, ... < hi in the image: pixel u, v, depth (inf where the camera
+    cannot see the point: behind a pinhole camera, outside its image) and the depth-buffer cell
+    (flat index of the cell x cell blocks)."""
+    n = max(0, (hi - lo + stride - 1) // stride)
     gh = (H + cell - 1) // cell
     gw = (W + cell - 1) // cell
     U = np.empty(n)
@@ -111,7 +111,7 @@ def project_window(xyz, lo, hi, R, t, kind, intr, W, H, cell):
     D = np.empty(n)
     C = np.empty(n, np.int64)
     for j in prange(n):
-        i = lo + j
+        i = lo + j * stride
         u, v, d, ok = _project(xyz[i, 0], xyz[i, 1], xyz[i, 2], R, t, kind, intr, W, H)
         U[j] = u
         V[j] = v
@@ -121,13 +121,11 @@ def project_window(xyz, lo, hi, R, t, kind, intr, W, H, cell):
 
 
 @njit(cache=True)
-def depth_buffer(D, C, num_cells):
-    """The nearest depth in every depth-buffer cell (inf: none)."""
-    Z = np.full(num_cells, np.inf)
+def depth_into(Z, D, C):
+    """Lower each depth-buffer cell (flat Z) to the nearest depth of the points projected into it."""
     for j in range(D.shape[0]):
         if D[j] < Z[C[j]]:
             Z[C[j]] = D[j]
-    return Z
 
 
 @njit(cache=True, parallel=True)
