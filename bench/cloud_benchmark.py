@@ -97,7 +97,6 @@ def main() -> None:
     t5 = time.perf_counter()
     print(f"  the same with the panoramas decoded beforehand ({t4 - t3:.2f} s for {len(images)}): assembly + "
           f"colouring {t5 - t4:.2f} s, {n / (t5 - t4) / 1e6:.2f} M points/s")
-    del images
     d = surface_distance(cw, cloud.xyz)
     within = (d < 0.05).mean()
     print(f"distance to the true surfaces: median {100 * np.median(d):.1f} cm, 95th percentile "
