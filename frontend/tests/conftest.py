@@ -96,3 +96,11 @@ def intel_head_in(server):
     with bz2.open(src, "rt") as f:
         dst.write_text("".join(line for _, line in zip(range(1000), f)))
     return dst
+
+
+@pytest.fixture
+def viewer_server(tmp_path):
+    """An empty data folder served with the 3D viewer."""
+    data = tmp_path / "data"
+    data.mkdir()
+    yield from _serving(tmp_path, data, viewer=True)

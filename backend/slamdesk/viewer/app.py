@@ -50,7 +50,7 @@ class MapViewer:
         self.recording_select = gui.add_dropdown("Recording", tuple(ids), initial_value=ids[-1])
         self.recording_select.on_update(lambda _: self._select())
         self.refresh_button = gui.add_button("Refresh (after a re-optimisation)")
-        self.refresh_button.on_click(lambda _: self._select())
+        self.refresh_button.on_click(lambda _: self.refresh())
         self.status = gui.add_markdown("")
         with gui.add_folder("Layers"):
             self.layer_boxes = {k: gui.add_checkbox(k, initial_value=k != "cameras") for k in LAYERS}
@@ -69,6 +69,17 @@ class MapViewer:
         v = self.recording_select.value
         if v.isdigit():
             self.show(int(v))
+
+    def refresh(self) -> None:
+        """Re-read the recordings (one may have been imported since) and rebuild the scene."""
+        ids = [str(i) for i in self.recording_ids()]
+        if not ids:
+            self.status.content = "No recordings yet: import one in the dashboard."
+            return
+        current = self.recording_select.value
+        self.recording_select.options = tuple(ids)
+        self.recording_select.value = current if current in ids else ids[-1]
+        self._select()
 
     def _set_visible(self, layer: str) -> None:
         for h in self.handles[layer]:
