@@ -58,3 +58,25 @@ def test_the_viewer_scene_and_a_measured_span(office_data):
         assert len(v.handles["targets"]) == 4  # a marker and a label each
     finally:
         v.stop()
+
+
+def test_a_recording_without_a_map_yet_does_not_stop_the_viewer(tmp_path):
+    from slamdesk.store import models as m
+
+    store = Store(tmp_path / "data")
+    with store.session() as s:
+        p = m.Project(name="p", description="")
+        s.add(p)
+        s.flush()
+        s.add(m.Recording(project_id=p.id, name="r", source_path="x", source_format="folder", folder="recordings/r",
+                          summary={}))
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    v = MapViewer(store, port=port)
+    try:
+        assert "no trajectory yet" in v.status.content and "Refresh" in v.status.content
+        v.refresh()
+        assert v.scene is None
+    finally:
+        v.stop()

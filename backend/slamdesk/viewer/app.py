@@ -10,6 +10,7 @@ import threading
 import numpy as np
 from sqlalchemy import select
 
+from ..errors import NotFound
 from ..store import Store
 from ..store import models as m
 from .scene import EDGE_COLOURS, SceneData, load_scene, pick
@@ -99,7 +100,14 @@ class MapViewer:
 
     # -- the scene --------------------------------------------------------------------------------------
     def show(self, recording_id: int) -> None:
-        """(Re)build the scene of a recording from the store as it is now."""
+        """(Re)build the scene of a recording from the store as it is now (a recording still in
+        its first job has no map yet: the status line says so)."""
+        try:
+            self._show(recording_id)
+        except NotFound as e:
+            self.status.content = f"{e}. Press Refresh when its job has finished."
+
+    def _show(self, recording_id: int) -> None:
         with self._lock:
             sc = self.server.scene
             for hs in self.handles.values():
