@@ -201,3 +201,56 @@ def test_panorama_caster_agrees_with_the_general_caster():
     assert np.array_equal(k1, k2) and np.array_equal(i1, i2)
     hit = np.isfinite(t1)
     assert np.allclose(t1[hit], t2[hit], atol=1e-9) and np.allclose(u1[hit], u2[hit], atol=1e-9)
+
+
+def test_the_optional_pinhole_front_view(tmp_path):
+    """A front-facing pinhole camera with distortion: its rays round-trip through OpenCV's model,
+    a pixel shows the surface its ray hits, it survives the recording folder, and it colours the
+    cloud in agreement with the panoramas."""
+    import cv2
+
+    from slamdesk.cloud import ColourOptions, assemble, colour_cloud
+    from slamdesk.recording.folder import read_recording_folder, write_recording_folder
+    from slamdesk.recording.simulator.sim import cast, pinhole_dirs, shade, simulate, world_from_base
+    from slamdesk.recording.simulator.world import PinholeRig
+
+    w, _ = load_world("builtin:office-loop")
+    w = w.model_copy(update={"rig": w.rig.model_copy(update={"front_camera": PinholeRig(noise=0.0)})})
+    rec = simulate(w, seed=2, image_dir=tmp_path / "img", duration=4.0)
+    front = rec.cameras[1]
+    m = front.model
+    assert front.name == "front" and m.kind == "pinhole" and m.distortion[0] == -0.05
+    d = pinhole_dirs(m)
+    K = np.array([[m.fx, 0, m.cx], [0, m.fy, m.cy], [0, 0, 1]])
+    px, _ = cv2.projectPoints(d, np.zeros(3), np.zeros(3), K, np.array(m.distortion))
+    u, v = np.meshgrid(np.arange(m.width), np.arange(m.height))
+    assert np.abs(px.reshape(-1, 2) - np.c_[u.ravel(), v.ravel()]).max() < 1e-6
+    # the pixels show what their rays hit (the optical frame mounted the right way round: the
+    # image's top row looks up at the ceiling, its centre down the corridor)
+    k = 5
+    gt = rec.ground_truth
+    from slamdesk.recording.model import interpolate_poses
+
+    T_wc = world_from_base(interpolate_poses(gt.timestamps, gt.poses, front.timestamps[k:k + 1]))[0] @ front.T_base_camera
+    dirs = d @ T_wc[:3, :3].T
+    hit = cast(compile_world(w), np.broadcast_to(T_wc[:3, 3], dirs.shape), dirs)
+    want = shade(compile_world(w), dirs, hit).reshape(m.height, m.width, 3).astype(int)
+    got = cv2.cvtColor(cv2.imread(str(front.image_paths[k])), cv2.COLOR_BGR2RGB).astype(int)
+    assert np.median(np.abs(got - want)) < 6
+    assert dirs[:m.width, 2].mean() > 0.3  # the top row looks up
+    out = write_recording_folder(rec, tmp_path / "rec")
+    back = read_recording_folder(out)
+    assert back.cameras[1].model == m and np.allclose(back.cameras[1].T_base_camera, front.T_base_camera)
+    # colouring from the front view agrees with colouring from the panoramas where both see
+    a = assemble(rec.vertical, gt.timestamps, gt.poses)
+    b = assemble(rec.vertical, gt.timestamps, gt.poses)
+    colour_cloud(a, rec.vertical.timestamps, rec.cameras[0], gt.timestamps, gt.poses)
+    # the front view sees what the vertical LiDAR scans 1-3 s later: a wider window than a panorama's
+    colour_cloud(b, rec.vertical.timestamps, front, gt.timestamps, gt.poses,
+                 ColourOptions(window_s=3.0, occlusion_window_s=4.0))
+    both = a.coloured & b.coloured
+    assert both.sum() > 1000
+    # the same texture seen by both (the renderer shades by viewing angle, so levels differ: the
+    # front view sees the walls obliquely, the panorama square on)
+    ga, gb = a.rgb[both].astype(float).mean(axis=1), b.rgb[both].astype(float).mean(axis=1)
+    assert np.corrcoef(ga, gb)[0, 1] > 0.8

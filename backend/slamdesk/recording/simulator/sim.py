@@ -243,6 +243,37 @@ def render_panorama(cw: CompiledWorld, T_wc: np.ndarray, width: int, height: int
     return shade(cw, dirs, hit, brightness, bank, offset).reshape(height, width, 3)
 
 
+# The pinhole camera's optical frame (x right, y down, z forward) in the base frame (x forward,
+# y left, z up): its columns are the optical axes.
+R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def pinhole_model(cam) -> CameraModel:
+    f = cam.width / 2 / math.tan(math.radians(cam.fov_deg) / 2)
+    return CameraModel("pinhole", cam.width, cam.height, f, f, (cam.width - 1) / 2, (cam.height - 1) / 2,
+                       list(cam.distortion))
+
+
+def pinhole_dirs(model: CameraModel) -> np.ndarray:
+    """Unit rays [H*W, 3] in the optical frame through every pixel centre of a distorted pinhole
+    image (the distortion undone by OpenCV)."""
+    u, v = np.meshgrid(np.arange(model.width, dtype=np.float64), np.arange(model.height, dtype=np.float64))
+    K = np.array([[model.fx, 0, model.cx], [0, model.fy, model.cy], [0, 0, 1]])
+    pts = cv2.undistortPoints(np.stack([u.ravel(), v.ravel()], 1)[:, None, :], K, np.array(model.distortion),
+                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
+    d = np.c_[pts.reshape(-1, 2), np.ones(u.size)]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def render_pinhole(cw: CompiledWorld, T_wc: np.ndarray, dirs_optical: np.ndarray, model: CameraModel,
+                   brightness: float = 1.0, bank: np.ndarray | None = None, offset: int = 0) -> np.ndarray:
+    """RGB uint8 [H, W, 3] seen by a pinhole camera at T_wc (its optical frame)."""
+    dirs = dirs_optical @ T_wc[:3, :3].T
+    origins = np.broadcast_to(T_wc[:3, 3], dirs.shape)
+    hit = cast(cw, origins, dirs)
+    return shade(cw, dirs, hit, brightness, bank, offset).reshape(model.height, model.width, 3)
+
+
 def _timestamps(start: float, duration: float, rate: float, jitter: float, rng) -> np.ndarray:
     n = int(duration * rate) + 1
     t = start + np.arange(n) / rate + rng.normal(0.0, jitter, n)
@@ -300,6 +331,27 @@ def simulate(world: World, seed: int = 0, image_dir: Path | None = None, base_di
             if k % 10 == 0:
                 report(0.2 + 0.75 * k / len(tc), f"panorama {k + 1}/{len(tc)}")
         cameras.append(Camera("panorama", CameraModel("equirectangular", cam.width, cam.height), tc, paths, T_bc))
+    if rig.front_camera is not None:
+        fc = rig.front_camera
+        model = pinhole_model(fc)
+        dirs = pinhole_dirs(model)
+        tf = _timestamps(t0 + 0.05, T_total - 0.1, fc.rate_hz, rig.timestamp_jitter_s, rng)
+        T_bf = mount(fc.mount_xyz, R_BASE_OPTICAL)
+        T_wf = world_from_base(motion.poses(tf - t0)) @ T_bf
+        bright = _brightness(world, tf - t0)
+        image_dir = Path(image_dir or tempfile.mkdtemp(prefix="slamdesk-sim-"))
+        front_dir = image_dir / "front"
+        front_dir.mkdir(parents=True, exist_ok=True)
+        bank = rng.normal(0.0, fc.noise, 1 << 16) if fc.noise > 0 else None
+        paths = []
+        for k in range(len(tf)):
+            img = render_pinhole(cw, T_wf[k], dirs, model, bright[k], bank, int(rng.integers(0, 1 << 16)))
+            p = front_dir / f"front_{k:06d}.jpg"
+            cv2.imwrite(str(p), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
+            paths.append(p)
+            if k % 10 == 0:
+                report(0.95, f"front view {k + 1}/{len(tf)}")
+        cameras.append(Camera("front", model, tf, paths, T_bf))
     odometry = None
     if rig.odometry:
         odometry = Odometry(th.copy(), _drifting_odometry(poses_h, rig, rng))

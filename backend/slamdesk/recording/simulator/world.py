@@ -106,12 +106,26 @@ class CameraRig(_M):
     noise: float = Field(2.0, ge=0, description="std of the pixel noise, grey levels")
 
 
+class PinholeRig(_M):
+    """An optional front-facing pinhole camera (OpenCV model, optical axis along the base's x)."""
+
+    width: int = Field(640, ge=16)
+    height: int = Field(480, ge=16)
+    fov_deg: float = Field(90.0, gt=10, lt=170, description="horizontal field of view")
+    distortion: tuple[float, float, float, float, float] = Field((-0.05, 0.01, 0.0, 0.0, 0.0),
+                                                               description="OpenCV k1 k2 p1 p2 k3")
+    rate_hz: float = Field(5.0, gt=0)
+    mount_xyz: tuple[float, float, float] = (0.1, 0.0, 1.6)
+    noise: float = Field(2.0, ge=0)
+
+
 class Rig(_M):
     horizontal: LidarModel = LidarModel()
     horizontal_mount_xyz: tuple[float, float, float] = (0.15, 0.0, 1.0)
     vertical: LidarModel | None = LidarModel(range_noise=0.01)
     vertical_mount_xyz: tuple[float, float, float] = (-0.1, 0.0, 1.3)
     camera: CameraRig | None = CameraRig()
+    front_camera: PinholeRig | None = Field(None, description="optional pinhole front view (none by default)")
     odometry: bool = Field(False, description="simulate wheel odometry (the paper's rig has none)")
     odometry_noise: tuple[float, float] = Field((0.02, 0.01), description="std per metre, std rad per rad")
     odometry_drift_deg_per_m: float = 0.3
