@@ -102,3 +102,26 @@ def test_loops_stage_on_the_office_loop(office_map, office_truth):
         loop_edges = s.scalars(select(m.Edge).where(m.Edge.kind == "loop")).all()
         assert {e.loop_candidate_id for e in loop_edges} == {c.id for c in accepted}
         assert all(e.residual is not None for e in loop_edges)
+
+
+def test_the_overlay_puts_the_second_scan_on_the_first_at_the_match():
+    """Scan b is scan a seen from 1 m further on and turned 10 degrees: at the right relative
+    pose its points fall on a's (the red and blue pixels of the 'after' panel overlap), at the
+    graph's wrong estimate they do not."""
+    from slamdesk.loops.overlay import overlay_image
+
+    rng = np.random.default_rng(0)
+    wall = np.c_[np.linspace(-5, 5, 400), np.full(400, 2.0)]
+    side = np.c_[np.full(200, 4.0), np.linspace(-3, 2, 200)]
+    pa = np.vstack([wall, side]) + rng.normal(0, 0.005, (600, 2))
+    true = np.array([1.0, 0.0, math.radians(10)])
+    c, s = math.cos(true[2]), math.sin(true[2])
+    pb = (pa - true[:2]) @ np.array([[c, -s], [s, c]])  # the same walls in b's frame
+    img = overlay_image(pa, pb, before=np.array([0.6, 0.3, 0.0]), after=true, size=300, extent=12.0)
+    half = (img.shape[1] - 6) // 2
+    before, after = img[:, :half], img[:, half + 6:]
+
+    def red_visible(panel):  # blue is drawn over red: where the scans coincide only blue shows
+        return int(((panel[..., 2] > 180) & (panel[..., 0] < 80)).sum())
+
+    assert red_visible(after) < 0.3 * red_visible(before)

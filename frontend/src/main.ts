@@ -267,8 +267,10 @@ function select(k: number) {
   const fig = $<HTMLElement>("#loop-images");
   (fig.querySelector(".side-a") as HTMLImageElement).src = `/api/loops/${c.id}/image/a`;
   (fig.querySelector(".side-b") as HTMLImageElement).src = `/api/loops/${c.id}/image/b`;
+  (fig.querySelector(".overlay") as HTMLImageElement).src = `/api/loops/${c.id}/overlay.png`;
   (fig.querySelector("figcaption") as HTMLElement).textContent =
-    `candidate ${c.id}: node ${c.node_a} (left) and node ${c.node_b} (right), ${fmt(c.time_gap, 0)} s apart`;
+    `candidate ${c.id}: node ${c.node_a} (left) and node ${c.node_b} (right), ${fmt(c.time_gap, 0)} s apart; ` +
+    "below, their scans (red: node a, blue: node b) at the graph's estimate and at the match";
   fig.hidden = false;
 }
 

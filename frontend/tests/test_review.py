@@ -23,6 +23,8 @@ def test_review_loops_and_reoptimise(office_server, page):
     expect(page.locator("#graph-version")).to_have_attribute("data-version", "1")
     # both camera images of the selected candidate are shown
     page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100")
+    # and both scans overlaid, before and after the match
+    page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
     first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
     rows.nth(0).locator("button.approve").click()
     expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(9)).to_have_text("ana")

@@ -76,6 +76,28 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
     return FileResponse(path, media_type="image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png")
 
 
+@router.get("/api/loops/{candidate_id}/overlay.png")
+def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
+    """Both scans of a candidate overlaid in the first node's frame: before (the graph's current
+    estimate) and after (the candidate's relative pose). Red: node a, blue: node b."""
+    import cv2
+
+    from ...jobs.stages import load_recording_of
+    from ...loops.overlay import overlay_image, relative, scan_in_base
+
+    with store.session() as s:
+        cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
+        nodes = {n.index: n for n in repo.load_nodes(s, cand.recording_id)}
+        rid, delta = cand.recording_id, np.array([cand.dx, cand.dy, cand.dtheta])
+        a, b = nodes.get(cand.node_a), nodes.get(cand.node_b)
+    if a is None or b is None:
+        raise NotFound(f"the nodes of loop candidate {candidate_id} no longer exist")
+    h = load_recording_of(store, rid).horizontal
+    img = overlay_image(scan_in_base(h, a.scan_index), scan_in_base(h, b.scan_index), relative(a.pose, b.pose), delta)
+    ok, png = cv2.imencode(".png", img)
+    return Response(png.tobytes(), media_type="image/png")
+
+
 @router.post("/api/loops/{candidate_id}/decision", response_model=LoopCandidateOut)
 def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
     """Approve or reject. The candidate must still have the status the reviewer saw
