@@ -17,7 +17,7 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ...store.models import utcnow
-from ..deps import get_actor, get_session, get_store
+from ..deps import get_actor, get_session, get_store, recording_for_review
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
                        LandmarkUpdate, LoopCandidateOut, ObservationIn)
 
@@ -53,8 +53,6 @@ def get_loop(candidate_id: int, s: Session = Depends(get_session)):
 def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
     """The camera image of either end of a candidate (side a or b), for the reviewer: the matched
     image of a visual candidate, else the one nearest in time to the node."""
-    from ...jobs.stages import load_recording_of
-
     if side not in ("a", "b"):
         raise NotFound(f"no side {side!r}: a or b")
     with store.session() as s:
@@ -64,7 +62,7 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
                                               m.Node.index == node_index)).first()
         image = cand.evidence.get(f"image_{side}")
         rid = cand.recording_id
-    rec = load_recording_of(store, rid)
+    rec = recording_for_review(store, rid)
     if not rec.cameras or not rec.cameras[0].image_paths:
         raise NotFound(f"recording {rid} has no camera images")
     cam = rec.cameras[0]
@@ -82,7 +80,6 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
     estimate) and after (the candidate's relative pose). Red: node a, blue: node b."""
     import cv2
 
-    from ...jobs.stages import load_recording_of
     from ...loops.overlay import overlay_image, relative, scan_in_base
 
     with store.session() as s:
@@ -92,7 +89,7 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
         a, b = nodes.get(cand.node_a), nodes.get(cand.node_b)
     if a is None or b is None:
         raise NotFound(f"the nodes of loop candidate {candidate_id} no longer exist")
-    h = load_recording_of(store, rid).horizontal
+    h = recording_for_review(store, rid).horizontal
     img = overlay_image(scan_in_base(h, a.scan_index), scan_in_base(h, b.scan_index), relative(a.pose, b.pose), delta)
     ok, png = cv2.imencode(".png", img)
     return Response(png.tobytes(), media_type="image/png")
