@@ -80,3 +80,44 @@ def test_a_recording_without_a_map_yet_does_not_stop_the_viewer(tmp_path):
         assert v.scene is None
     finally:
         v.stop()
+
+
+def test_loop_review_in_the_viewer(office_data):
+    """The viewer's review panel: the queue of pending candidates with the overlay; approve one
+    and reject another (a reason required) as the named reviewer, through the API's function; a
+    candidate decided meanwhile elsewhere is a conflict and nothing is overwritten."""
+    from sqlalchemy import select, update
+
+    from slamdesk.store import models as m
+
+    store = Store(office_data)
+    with store.session() as s:
+        s.execute(update(m.LoopCandidate).values(status="pending", decided_by=None))  # a fresh queue
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    v = MapViewer(store, port=port, max_cloud_points=10_000)
+    try:
+        queue = v.load_queue()
+        assert len(queue) >= 3 and v.candidate.value == str(queue[0])
+        assert "nodes" in v.candidate_text.content and v.candidate_image.image.shape[1] > 500
+        v.reviewer.value = "kim"
+        assert v.decide("approve") == {"id": queue[0], "status": "accepted", "decided_by": "kim"}
+        assert v.candidate.value == str(queue[1])  # the next one comes up
+        v._decide("reject")  # no reason: refused, shown, nothing changed
+        assert "a rejection needs a reason" in v.candidate_text.content
+        with store.session() as s:
+            assert s.get(m.LoopCandidate, queue[1]).status == "pending"
+            # someone else decides the shown candidate meanwhile
+            s.execute(update(m.LoopCandidate).where(m.LoopCandidate.id == queue[1]).values(status="accepted",
+                                                                                              decided_by="ana"))
+        with pytest.raises(Exception, match="accepted by ana"):
+            v.decide("reject", "walls doubled")
+        v.select_candidate(queue[2])
+        assert v.decide("reject", "walls doubled")["status"] == "rejected"
+        with store.session() as s:
+            rows = {c.id: (c.status, c.decided_by) for c in s.scalars(select(m.LoopCandidate))}
+        assert rows[queue[0]] == ("accepted", "kim") and rows[queue[1]] == ("accepted", "ana")
+        assert rows[queue[2]] == ("rejected", "kim")
+    finally:
+        v.stop()

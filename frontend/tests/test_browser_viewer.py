@@ -23,6 +23,8 @@ def test_the_viewer_shows_the_processed_survey(office_viewer_server, page):
     expect(page.get_by_text("cloud 50,000 of", exact=False)).to_be_visible()
     for layer in ("sub-maps", "accepted loops", "cloud", "targets"):
         expect(page.get_by_text(layer, exact=True).first).to_be_visible()
+    expect(page.get_by_text("Loop review", exact=True)).to_be_visible()
+    expect(page.get_by_text("ICP fit", exact=False).first).to_be_attached()
     page.get_by_text("Top-down view").click()
     page.wait_for_timeout(3000)
     page.screenshot(path=str(SHOTS / "viewer.png"))

@@ -59,6 +59,22 @@ class MapViewer:
             box.on_update(lambda _, k=k: self._set_visible(k))
         top = gui.add_button("Top-down view")
         top.on_click(lambda ev: self.top_down(ev.client))
+        with gui.add_folder("Loop review"):
+            self.reviewer = gui.add_text("Reviewer", initial_value="")
+            self.queue_filter = gui.add_dropdown("Show", ("pending", "all", "accepted", "rejected"),
+                                                 initial_value="pending")
+            self.queue_filter.on_update(lambda _: self.load_queue())
+            self.candidate = gui.add_dropdown("Candidate", ("-",), initial_value="-")
+            self.candidate.on_update(lambda _: self.select_candidate())
+            self.candidate_text = gui.add_markdown("")
+            self.candidate_image = gui.add_image(np.full((40, 120, 3), 255, np.uint8), label="scans: before / after")
+            self.reason = gui.add_text("Reason (to reject)", initial_value="")
+            approve = gui.add_button("Approve")
+            approve.on_click(lambda _: self._decide("approve"))
+            reject = gui.add_button("Reject")
+            reject.on_click(lambda _: self._decide("reject"))
+            skip = gui.add_button("Skip")
+            skip.on_click(lambda _: self.next_candidate())
         with gui.add_folder("Measure"):
             self.measure_on = gui.add_checkbox("Click two points", initial_value=False)
             self.measure_text = gui.add_markdown("Tick the box, then click two points on the cloud or the floor.")
@@ -106,6 +122,8 @@ class MapViewer:
             self._show(recording_id)
         except NotFound as e:
             self.status.content = f"{e}. Press Refresh when its job has finished."
+            return
+        self.load_queue()
 
     def _show(self, recording_id: int) -> None:
         with self._lock:
@@ -150,6 +168,7 @@ class MapViewer:
                     position=tuple(float(v) for v in scene.cloud_origin)))
             for k in LAYERS:
                 self._set_visible(k)
+            self.server.scene.add_line_segments("/review/edge", np.zeros((0, 2, 3)), (230, 0, 230))
             shown = 0 if scene.cloud_points is None else len(scene.cloud_points)
             self.status.content = (f"Recording {recording_id}, graph version {scene.graph_version}: "
                                    f"{len(scene.submaps)} sub-maps, {len(scene.nodes)} nodes, "
@@ -161,6 +180,92 @@ class MapViewer:
         p = tuple(float(v) for v in xyz)
         self.handles[layer].append(sc.add_icosphere(name, radius=0.08, color=colour, position=p))
         self.handles[layer].append(sc.add_label(name + "/label", label, position=(0.0, 0.0, 0.15)))
+
+    # -- loop review ------------------------------------------------------------------------------------
+    def load_queue(self) -> list[int]:
+        """The candidates of the current recording under the filter (pending first, by id)."""
+        if self.scene is None:
+            return []
+        q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == self.scene.recording_id)
+        if self.queue_filter.value != "all":
+            q = q.where(m.LoopCandidate.status == self.queue_filter.value)
+        with self.store.session() as s:
+            self._queue = {c.id: (c.status, c.method, c.node_a, c.node_b, c.image_score, c.icp_fitness, c.icp_rmse,
+                                  c.evidence.get("matched_fraction"), c.decided_by, c.reason)
+                           for c in s.scalars(q.order_by(m.LoopCandidate.id))}
+        ids = [str(i) for i in self._queue] or ["-"]
+        self.candidate.options = tuple(ids)
+        self.candidate.value = ids[0]
+        self.select_candidate()
+        return list(self._queue)
+
+    def select_candidate(self, candidate_id: int | None = None) -> None:
+        """Show a candidate: its scores, both scans before and after the match, its edge on the map."""
+        from ..loops.overlay import overlay_image, relative, scan_in_base
+
+        if candidate_id is not None:
+            self.candidate.value = str(candidate_id)
+        v = self.candidate.value
+        if not v.isdigit() or self.scene is None or int(v) not in getattr(self, "_queue", {}):
+            self.candidate_text.content = "No candidate to review here."
+            return
+        cid = int(v)
+        status, method, a, b, img_s, fit, rmse, matched, by, why = self._queue[cid]
+        nodes = {int(n[0]): n[1:] for n in self._node_rows()}
+        self.candidate_text.content = (
+            f"**{cid}** ({method}, {status}{' by ' + by if by else ''}{': ' + why if why else ''}): nodes {a} -> {b}; "
+            f"image {img_s if img_s is None else round(img_s, 2)}, matched {matched if matched is None else round(matched, 2)}, "
+            f"ICP fit {fit if fit is None else round(fit, 2)}, RMSE {rmse if rmse is None else round(rmse, 3)} m")
+        rec = self._recording()
+        with self.store.session() as s:
+            c = s.get(m.LoopCandidate, cid)
+            delta = np.array([c.dx, c.dy, c.dtheta])
+        if a in nodes and b in nodes:
+            pa, pb = nodes[a], nodes[b]
+            self.candidate_image.image = overlay_image(scan_in_base(rec.horizontal, int(pa[0])),
+                                                       scan_in_base(rec.horizontal, int(pb[0])),
+                                                       relative(pa[1:], pb[1:]), delta, size=260)[..., ::-1]
+            self.server.scene.add_line_segments(
+                "/review/edge", np.array([[[pa[1], pa[2], 0.3], [pb[1], pb[2], 0.3]]]), (230, 0, 230), thickness=0.12)
+
+    def _node_rows(self):
+        from ..store import repo
+
+        with self.store.session() as s:
+            return [(n.index, n.scan_index, *n.pose) for n in repo.load_nodes(s, self.scene.recording_id)]
+
+    def _recording(self):
+        from ..api.deps import recording_for_review
+
+        return recording_for_review(self.store, self.scene.recording_id)
+
+    def next_candidate(self) -> None:
+        ids = list(getattr(self, "_queue", {}))
+        v = self.candidate.value
+        if ids and v.isdigit() and int(v) in ids:
+            self.select_candidate(ids[(ids.index(int(v)) + 1) % len(ids)])
+
+    def _decide(self, decision: str) -> None:
+        try:
+            self.decide(decision, self.reason.value)
+        except Exception as e:  # the operator sees why, and nothing changed
+            self.candidate_text.content = f"could not {decision}: {e}"
+
+    def decide(self, decision: str, reason: str = "") -> dict:
+        """Approve or reject the shown candidate through the API's function (the status shown is
+        the one expected: a candidate decided meanwhile by someone else is a conflict)."""
+        from ..api.routers.review import decide
+        from ..api.schemas import Decision
+
+        cid = int(self.candidate.value)
+        expected = self._queue[cid][0]
+        actor = self.reviewer.value.strip() or "viewer"
+        with self.store.session() as s:
+            out = decide(cid, Decision(decision=decision, reason=reason, expected_status=expected), s, actor)
+            result = {"id": out.id, "status": out.status, "decided_by": out.decided_by}
+        self.reason.value = ""
+        self.load_queue()
+        return result
 
     # -- measuring --------------------------------------------------------------------------------------
     def _on_click(self, event) -> None:
