@@ -101,6 +101,7 @@ def test_loop_review_in_the_viewer(office_data):
         queue = v.load_queue()
         assert len(queue) >= 3 and v.candidate.value == str(queue[0])
         assert "nodes" in v.candidate_text.content and v.candidate_image.image.shape[1] > 500
+        assert v.camera_images.image.shape[0] > 100  # both camera images, one above the other
         v.reviewer.value = "kim"
         assert v.decide("approve") == {"id": queue[0], "status": "accepted", "decided_by": "kim"}
         assert v.candidate.value == str(queue[1])  # the next one comes up

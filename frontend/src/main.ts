@@ -235,7 +235,22 @@ async function loadLoops() {
     row.dataset.candidateId = String(c.id);
     row.dataset.status = c.status;
     row.onclick = () => select(k);
+    const tick = document.createElement("input");
+    tick.type = "checkbox";
+    tick.className = "pick";
+    tick.onclick = (ev) => ev.stopPropagation();
+    cell(row, tick);
     cell(row, String(c.id));
+    const views = document.createElement("span");
+    views.className = "thumbs";
+    for (const side of ["a", "b"]) {
+      const im = document.createElement("img");
+      im.loading = "lazy";
+      im.alt = `node ${side}`;
+      im.src = `/api/loops/${c.id}/image/${side}?width=96`;
+      views.append(im);
+    }
+    cell(row, views);
     cell(row, c.method);
     cell(row, `${c.node_a} → ${c.node_b}`);
     cell(row, fmt(c.image_score));
@@ -284,6 +299,26 @@ async function decide(k: number, decision: "approve" | "reject") {
   await loadLoops();
 }
 
+async function decideSelected(decision: "approve" | "reject") {
+  const picked = [...$<HTMLTableElement>("#loops").tBodies[0].rows]
+    .map((r, k) => [r, k] as const).filter(([r]) => (r.querySelector("input.pick") as HTMLInputElement).checked);
+  if (!picked.length) return showError("tick the candidates to decide first (x selects the current one)");
+  const reason = $<HTMLInputElement>("#reason").value.trim();
+  const failed: string[] = [];
+  for (const [, k] of picked) {  // one by one: each is its own conditional update
+    try { await api.decide(loops[k].id, decision, loops[k].status, reason); }
+    catch (e) { failed.push(`${loops[k].id}: ${e instanceof Error ? e.message : e}`); }
+  }
+  if (failed.length) showError(`not decided: ${failed.join("; ")}`);
+  $<HTMLInputElement>("#select-all-loops").checked = false;
+  await loadLoops();
+}
+$<HTMLButtonElement>("#approve-selected").onclick = () => decideSelected("approve");
+$<HTMLButtonElement>("#reject-selected").onclick = () => decideSelected("reject");
+$<HTMLInputElement>("#select-all-loops").onchange = (ev) => {
+  const on = (ev.target as HTMLInputElement).checked;
+  $<HTMLTableElement>("#loops").tBodies[0].querySelectorAll<HTMLInputElement>("input.pick").forEach((b) => (b.checked = on));
+};
 $<HTMLSelectElement>("#loop-filter").onchange = () => loadLoops().catch(showError);
 $<HTMLButtonElement>("#reoptimise").onclick = async () => {
   if (!reviewing) return;
@@ -299,6 +334,10 @@ document.addEventListener("keydown", (ev) => {
   else if (ev.key === "k") select(selected - 1);
   else if (ev.key === "a" && selected >= 0) decide(selected, "approve");
   else if (ev.key === "r" && selected >= 0) decide(selected, "reject");
+  else if (ev.key === "x" && selected >= 0) {
+    const b = $<HTMLTableElement>("#loops").tBodies[0].rows[selected]?.querySelector("input.pick") as HTMLInputElement | null;
+    if (b) b.checked = !b.checked;
+  }
 });
 
 // -- survey: targets, spans, measuring on the map ---------------------------------------------------

@@ -40,7 +40,7 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     expect(rows.first).to_be_visible()
     first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
     rows.nth(0).locator("button.approve").click()
-    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(9)).to_have_text("qa-lee")
+    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(11)).to_have_text("qa-lee")
     page.fill("#reason", "the two images show different doors")
     page.locator(f"#loops tr[data-candidate-id='{second}'] button.reject").click()
     expect(page.locator(f"#loops tr[data-candidate-id='{second}']")).to_have_attribute("data-status", "rejected")

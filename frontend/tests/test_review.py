@@ -27,7 +27,7 @@ def test_review_loops_and_reoptimise(office_server, page):
     page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
     first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
     rows.nth(0).locator("button.approve").click()
-    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(9)).to_have_text("ana")
+    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(11)).to_have_text("ana")
     page.fill("#reason", "the corridors are doubled in the overlay")
     page.locator(f"#loops tr[data-candidate-id='{second}'] button.reject").click()
     expect(page.locator(f"#loops tr[data-candidate-id='{second}']")).to_have_attribute("data-status", "rejected")
@@ -36,6 +36,19 @@ def test_review_loops_and_reoptimise(office_server, page):
         ("accepted", "ana")
     assert db.execute("select status, decided_by, reason from loop_candidate where id = ?", (second,)).fetchone() == \
         ("rejected", "ana", "the corridors are doubled in the overlay")
+    # thumbnails of both ends in every row
+    page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
+                           ".every(i => i.naturalWidth === 96)", timeout=60_000)
+    # bulk: tick the next two (one with the keyboard) and approve them at once
+    third, fourth = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (2, 3))
+    rows.nth(2).locator("input.pick").check()
+    rows.nth(3).click()
+    page.locator("body").press("x")
+    page.fill("#reason", "")
+    page.click("#approve-selected")
+    expect(page.locator(f"#loops tr[data-candidate-id='{fourth}'] td").nth(11)).to_have_text("ana")
+    assert {r[0] for r in db.execute("select decided_by from loop_candidate where id in (?, ?)",
+                                     (third, fourth))} == {"ana"}
     # keyboard: j moves the selection down
     page.locator("body").press("j")
     page.click("#reoptimise")

@@ -68,6 +68,7 @@ class MapViewer:
             self.candidate.on_update(lambda _: self.select_candidate())
             self.candidate_text = gui.add_markdown("")
             self.candidate_image = gui.add_image(np.full((40, 120, 3), 255, np.uint8), label="scans: before / after")
+            self.camera_images = gui.add_image(np.full((40, 120, 3), 255, np.uint8), label="camera images: a / b")
             self.reason = gui.add_text("Reason (to reject)", initial_value="")
             approve = gui.add_button("Approve")
             approve.on_click(lambda _: self._decide("approve"))
@@ -220,6 +221,7 @@ class MapViewer:
         with self.store.session() as s:
             c = s.get(m.LoopCandidate, cid)
             delta = np.array([c.dx, c.dy, c.dtheta])
+            c_evidence = dict(c.evidence)
         if a in nodes and b in nodes:
             pa, pb = nodes[a], nodes[b]
             self.candidate_image.image = overlay_image(scan_in_base(rec.horizontal, int(pa[0])),
@@ -227,6 +229,33 @@ class MapViewer:
                                                        relative(pa[1:], pb[1:]), delta, size=260)[..., ::-1]
             self.server.scene.add_line_segments(
                 "/review/edge", np.array([[[pa[1], pa[2], 0.3], [pb[1], pb[2], 0.3]]]), (230, 0, 230), thickness=0.12)
+        pair = self._camera_pair(rec, c_evidence, nodes.get(a), nodes.get(b))
+        if pair is not None:
+            self.camera_images.image = pair
+
+    @staticmethod
+    def _camera_pair(rec, evidence: dict, na, nb, width: int = 260):
+        """The two ends' camera images side by side (the matched ones of a visual candidate, else
+        the nearest in time to each node), small."""
+        import cv2
+
+        if not rec.cameras or not rec.cameras[0].image_paths or na is None or nb is None:
+            return None
+        cam = rec.cameras[0]
+        node_t = {}
+        h = rec.horizontal
+        out = []
+        for side, n in (("a", na), ("b", nb)):
+            k = evidence.get(f"image_{side}")
+            if k is None:
+                node_t[side] = h.timestamps[int(n[0])]
+                k = int(np.argmin(np.abs(cam.timestamps - node_t[side])))
+            img = cv2.imread(str(cam.image_paths[int(k)]), cv2.IMREAD_REDUCED_COLOR_4)
+            if img is None:
+                return None
+            img = cv2.resize(img, (width, int(round(width * img.shape[0] / img.shape[1]))), interpolation=cv2.INTER_AREA)
+            out.append(img[..., ::-1])
+        return np.vstack([out[0], np.full((4, width, 3), 255, np.uint8), out[1]])
 
     def _node_rows(self):
         from ..store import repo

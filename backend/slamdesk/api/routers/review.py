@@ -50,7 +50,8 @@ def get_loop(candidate_id: int, s: Session = Depends(get_session)):
 
 
 @router.get("/api/loops/{candidate_id}/image/{side}")
-def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
+def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store),
+               width: int | None = Query(None, ge=16, le=4096, description="a thumbnail this wide")):
     """The camera image of either end of a candidate (side a or b), for the reviewer: the matched
     image of a visual candidate, else the one nearest in time to the node."""
     if side not in ("a", "b"):
@@ -71,6 +72,14 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store)):
             raise NotFound(f"node {node_index} of loop candidate {candidate_id} no longer exists")
         image = int(np.argmin(np.abs(cam.timestamps - node.timestamp)))
     path = cam.image_paths[int(image)]
+    if width is not None:
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise NotFound(f"{path.name} cannot be read as an image")
+        img = cv2.resize(img, (width, max(1, round(width * img.shape[0] / img.shape[1]))), interpolation=cv2.INTER_AREA)
+        return Response(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes(), media_type="image/jpeg")
     return FileResponse(path, media_type="image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png")
 
 
