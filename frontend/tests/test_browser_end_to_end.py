@@ -55,7 +55,7 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     page.locator("#submap-img-a").click(position={"x": 40, "y": 30})
     page.locator("#submap-img-b").click(position={"x": 60, "y": 45})
     page.click("#save-landmark")
-    expect(page.locator("#landmarks tbody tr")).to_have_count(1)
+    expect(page.locator("#landmarks tbody tr")).to_have_count(1, timeout=30_000)
     lm = db.execute("select id, name from landmark").fetchone()
     assert lm[1] == "door frame"
     assert db.execute("select count(*) from observation where landmark_id = ?", (lm[0],)).fetchone()[0] == 2

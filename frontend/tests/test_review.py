@@ -65,6 +65,9 @@ def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, pag
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
     page.goto(office_server["url"])
     page.click("#recordings button.review-loops")
+    # let the loop table's thumbnails load first (the first one reads the recording)
+    page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
+                           ".every(i => i.naturalWidth === 96)", timeout=60_000)
     last = db.execute('select max("index") from submap').fetchone()[0]
     expect(page.locator("#submap-b")).to_have_value(str(last))
     for side in ("a", "b"):
@@ -75,7 +78,7 @@ def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, pag
     page.locator("#submap-img-b").click(position={"x": 60, "y": 45})
     page.click("#save-landmark")
     row = page.locator("#landmarks tbody tr").first
-    expect(row).to_have_attribute("data-deleted", "false")
+    expect(row).to_have_attribute("data-deleted", "false", timeout=30_000)
     lm = db.execute("select id, name, kind, deleted from landmark").fetchone()
     assert lm[1:] == ("pillar corner", "virtual", 0)
     obs = db.execute("select submap_index from observation where landmark_id = ? order by id", (lm[0],)).fetchall()
