@@ -77,7 +77,8 @@ def main() -> None:
     else:
         traj_t, traj, source = gt.timestamps, gt.poses, "the true trajectory"
     print(f"{platform.node()}, {platform.processor() or platform.machine()}; {rec.name}; poses from {source}")
-    assemble(rec.vertical, traj_t[:50], traj[:50])  # compile the kernels outside the timing
+    warm = assemble(rec.vertical, traj_t[:50], traj[:50])  # compile the kernels outside the timing
+    colour_cloud(warm, rec.vertical.timestamps, rec.cameras[0], traj_t[:50], traj[:50])
     t0 = time.perf_counter()
     cloud = assemble(rec.vertical, traj_t, traj)
     t1 = time.perf_counter()

@@ -12,7 +12,8 @@ import pytest
 from slamdesk.cloud.calibration import (CalibrationError, calibrate, check_image, find_board, lidar_points,
                                         transform_error)
 from slamdesk.errors import InputError
-from slamdesk.recording.simulator.calibration import read_captures, simulate_captures, write_captures
+from slamdesk.recording.captures import read_captures, write_captures
+from slamdesk.recording.simulator.calibration import simulate_captures
 
 
 @pytest.fixture(scope="module")

@@ -248,7 +248,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_simulate_calibration(args) -> int:
-    from .recording.simulator.calibration import simulate_captures, write_captures
+    from .recording.captures import write_captures
+    from .recording.simulator.calibration import simulate_captures
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
@@ -265,7 +266,7 @@ def cmd_calibrate(args) -> int:
     import cv2
 
     from .cloud.calibration import CalibrationError, calibrate, check_image, transform_error
-    from .recording.simulator.calibration import read_captures
+    from .recording.captures import read_captures
 
     folder = Path(args.captures)
     caps = read_captures(folder)

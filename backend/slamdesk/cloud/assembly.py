@@ -59,7 +59,7 @@ def assemble(stream: ScanStream, traj_t: np.ndarray, traj_poses: np.ndarray, max
     r = stream.ranges
     lo = max(stream.range_min, min_range or 0.0)
     hi = min(stream.range_max, max_range or np.inf)
-    valid = np.isfinite(r) & (r >= lo) & (r <= hi) & keep[:, None]
+    valid = np.isfinite(r) & (r >= lo) & (r <= hi) & keep[:, None]  # scans left out: all NaN
     ranges = np.where(valid, r, np.nan).astype(np.float64)
     counts = valid.sum(axis=1)
     starts = np.zeros(len(t) + 1, np.int64)
@@ -69,7 +69,7 @@ def assemble(stream: ScanStream, traj_t: np.ndarray, traj_poses: np.ndarray, max
     scan_of = np.empty(n, np.int32)
     T = np.asarray(stream.T_base_sensor, np.float64)
     kernels.place_scans(ranges, stream.angles().astype(np.float64), poses, np.ascontiguousarray(T[:3, :3]),
-                        np.ascontiguousarray(T[:3, 3]), keep, xyz, scan_of, starts)
+                        np.ascontiguousarray(T[:3, 3]), xyz, scan_of, starts)
     return Cloud(xyz, np.zeros((n, 3), np.uint8), np.zeros(n, bool), scan_of, np.full(n, -1, np.int32))
 
 

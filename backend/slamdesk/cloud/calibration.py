@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from ..recording.model import CameraModel
-from ..recording.simulator.calibration import Board, Captures
+from ..recording.captures import Board, Captures
 
 
 class CalibrationError(ValueError):

@@ -107,7 +107,7 @@ def colour_cloud(cloud: Cloud, scan_times: np.ndarray, camera: Camera, traj_t: n
             kernels.depth_into(Z, D, C)
             for a, b in ((zlo, lo), (hi, zhi)):
                 kernels.depth_into(Z, *kernels.project_window(xyz, a, b, R, t, kind, intr, W, H, cell, 2)[2:])
-            kernels.colour_from_image(U, V, D, C, lo, lo, hi, kind, img, Z, opt.tolerance_m, opt.tolerance_rel,
+            kernels.colour_from_image(U, V, D, C, lo, hi, kind, img, Z, opt.tolerance_m, opt.tolerance_rel,
                                       opt.min_range, opt.max_range, int(k), best, rgb, src)
             used += 1
             if j % 20 == 0:

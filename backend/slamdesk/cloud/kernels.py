@@ -129,13 +129,13 @@ def depth_into(Z, D, C):
 
 
 @njit(cache=True, parallel=True)
-def colour_from_image(U, V, D, C, offset, lo, hi, kind, img, Z, tol_abs, tol_rel, min_range, max_range,
+def colour_from_image(U, V, D, C, lo, hi, kind, img, Z, tol_abs, tol_rel, min_range, max_range,
                       image_index, best, rgb, source):
-    """Points [lo, hi) (projected in U, V, D from index `offset`) that this image sees (no
-    nearer point in their depth-buffer cell Z) take its colour where it sees them from nearer
-    than any image before (best: the viewing distance so far)."""
+    """Points [lo, hi) (projected in U, V, D, C from index lo) that this image sees (no nearer
+    point in their depth-buffer cell Z) take its colour where it sees them from nearer than any
+    image before (best: the viewing distance so far)."""
     for i in prange(lo, hi):
-        j = i - offset
+        j = i - lo
         d = D[j]
         if d < min_range or d > max_range or d >= best[i]:
             continue
@@ -149,14 +149,12 @@ def colour_from_image(U, V, D, C, offset, lo, hi, kind, img, Z, tol_abs, tol_rel
 
 
 @njit(cache=True, parallel=True)
-def place_scans(ranges, angles, poses, R_bs, t_bs, keep, out, scan_of, starts):
-    """Every valid beam of the scans marked in `keep` into the map frame: sensor (r cos a, r sin a, 0)
-    -> base by the mounting -> map by the planar pose (x, y, theta) at the scan's time. `starts`
-    [N + 1] gives each scan's first output row (a prefix sum of its valid beams)."""
+def place_scans(ranges, angles, poses, R_bs, t_bs, out, scan_of, starts):
+    """Every valid (finite) beam into the map frame: sensor (r cos a, r sin a, 0) -> base by the
+    mounting -> map by the planar pose (x, y, theta) at the scan's time. `starts` [N + 1] gives
+    each scan's first output row (a prefix sum of its valid beams)."""
     N, B = ranges.shape
     for k in prange(N):
-        if not keep[k]:
-            continue
         c = math.cos(poses[k, 2])
         s = math.sin(poses[k, 2])
         j = starts[k]

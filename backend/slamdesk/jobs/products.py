@@ -79,7 +79,7 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
             p = pos[t.id]
             controls += t.role == "control" and surveyed is not None and p is not None
             targets.append(ReportTarget(t.name, t.role, None if p is None else [float(v) for v in p], surveyed))
-        spans = [res for _, res, _ in repo.span_results(s, recording_id)]
+        spans = [res for _, res, _ in repo.span_results(s, recording_id, nodes)]
         cands = list(s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)))
         loops = {"candidates": len(cands),
                  "auto_accepted": sum(c.status == "accepted" and c.decided_by is None for c in cands),

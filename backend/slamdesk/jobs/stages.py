@@ -5,6 +5,7 @@ was interrupted leaves nothing behind and simply runs again."""
 from __future__ import annotations
 
 import shutil
+import threading
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -211,8 +212,9 @@ def stage_cloud(ctx: "StageContext") -> None:
     cloud = assemble(rec.vertical, t, poses, max_range=cfg.max_range)
     stats: dict = {"assembled": len(cloud)}
     if cfg.colour and rec.cameras and len(cloud):
-        opts = ColourOptions(cfg.colour_window_s, cfg.occlusion_window_s, cfg.depth_cell_deg, cfg.occlusion_tolerance_m,
-                             cfg.occlusion_tolerance_rel, max_range=cfg.max_range)
+        opts = ColourOptions(window_s=cfg.colour_window_s, occlusion_window_s=cfg.occlusion_window_s,
+                             depth_cell_deg=cfg.depth_cell_deg, tolerance_m=cfg.occlusion_tolerance_m,
+                             tolerance_rel=cfg.occlusion_tolerance_rel, max_range=cfg.max_range)
         stats.update(colour_cloud(cloud, rec.vertical.timestamps, rec.cameras[0], t, poses, opts,
                                   progress=lambda f, msg: ctx.progress(0.1 + 0.7 * f, msg)))
     if cfg.voxel_size > 0:
@@ -250,3 +252,26 @@ def load_recording_of(store, recording_id: int):
         row = repo.get_or_404(s, m.Recording, recording_id)
         folder = store.path(row.folder)
     return read_recording_folder(folder)
+
+
+_recordings: dict[tuple[str, float], object] = {}
+_recordings_lock = threading.Lock()
+
+
+def cached_recording(store, recording_id: int):
+    """A recording read once and kept (the last two), for the readers that ask again and again:
+    the review endpoints (once per image or overlay) and the viewer. Reading a large recording
+    folder takes seconds. Keyed by the folder and its recording.json's mtime, so a re-imported
+    folder is read again. The stages read their own (`load_recording_of`)."""
+    with store.session() as s:
+        folder = store.path(repo.get_or_404(s, m.Recording, recording_id).folder)
+    meta = folder / "recording.json"
+    key = (str(folder), meta.stat().st_mtime if meta.exists() else 0.0)
+    with _recordings_lock:  # requests run in a thread pool: one reads, the others wait for it
+        rec = _recordings.get(key)
+        if rec is None:
+            rec = read_recording_folder(folder)
+            while len(_recordings) >= 2:
+                _recordings.pop(next(iter(_recordings)))
+            _recordings[key] = rec
+    return rec

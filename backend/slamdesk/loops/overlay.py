@@ -52,3 +52,10 @@ def overlay_image(points_a: np.ndarray, points_b: np.ndarray, before: np.ndarray
 
 def relative(pose_a, pose_b) -> np.ndarray:
     return se2.between(np.asarray(pose_a, float), np.asarray(pose_b, float))
+
+
+def end_image(camera, evidence: dict, side: str, node_time: float) -> int:
+    """The camera image of one end (side "a" or "b") of a candidate: the matched image of a
+    visual candidate, else the one nearest in time to the node."""
+    k = evidence.get(f"image_{side}")
+    return int(k) if k is not None else int(np.argmin(np.abs(camera.timestamps - node_time)))

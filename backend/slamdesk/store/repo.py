@@ -144,13 +144,13 @@ def target_positions(s: Session, recording_id: int, nodes: list[Node] | None = N
     return out
 
 
-def span_results(s: Session, recording_id: int):
+def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None):
     """[(measurement row, SpanResult, reference source)] in the current map. A span without a
     typed reference takes the distance between its targets' surveyed coordinates, if both have
     them."""
     from ..survey import measure
 
-    pos = target_positions(s, recording_id)
+    pos = target_positions(s, recording_id, nodes)
     targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
     out = []
     for row in s.scalars(select(m.Measurement).where(m.Measurement.recording_id == recording_id)

@@ -11,8 +11,10 @@ import numpy as np
 from sqlalchemy import select
 
 from ..errors import NotFound
+from ..jobs.stages import cached_recording
 from ..store import Store
 from ..store import models as m
+from ..store.models import utcnow
 from .scene import EDGE_COLOURS, SceneData, load_scene, pick
 
 LAYERS = ("sub-maps", "trajectory", "nodes", "odometry", "accepted loops", "pending loops", "rejected loops",
@@ -29,6 +31,7 @@ class MapViewer:
         self.scene: SceneData | None = None
         self.handles: dict[str, list] = {k: [] for k in LAYERS}
         self.measure_points: list[np.ndarray] = []
+        self._queue: dict[int, str] = {}  # the review queue: candidate id -> the status shown
         self._lock = threading.Lock()
         self._build_gui()
         self.server.scene.on_click()(self._on_click)
@@ -184,16 +187,15 @@ class MapViewer:
 
     # -- loop review ------------------------------------------------------------------------------------
     def load_queue(self) -> list[int]:
-        """The candidates of the current recording under the filter (pending first, by id)."""
+        """The candidates of the current recording under the filter (by id), the first shown."""
         if self.scene is None:
             return []
-        q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == self.scene.recording_id)
+        q = select(m.LoopCandidate.id, m.LoopCandidate.status).where(
+            m.LoopCandidate.recording_id == self.scene.recording_id)
         if self.queue_filter.value != "all":
             q = q.where(m.LoopCandidate.status == self.queue_filter.value)
         with self.store.session() as s:
-            self._queue = {c.id: (c.status, c.method, c.node_a, c.node_b, c.image_score, c.icp_fitness, c.icp_rmse,
-                                  c.evidence.get("matched_fraction"), c.decided_by, c.reason)
-                           for c in s.scalars(q.order_by(m.LoopCandidate.id))}
+            self._queue = dict(s.execute(q.order_by(m.LoopCandidate.id)).all())  # id -> the status shown
         ids = [str(i) for i in self._queue] or ["-"]
         self.candidate.options = tuple(ids)
         self.candidate.value = ids[0]
@@ -201,75 +203,54 @@ class MapViewer:
         return list(self._queue)
 
     def select_candidate(self, candidate_id: int | None = None) -> None:
-        """Show a candidate: its scores, both scans before and after the match, its edge on the map."""
-        from ..loops.overlay import overlay_image, relative, scan_in_base
+        """Show a candidate: its scores, both scans before and after the match, both camera
+        images, its edge on the map."""
+        from ..loops.overlay import end_image, overlay_image, relative, scan_in_base
+        from ..store import repo
 
         if candidate_id is not None:
             self.candidate.value = str(candidate_id)
         v = self.candidate.value
-        if not v.isdigit() or self.scene is None or int(v) not in getattr(self, "_queue", {}):
+        if not v.isdigit() or self.scene is None or int(v) not in self._queue:
             self.candidate_text.content = "No candidate to review here."
             return
-        cid = int(v)
-        status, method, a, b, img_s, fit, rmse, matched, by, why = self._queue[cid]
-        nodes = {int(n[0]): n[1:] for n in self._node_rows()}
-        self.candidate_text.content = (
-            f"**{cid}** ({method}, {status}{' by ' + by if by else ''}{': ' + why if why else ''}): nodes {a} -> {b}; "
-            f"image {img_s if img_s is None else round(img_s, 2)}, matched {matched if matched is None else round(matched, 2)}, "
-            f"ICP fit {fit if fit is None else round(fit, 2)}, RMSE {rmse if rmse is None else round(rmse, 3)} m")
-        rec = self._recording()
         with self.store.session() as s:
-            c = s.get(m.LoopCandidate, cid)
-            delta = np.array([c.dx, c.dy, c.dtheta])
-            c_evidence = dict(c.evidence)
-        if a in nodes and b in nodes:
-            pa, pb = nodes[a], nodes[b]
-            self.candidate_image.image = overlay_image(scan_in_base(rec.horizontal, int(pa[0])),
-                                                       scan_in_base(rec.horizontal, int(pb[0])),
-                                                       relative(pa[1:], pb[1:]), delta, size=260)[..., ::-1]
-            self.server.scene.add_line_segments(
-                "/review/edge", np.array([[[pa[1], pa[2], 0.3], [pb[1], pb[2], 0.3]]]), (230, 0, 230), thickness=0.12)
-        pair = self._camera_pair(rec, c_evidence, nodes.get(a), nodes.get(b))
-        if pair is not None:
-            self.camera_images.image = pair
+            c = s.get(m.LoopCandidate, int(v))
+            nodes = {n.index: n for n in repo.load_nodes(s, c.recording_id)}
 
-    @staticmethod
-    def _camera_pair(rec, evidence: dict, na, nb, width: int = 260):
-        """The two ends' camera images side by side (the matched ones of a visual candidate, else
-        the nearest in time to each node), small."""
-        import cv2
+            def r(x, d):
+                return "-" if x is None else round(x, d)
 
-        if not rec.cameras or not rec.cameras[0].image_paths or na is None or nb is None:
-            return None
-        cam = rec.cameras[0]
-        node_t = {}
+            self.candidate_text.content = (
+                f"**{c.id}** ({c.method}, {c.status}{' by ' + c.decided_by if c.decided_by else ''}"
+                f"{': ' + c.reason if c.reason else ''}): nodes {c.node_a} -> {c.node_b}; image {r(c.image_score, 2)}, "
+                f"matched {r(c.evidence.get('matched_fraction'), 2)}, ICP fit {r(c.icp_fitness, 2)}, "
+                f"RMSE {r(c.icp_rmse, 3)} m")
+            delta, evidence, a, b = np.array([c.dx, c.dy, c.dtheta]), dict(c.evidence), c.node_a, c.node_b
+        if a not in nodes or b not in nodes:
+            return
+        na, nb = nodes[a], nodes[b]
+        rec = cached_recording(self.store, self.scene.recording_id)
         h = rec.horizontal
-        out = []
-        for side, n in (("a", na), ("b", nb)):
-            k = evidence.get(f"image_{side}")
-            if k is None:
-                node_t[side] = h.timestamps[int(n[0])]
-                k = int(np.argmin(np.abs(cam.timestamps - node_t[side])))
-            img = cv2.imread(str(cam.image_paths[int(k)]), cv2.IMREAD_REDUCED_COLOR_4)
-            if img is None:
-                return None
-            img = cv2.resize(img, (width, int(round(width * img.shape[0] / img.shape[1]))), interpolation=cv2.INTER_AREA)
-            out.append(img[..., ::-1])
-        return np.vstack([out[0], np.full((4, width, 3), 255, np.uint8), out[1]])
+        self.candidate_image.image = overlay_image(scan_in_base(h, na.scan_index), scan_in_base(h, nb.scan_index),
+                                                   relative(na.pose, nb.pose), delta, size=260)[..., ::-1]
+        self.server.scene.add_line_segments("/review/edge", np.array([[[*na.pose[:2], 0.3], [*nb.pose[:2], 0.3]]]),
+                                            (230, 0, 230), thickness=0.12)
+        if rec.cameras and rec.cameras[0].image_paths:
+            import cv2
 
-    def _node_rows(self):
-        from ..store import repo
-
-        with self.store.session() as s:
-            return [(n.index, n.scan_index, *n.pose) for n in repo.load_nodes(s, self.scene.recording_id)]
-
-    def _recording(self):
-        from ..api.deps import recording_for_review
-
-        return recording_for_review(self.store, self.scene.recording_id)
+            cam, width, shown = rec.cameras[0], 260, []
+            for side, n in (("a", na), ("b", nb)):
+                img = cv2.imread(str(cam.image_paths[end_image(cam, evidence, side, n.timestamp)]),
+                                 cv2.IMREAD_REDUCED_COLOR_4)
+                if img is None:
+                    return
+                shown.append(cv2.resize(img, (width, round(width * img.shape[0] / img.shape[1])),
+                                        interpolation=cv2.INTER_AREA)[..., ::-1])
+            self.camera_images.image = np.vstack([shown[0], np.full((4, width, 3), 255, np.uint8), shown[1]])
 
     def next_candidate(self) -> None:
-        ids = list(getattr(self, "_queue", {}))
+        ids = list(self._queue)
         v = self.candidate.value
         if ids and v.isdigit() and int(v) in ids:
             self.select_candidate(ids[(ids.index(int(v)) + 1) % len(ids)])
@@ -287,7 +268,7 @@ class MapViewer:
         from ..api.schemas import Decision
 
         cid = int(self.candidate.value)
-        expected = self._queue[cid][0]
+        expected = self._queue[cid]
         actor = self.reviewer.value.strip() or "viewer"
         with self.store.session() as s:
             out = decide(cid, Decision(decision=decision, reason=reason, expected_status=expected), s, actor)
@@ -344,7 +325,7 @@ class MapViewer:
         if self.scene is None or len(self.measure_points) != 2:
             raise ValueError("measure two points first")
         rid = self.scene.recording_id
-        base = name or f"span {len(self.measure_points)}-{np.random.default_rng().integers(1e6)}"
+        base = name or f"span {utcnow():%Y-%m-%d %H:%M:%S}"
         with self.store.session() as s:
             ends = [create_target(rid, TargetCreate(name=f"{base} {end}", role="clicked", x=float(p[0]),
                                                     y=float(p[1]), z=float(p[2])), s, actor)

@@ -12,6 +12,7 @@ from sqlalchemy import select
 
 from ..cloud import Cloud
 from ..export.occupancy import OCCUPIED, UNKNOWN, occupancy_image
+from ..jobs.stages import cached_recording
 from ..recording.model import interpolate_poses
 from ..store import Store
 from ..store import models as m
@@ -68,7 +69,7 @@ def submap_rgba(grey: np.ndarray, colour: tuple[int, int, int] | None) -> np.nda
 def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000, coloured_submaps: bool = True,
                seed: int = 0) -> SceneData:
     with store.session() as s:
-        rec = repo.get_or_404(s, m.Recording, recording_id)
+        repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
         traj, t, poses = repo.latest_trajectory(s, recording_id)
         nodes = repo.load_nodes(s, recording_id)
@@ -97,25 +98,18 @@ def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000,
         cloud_row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)
                               .order_by(m.Cloud.id.desc())).first()
         cloud_path = store.path(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
-        folder = store.path(rec.folder)
     seg = {k: (np.array([[[a[0], a[1], 0.0], [b[0], b[1], 0.0]] for a, b in v]) if v else np.zeros((0, 2, 3)))
            for k, v in edges.items()}
     cams = np.zeros((0, 3))
-    meta = folder / "recording.json"
-    if meta.is_file():
-        import json
-
-        cam = (json.loads(meta.read_text()).get("cameras") or [None])[0]
-        if cam:
-            from ..recording.folder import read_recording_folder
-
-            c = read_recording_folder(folder).cameras[0]
-            inside = (c.timestamps >= t.min()) & (c.timestamps <= t.max())
-            base = interpolate_poses(t, poses, c.timestamps[inside])
-            T = np.asarray(c.T_base_camera)
-            cams = np.c_[base[:, 0] + np.cos(base[:, 2]) * T[0, 3] - np.sin(base[:, 2]) * T[1, 3],
-                         base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
-                         np.full(len(base), T[2, 3])]
+    rec = cached_recording(store, recording_id)
+    if rec.cameras:
+        c = rec.cameras[0]
+        inside = (c.timestamps >= t.min()) & (c.timestamps <= t.max())
+        base = interpolate_poses(t, poses, c.timestamps[inside])
+        T = np.asarray(c.T_base_camera)
+        cams = np.c_[base[:, 0] + np.cos(base[:, 2]) * T[0, 3] - np.sin(base[:, 2]) * T[1, 3],
+                     base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
+                     np.full(len(base), T[2, 3])]
     scene = SceneData(recording_id, traj.version, subs, poses, np.stack([n.pose for n in nodes]) if nodes
                       else np.zeros((0, 3)), seg, lms, tgs, cams)
     if cloud_path is not None and cloud_path.is_file():

@@ -12,12 +12,14 @@ from sqlalchemy.orm import Session
 
 from ...errors import Conflict, InputError, NotFound
 from ...jobs import create_job
+from ...jobs.stages import cached_recording
+from ...loops.overlay import end_image
 from ...slam import se2
 from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ...store.models import utcnow
-from ..deps import get_actor, get_session, get_store, recording_for_review
+from ..deps import get_actor, get_session, get_store
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
                        LandmarkUpdate, LoopCandidateOut, ObservationIn)
 
@@ -61,16 +63,15 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store),
         node_index = cand.node_a if side == "a" else cand.node_b
         node = s.scalars(select(m.Node).where(m.Node.recording_id == cand.recording_id,
                                               m.Node.index == node_index)).first()
-        image = cand.evidence.get(f"image_{side}")
+        evidence, image = dict(cand.evidence), cand.evidence.get(f"image_{side}")
         rid = cand.recording_id
-    rec = recording_for_review(store, rid)
+    rec = cached_recording(store, rid)
     if not rec.cameras or not rec.cameras[0].image_paths:
         raise NotFound(f"recording {rid} has no camera images")
     cam = rec.cameras[0]
-    if image is None:
-        if node is None:
-            raise NotFound(f"node {node_index} of loop candidate {candidate_id} no longer exists")
-        image = int(np.argmin(np.abs(cam.timestamps - node.timestamp)))
+    if image is None and node is None:
+        raise NotFound(f"node {node_index} of loop candidate {candidate_id} no longer exists")
+    image = end_image(cam, evidence, side, node.timestamp if node is not None else 0.0)
     path = cam.image_paths[int(image)]
     if width is not None:
         import cv2
@@ -98,7 +99,7 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
         a, b = nodes.get(cand.node_a), nodes.get(cand.node_b)
     if a is None or b is None:
         raise NotFound(f"the nodes of loop candidate {candidate_id} no longer exist")
-    h = recording_for_review(store, rid).horizontal
+    h = cached_recording(store, rid).horizontal
     img = overlay_image(scan_in_base(h, a.scan_index), scan_in_base(h, b.scan_index), relative(a.pose, b.pose), delta)
     ok, png = cv2.imencode(".png", img)
     return Response(png.tobytes(), media_type="image/png")
