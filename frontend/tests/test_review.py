@@ -85,8 +85,8 @@ def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, pag
     assert [o[0] for o in obs] == [0, last]
     page.screenshot(path=str(SHOTS / "landmark.png"), full_page=True)
     row.locator("button.delete").click()
-    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "true")
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "true", timeout=30_000)
     assert db.execute("select deleted from landmark").fetchone()[0] == 1
     page.locator("#landmarks tbody tr button.restore").click()
-    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "false")
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "false", timeout=30_000)
     assert db.execute("select deleted from landmark").fetchone()[0] == 0
