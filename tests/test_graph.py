@@ -178,3 +178,23 @@ def test_an_approved_loop_is_trusted_in_full(office):
     assert _errors(auto.poses, nodes_true)[last] > 1.0
     assert _errors(approved.poses, nodes_true)[last] < 0.1
     assert next(r for r in approved.residuals if r.ref == 1).weight == 1.0
+
+
+def test_trajectory_change_between_two_versions():
+    from slamdesk.graph import trajectory_change
+
+    t = np.arange(5.0)
+    before = np.c_[t, np.zeros(5), np.full(5, np.pi - 0.01)]
+    after = before + [0.0, 0.03, 0.0]
+    after[4] += [0.4, -0.3, 0.02]  # the last scan moves 0.5 m and turns across +-pi
+    after[:, 2] = (after[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    c = trajectory_change(t, before, t, after)
+    np.testing.assert_allclose(c.displacement[:4], 0.03)
+    assert abs(c.displacement[4] - np.hypot(0.4, -0.27)) < 1e-12
+    np.testing.assert_allclose(c.rotation, [0, 0, 0, 0, 0.02], atol=1e-12)  # not 2 pi - 0.02
+    s = c.summary()
+    assert s["max_at"] == [4.4, -0.27] and s["max_before"] == [4.0, 0.0] and abs(s["max_rotation_deg"] - 1.1459) < 1e-3
+    # the version before sampled at other times is interpolated at the scans of the version after
+    c2 = trajectory_change(t[::2], before[::2], t, after)
+    np.testing.assert_allclose(c2.displacement[:3], 0.03, atol=1e-9)
+    assert trajectory_change(t[:0], before[:0], t, after).summary()["scans"] == 0

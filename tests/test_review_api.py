@@ -138,6 +138,26 @@ def test_reoptimise_applies_decisions_and_landmarks(client):
     assert np.hypot(a1["x"] - b1["x"], a1["y"] - b1["y"]) < d0
     with client.store.session() as s:
         assert s.scalars(select(m.Trajectory.version).order_by(m.Trajectory.version)).all()[-1] == after["version"]
+    # what the re-optimisation changed: every node is a scan, so no node moved more than the largest
+    change = client.get(f"/api/recordings/{rid}/graph/change").json()
+    assert (change["before_version"], change["after_version"]) == (before["version"], after["version"])
+    moved = [np.hypot(n1["x"] - n0["x"], n1["y"] - n0["y"]) for n0, n1 in zip(nodes, after["nodes"])]
+    assert max(moved) <= change["max_m"] + 1e-9 and 0 < change["mean_m"] <= change["p95_m"] <= change["max_m"]
+    assert change["max_m"] < max(moved) + 0.5  # and the largest move is one of a scan between two nodes
+    since_slam = client.get(f"/api/recordings/{rid}/graph/change", params={"before": 0, "after": after["version"]})
+    assert since_slam.status_code == 200 and since_slam.json()["before_version"] == 0
+    r = client.get(f"/api/recordings/{rid}/graph/change", params={"before": 99})
+    assert r.status_code == 404 and "graph version 99" in r.json()["detail"]
+    assert client.get("/api/recordings/999/graph/change").status_code == 404
+    import cv2
+
+    png = client.get(f"/api/recordings/{rid}/graph/change.png")
+    img = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_COLOR)
+    geometry = client.get(f"/api/recordings/{rid}/map.json").json()
+    assert png.headers["content-type"] == "image/png" and img.shape[:2] == (geometry["height"], geometry["width"])
+    blue = (img[..., 0] > 150) & (img[..., 2] < 60)
+    orange = (img[..., 2] > 200) & (img[..., 0] < 60) & (img[..., 1] > 100)
+    assert blue.sum() > 100 and orange.sum() > 100  # both trajectories drawn
 
 
 def test_reoptimise_refused_while_a_job_runs(store):

@@ -17,9 +17,19 @@ export interface LoopCandidate {
   decided_by: string | null; decided_at: string | null; reason: string | null;
 }
 export interface SubmapInfo { index: number; resolution: number; origin: [number, number]; width: number; height: number }
+export interface Observation { node_index: number; submap_index: number | null; x_local: number; y_local: number }
 export interface Landmark {
   id: number; name: string; kind: string; x: number | null; y: number | null; deleted: boolean;
-  observations: { node_index: number; submap_index: number | null }[];
+  surveyed_x: number | null; surveyed_y: number | null; surveyed_z: number | null;
+  observations: Observation[];
+}
+export type ObservationIn = { submap_index: number; x: number; y: number } | { node_index: number; x_local: number; y_local: number };
+export interface LandmarkUpdate {
+  name?: string; surveyed?: [number, number, number]; clear_surveyed?: boolean; observations?: ObservationIn[];
+}
+export interface GraphChange {
+  before_version: number; after_version: number; scans: number; mean_m: number; p95_m: number; max_m: number;
+  max_at: [number, number] | null; max_rotation_deg: number;
 }
 export interface Target {
   id: number; name: string; role: string; source: string; located: boolean; x: number | null; y: number | null;
@@ -76,10 +86,12 @@ export const api = {
   optimise: (rid: number) => call<Job>("POST", `/api/recordings/${rid}/optimise`),
   submaps: (rid: number) => call<SubmapInfo[]>("GET", `/api/recordings/${rid}/submaps`),
   landmarks: (rid: number) => call<Landmark[]>("GET", `/api/recordings/${rid}/landmarks?include_deleted=true`),
-  addLandmark: (rid: number, name: string, clicks: { submap_index: number; x: number; y: number }[]) =>
+  addLandmark: (rid: number, name: string, clicks: ObservationIn[]) =>
     call<Landmark>("POST", `/api/recordings/${rid}/landmarks`, { name, observations: clicks }),
   deleteLandmark: (id: number) => call<Landmark>("DELETE", `/api/landmarks/${id}`),
   restoreLandmark: (id: number) => call<Landmark>("POST", `/api/landmarks/${id}/restore`),
+  updateLandmark: (id: number, body: LandmarkUpdate) => call<Landmark>("PATCH", `/api/landmarks/${id}`, body),
+  graphChange: (rid: number) => call<GraphChange>("GET", `/api/recordings/${rid}/graph/change`),
   viewer: () => call<{ url: string | null }>("GET", "/api/viewer"),
   mapGeometry: (rid: number) => call<MapGeometry>("GET", `/api/recordings/${rid}/map.json`),
   targets: (rid: number) => call<Target[]>("GET", `/api/recordings/${rid}/targets`),

@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, upload, type Job, type LoopCandidate, type MapGeometry, type Project, type Recording,
+import { api, upload, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
   type SubmapInfo, type Target } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
@@ -140,7 +140,9 @@ async function openReview(r: Recording) {
   reviewing = r;
   $("#review-panel").hidden = false;
   $("#review-title").textContent = `Loop review: ${r.name}`;
-  await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks()]);
+  undoSteps.length = 0;  // the steps belong to the recording they were made on
+  showUndo();
+  await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks(), showChange()]);
 }
 
 // -- virtual landmarks: the same feature clicked in two sub-maps ------------------------------------
@@ -184,6 +186,43 @@ function showSubmap(side: "a" | "b") {
   };
 }
 
+// Undo for landmark edits: each step knows how to put back what it changed (the server keeps
+// every version in its event log as well).
+const undoSteps: { label: string; run: () => Promise<unknown> }[] = [];
+
+function pushUndo(label: string, run: () => Promise<unknown>) {
+  undoSteps.push({ label, run });
+  showUndo();
+}
+
+function showUndo() {
+  const b = $<HTMLButtonElement>("#undo-landmark");
+  const last = undoSteps[undoSteps.length - 1];
+  b.disabled = !last;
+  b.textContent = last ? `Undo ${last.label}` : "Undo";
+}
+
+async function undoLandmark() {
+  const step = undoSteps.pop();
+  showUndo();
+  if (!step) return;
+  try {
+    await step.run();
+  } catch (e) { showError(e); }
+  await loadLandmarks();
+}
+$<HTMLButtonElement>("#undo-landmark").onclick = () => undoLandmark().catch(showError);
+
+function parseSurveyed(text: string): [number, number, number] {
+  const v = text.split(/[\s,;]+/).filter((x) => x !== "").map(Number);
+  if ((v.length !== 2 && v.length !== 3) || v.some((x) => !Number.isFinite(x)))
+    throw new Error(`surveyed coordinates: expected "x, y" or "x, y, z" in metres, got "${text}"`);
+  return [v[0], v[1], v[2] ?? 0];
+}
+
+const asObservations = (lm: Landmark) =>
+  lm.observations.map((o) => ({ node_index: o.node_index, x_local: o.x_local, y_local: o.y_local }));
+
 async function loadLandmarks() {
   if (!reviewing) return;
   const body = $<HTMLTableElement>("#landmarks").tBodies[0];
@@ -192,30 +231,116 @@ async function loadLandmarks() {
     const row = body.insertRow();
     row.dataset.landmarkId = String(lm.id);
     row.dataset.deleted = String(lm.deleted);
+    row.dataset.kind = lm.kind;
     cell(row, String(lm.id));
     cell(row, lm.deleted ? `${lm.name} (deleted)` : lm.name);
     cell(row, lm.kind);
     cell(row, lm.observations.map((o) => o.submap_index).join(", "));
     cell(row, fmt(lm.x));
     cell(row, fmt(lm.y));
+    const surveyed = document.createElement("span");
+    const was: [number, number, number] | null = lm.surveyed_x === null || lm.surveyed_y === null ? null
+      : [lm.surveyed_x, lm.surveyed_y, lm.surveyed_z ?? 0];
+    const input = document.createElement("input");
+    input.className = "surveyed";
+    input.placeholder = "x, y, z";
+    input.size = 18;
+    input.value = was ? was.map((v) => v.toFixed(3)).join(", ") : "";
+    input.disabled = lm.deleted;
+    const set = document.createElement("button");
+    set.textContent = "Set";
+    set.className = "set-surveyed";
+    set.disabled = lm.deleted;
+    set.onclick = async () => {
+      try {
+        await api.updateLandmark(lm.id, { surveyed: parseSurveyed(input.value) });
+        pushUndo(`surveyed ${lm.name}`, () => api.updateLandmark(lm.id, was ? { surveyed: was } : { clear_surveyed: true }));
+        await loadLandmarks();
+      } catch (e) { showError(e); }
+    };
+    surveyed.append(input, set);
+    if (was && !lm.deleted) {
+      const clear = document.createElement("button");
+      clear.textContent = "Clear";
+      clear.className = "clear-surveyed";
+      clear.onclick = async () => {
+        try {
+          await api.updateLandmark(lm.id, { clear_surveyed: true });
+          pushUndo(`clear ${lm.name}`, () => api.updateLandmark(lm.id, { surveyed: was }));
+          await loadLandmarks();
+        } catch (e) { showError(e); }
+      };
+      surveyed.append(clear);
+    }
+    cell(row, surveyed);
+    const actions = document.createElement("span");
+    if (!lm.deleted) {
+      const move = document.createElement("button");
+      move.textContent = "Move to clicks";
+      move.className = "move";
+      move.title = "replace its observations with the two points clicked above";
+      move.onclick = async () => {
+        if (!clicks.a || !clicks.b) { showError(new Error("click the feature in both sub-maps first")); return; }
+        const before = asObservations(lm);
+        try {
+          await api.updateLandmark(lm.id, { observations: [clicks.a, clicks.b] });
+          pushUndo(`move of ${lm.name}`, () => api.updateLandmark(lm.id, { observations: before }));
+          showSubmap("a");
+          showSubmap("b");
+          await loadLandmarks();
+        } catch (e) { showError(e); }
+      };
+      actions.append(move);
+    }
     const b = document.createElement("button");
     b.textContent = lm.deleted ? "Undo delete" : "Delete";
     b.className = lm.deleted ? "restore" : "delete";
-    b.onclick = () => (lm.deleted ? api.restoreLandmark(lm.id) : api.deleteLandmark(lm.id))
-      .then(loadLandmarks).catch(showError);
-    cell(row, b);
+    b.onclick = async () => {
+      try {
+        if (lm.deleted) await api.restoreLandmark(lm.id);
+        else {
+          await api.deleteLandmark(lm.id);
+          pushUndo(`delete of ${lm.name}`, () => api.restoreLandmark(lm.id));
+        }
+        await loadLandmarks();
+      } catch (e) { showError(e); }
+    };
+    actions.append(b);
+    cell(row, actions);
   }
 }
 
 $<HTMLButtonElement>("#save-landmark").onclick = async () => {
   if (!reviewing || !clicks.a || !clicks.b) return;
   try {
-    await api.addLandmark(reviewing.id, $<HTMLInputElement>("#landmark-name").value.trim(), [clicks.a, clicks.b]);
+    const lm = await api.addLandmark(reviewing.id, $<HTMLInputElement>("#landmark-name").value.trim(), [clicks.a, clicks.b]);
+    pushUndo(`new ${lm.name}`, () => api.deleteLandmark(lm.id));
     showSubmap("a");
     showSubmap("b");
     await loadLandmarks();
   } catch (e) { showError(e); }
 };
+
+/** After a re-optimisation: how far the trajectory moved, and the map with both. */
+async function showChange() {
+  if (!reviewing) return;
+  const fig = $("#graph-change");
+  let c: GraphChange;
+  try {
+    c = await api.graphChange(reviewing.id);
+  } catch {
+    fig.hidden = true;  // one version only: nothing to compare yet
+    return;
+  }
+  fig.hidden = false;
+  fig.dataset.after = String(c.after_version);
+  fig.querySelector("img")!.src = `/api/recordings/${reviewing.id}/graph/change.png?t=${Date.now()}`;
+  fig.querySelector("figcaption")!.textContent =
+    `Graph version ${c.before_version} -> ${c.after_version}: the trajectory moved ${(100 * c.mean_m).toFixed(1)} cm ` +
+    `on average, ${(100 * c.p95_m).toFixed(1)} cm at the 95th percentile, at most ${(100 * c.max_m).toFixed(1)} cm` +
+    (c.max_at ? ` at (${c.max_at[0].toFixed(2)}, ${c.max_at[1].toFixed(2)})` : "") +
+    `; rotation at most ${c.max_rotation_deg.toFixed(2)} degrees. Orange: before, blue: after.`;
+}
 
 async function showGraphVersion() {
   if (!reviewing) return;
@@ -330,6 +455,7 @@ $<HTMLButtonElement>("#reoptimise").onclick = async () => {
 };
 document.addEventListener("keydown", (ev) => {
   if ($("#review-panel").hidden || (ev.target as HTMLElement).tagName === "INPUT") return;
+  if (ev.key === "z" && (ev.ctrlKey || ev.metaKey)) { ev.preventDefault(); undoLandmark().catch(showError); return; }
   if (ev.key === "j") select(selected + 1);
   else if (ev.key === "k") select(selected - 1);
   else if (ev.key === "a" && selected >= 0) decide(selected, "approve");
@@ -536,6 +662,8 @@ function follow(job: Job) {
     if (reviewing && job.recording_id === reviewing.id) {
       showGraphVersion().catch(showError);
       loadLoops().catch(showError);
+      loadLandmarks().catch(showError);
+      showChange().catch(showError);
     }
     if (surveying && job.recording_id === surveying.id) loadSurvey().catch(showError);
   });

@@ -2,6 +2,7 @@
 candidate, reject another (with a reason), re-optimise; each effect checked in the database."""
 
 import sqlite3
+import time
 from pathlib import Path
 
 from playwright.sync_api import expect
@@ -58,10 +59,15 @@ def test_review_loops_and_reoptimise(office_server, page):
     loop_edges = {r[0] for r in db.execute("select loop_candidate_id from edge where kind = 'loop'")}
     assert first in loop_edges and second not in loop_edges
     assert db.execute("select max(version) from trajectory").fetchone()[0] == 2
+    # the change between before and after: the numbers agree with the API's, the map shows both
+    change = page.locator("#graph-change")
+    expect(change).to_have_attribute("data-after", "2", timeout=30_000)
+    expect(change.locator("figcaption")).to_contain_text("Graph version 1 -> 2")
+    page.wait_for_function("document.querySelector('#graph-change img').naturalWidth > 100", timeout=30_000)
     page.screenshot(path=str(SHOTS / "after-reoptimise.png"), full_page=True)
 
 
-def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, page):
+def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server, page):
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
     page.goto(office_server["url"])
     page.click("#recordings button.review-loops")
@@ -90,3 +96,38 @@ def test_place_a_landmark_with_two_clicks_and_undo_its_delete(office_server, pag
     page.locator("#landmarks tbody tr button.restore").click()
     expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-deleted", "false", timeout=30_000)
     assert db.execute("select deleted from landmark").fetchone()[0] == 0
+    # surveyed coordinates typed in: a control point; undo puts it back to virtual
+    row = page.locator("#landmarks tbody tr").first
+    row.locator("input.surveyed").fill("1.5, 2.25, 0.8")
+    row.locator("button.set-surveyed").click()
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-kind", "control", timeout=30_000)
+    assert db.execute("select kind, surveyed_x, surveyed_y, surveyed_z from landmark").fetchone() == \
+        ("control", 1.5, 2.25, 0.8)
+    page.locator("body").press("Control+z")
+    expect(page.locator("#landmarks tbody tr").first).to_have_attribute("data-kind", "virtual", timeout=30_000)
+    assert db.execute("select kind, surveyed_x from landmark").fetchone() == ("virtual", None)
+    # a bad coordinate is refused with the reason, and nothing changes
+    page.locator("#landmarks tbody tr").first.locator("input.surveyed").fill("1.5, north")
+    page.locator("#landmarks tbody tr").first.locator("button.set-surveyed").click()
+    expect(page.locator("#error")).to_contain_text("surveyed coordinates")
+    assert db.execute("select kind from landmark").fetchone() == ("virtual",)
+    # move: two new clicks replace its observations; undo restores the old ones exactly
+    before = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
+    page.locator("#submap-img-a").click(position={"x": 70, "y": 50})
+    page.locator("#submap-img-b").click(position={"x": 30, "y": 20})
+    page.locator("#landmarks tbody tr").first.locator("button.move").click()
+    page.wait_for_function("document.querySelector('#undo-landmark').textContent.startsWith('Undo move')",
+                           timeout=30_000)
+    moved = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
+    assert len(moved) == 2 and moved != before
+    page.click("#undo-landmark")
+
+    def observations():
+        rows = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
+        return [(n, round(x, 9), round(y, 9)) for n, x, y in rows]
+
+    want = [(n, round(x, 9), round(y, 9)) for n, x, y in before]
+    deadline = time.monotonic() + 30
+    while observations() != want and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert observations() == want

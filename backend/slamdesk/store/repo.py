@@ -68,6 +68,22 @@ def latest_trajectory(s: Session, recording_id: int) -> tuple[m.Trajectory, np.n
     return row, unpack_array(row.timestamps), unpack_array(row.poses)
 
 
+def trajectory_version(s: Session, recording_id: int, version: int | None = None,
+                       below: int | None = None) -> tuple[m.Trajectory, np.ndarray, np.ndarray]:
+    """The trajectory of one graph version (the newest row of it), or the newest version below
+    `below`: what the graph looked like before a re-optimisation."""
+    q = select(m.Trajectory).where(m.Trajectory.recording_id == recording_id)
+    if version is not None:
+        q = q.where(m.Trajectory.version == version)
+    if below is not None:
+        q = q.where(m.Trajectory.version < below)
+    row = s.scalars(q.order_by(m.Trajectory.version.desc(), m.Trajectory.id.desc())).first()
+    if row is None:
+        what = f"graph version {version}" if version is not None else f"a graph version before {below}"
+        raise NotFound(f"recording {recording_id} has no trajectory of {what}")
+    return row, unpack_array(row.timestamps), unpack_array(row.poses)
+
+
 def load_nodes(s: Session, recording_id: int) -> list[Node]:
     rows = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id).order_by(m.Node.index))
     return [Node(r.index, r.scan_index, r.timestamp, np.array([r.x, r.y, r.theta]), r.submap_index) for r in rows]

@@ -101,7 +101,7 @@ def get_recording(recording_id: int, s: Session = Depends(get_session)):
     return repo.get_or_404(s, m.Recording, recording_id)
 
 
-def _map_image(store: Store, recording_id: int, max_px: int):
+def map_raster(store: Store, recording_id: int, max_px: int):
     """The fused map image (min-pooled down to max_px), its lower-left corner and cell size."""
     from ...export.occupancy import occupancy_image
     from ...slam.submaps import fuse, grid_spec
@@ -127,7 +127,7 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
     its geometry is `map.json` with the same max_px."""
     import cv2
 
-    img, _, _ = _map_image(store, recording_id, max_px)
+    img, _, _ = map_raster(store, recording_id, max_px)
     ok, png = cv2.imencode(".png", img)
     return Response(png.tobytes(), media_type="image/png")
 
@@ -135,7 +135,7 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
 @router.get("/api/recordings/{recording_id}/map.json")
 def map_geometry(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600) -> dict:
     """Where map.png lies in the map frame: its lower-left corner, metres per pixel, size."""
-    img, origin, res = _map_image(store, recording_id, max_px)
+    img, origin, res = map_raster(store, recording_id, max_px)
     return {"origin": list(origin), "resolution": res, "width": int(img.shape[1]), "height": int(img.shape[0])}
 
 

@@ -302,6 +302,40 @@ def get_graph(recording_id: int, s: Session = Depends(get_session)):
                                         loop_candidate_id=e.loop_candidate_id) for e in edges])
 
 
+def _change(s: Session, recording_id: int, before: int | None, after: int | None):
+    from ...graph import trajectory_change
+
+    repo.get_or_404(s, m.Recording, recording_id)
+    row_a, t_a, p_a = repo.trajectory_version(s, recording_id, after)
+    row_b, t_b, p_b = repo.trajectory_version(s, recording_id, before, below=None if before is not None else row_a.version)
+    return row_b.version, row_a.version, trajectory_change(t_b, p_b, t_a, p_a)
+
+
+@router.get("/api/recordings/{recording_id}/graph/change")
+def graph_change(recording_id: int, before: int | None = None, after: int | None = None,
+                 s: Session = Depends(get_session)) -> dict:
+    """How far the trajectory moved between two graph versions (by default the latest and the
+    one before it): mean, 95th percentile and largest displacement, and where."""
+    v_before, v_after, change = _change(s, recording_id, before, after)
+    return {"recording_id": recording_id, "before_version": v_before, "after_version": v_after, **change.summary()}
+
+
+@router.get("/api/recordings/{recording_id}/graph/change.png")
+def graph_change_image(recording_id: int, before: int | None = None, after: int | None = None, max_px: int = 1600,
+                       store: Store = Depends(get_store)):
+    """The map with the trajectory before (orange) and after (blue) and where it moved most."""
+    import cv2
+
+    from ...graph.change import change_image
+    from .recordings import map_raster
+
+    with store.session() as s:
+        _, _, change = _change(s, recording_id, before, after)
+    grey, origin, res = map_raster(store, recording_id, max_px)
+    ok, png = cv2.imencode(".png", change_image(grey, origin, res, change))
+    return Response(png.tobytes(), media_type="image/png")
+
+
 @router.post("/api/recordings/{recording_id}/optimise", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
 def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_store),
                actor: str = Depends(get_actor)):
