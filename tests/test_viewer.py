@@ -4,13 +4,14 @@ survey API's functions (the browser side is frontend/tests/test_viewer.py)."""
 from __future__ import annotations
 
 import socket
+import time
 
 import numpy as np
 import pytest
 
 from slamdesk.cloud import Cloud
 from slamdesk.store import Store
-from slamdesk.viewer import MapViewer, level_of_detail, load_scene, pick
+from slamdesk.viewer import MapViewer, allocate_points, load_scene, pick, tile_cloud
 
 
 def _cloud(xyz):
@@ -29,19 +30,39 @@ def test_a_click_picks_the_nearest_cloud_point_along_the_ray_else_the_floor():
         pick([0, 0, 2.0], [1, 0, 0.5], None)  # up, away from the floor
 
 
-def test_level_of_detail_is_an_even_sample_with_uncoloured_points_grey():
-    c = _cloud(np.random.default_rng(0).normal(size=(10_000, 3)))
-    c.coloured[:5000] = False
-    pts, cols = level_of_detail(c, 1000)
-    assert len(pts) == 1000 and 300 < (cols == 128).all(axis=1).sum() < 700
+def test_the_cloud_in_tiles_shares_its_budget_by_distance_from_the_eye():
+    rng = np.random.default_rng(0)
+    xyz = np.c_[rng.uniform(0, 80, 40_000), rng.uniform(0, 16, 40_000), rng.uniform(0, 3, 40_000)]
+    c = _cloud(xyz)
+    c.coloured[:20_000] = False
+    tiles = tile_cloud(c, size=8.0)
+    assert len(tiles.points) == 20 and tiles.counts.sum() == len(xyz)  # 10 x 2 tiles, every point once
+    back = np.vstack([p.astype(np.float64) + tiles.origin for p in tiles.points])
+    assert np.allclose(np.sort(back[:, 0]), np.sort(xyz[:, 0]), atol=1e-5)  # float32 offsets: 10 um
+    assert all(p.dtype == np.float32 for p in tiles.points)
+    grey = np.vstack(tiles.colours) == 128
+    assert 15_000 < grey.all(axis=1).sum() < 25_000  # uncoloured points grey, never black
+    # the whole cloud fits: every point; no eye yet: the same fraction of every tile
+    assert (allocate_points(tiles.counts, tiles.centres, None, 10**6) == tiles.counts).all()
+    even = allocate_points(tiles.counts, tiles.centres, None, 4_000)
+    assert 3_900 <= even.sum() <= 4_000 and np.ptp(even / tiles.counts) < 0.01
+    # an eye at one end: the near tiles get far more of the budget, the total stays within it
+    near_end = allocate_points(tiles.counts, tiles.centres, [2.0, 8.0, 1.7], 4_000)
+    assert 3_900 <= near_end.sum() <= 4_000
+    frac = near_end / tiles.counts
+    x = tiles.centres[:, 0]
+    assert frac[x < 16].min() > 5 * frac[x > 64].max()
+    # each tile's prefix is an even sample of it: the first tenth spans the tile
+    p0 = tiles.points[0][: len(tiles.points[0]) // 10]
+    assert np.ptp(p0[:, 0]) > 7.0 and np.ptp(p0[:, 1]) > 7.0
 
 
 def test_the_viewer_scene_and_a_measured_span(office_data):
     store = Store(office_data)
-    scene = load_scene(store, 1, max_cloud_points=20_000)
+    scene = load_scene(store, 1)
     assert scene.graph_version == 1 and len(scene.submaps) >= 2 and len(scene.edges["accepted"]) >= 5
-    assert scene.cloud_points.dtype == np.float32 and len(scene.cloud_points) == 20_000
-    assert scene.cloud_total > 1_000_000 and np.abs(scene.cloud_points).max() < 50  # local frame
+    assert scene.cloud_total > 1_000_000 and scene.cloud_tiles.counts.sum() == scene.cloud_total
+    assert max(np.abs(p).max() for p in scene.cloud_tiles.points) < 50  # local frame
     assert scene.submaps[0].rgba.shape[2] == 4
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -49,6 +70,15 @@ def test_the_viewer_scene_and_a_measured_span(office_data):
     v = MapViewer(store, port=port, max_cloud_points=20_000)
     try:
         assert v.port == port and v.handles["cloud"] and v.handles["sub-maps"]
+        assert sum(v.update_detail(None).values()) <= 20_000
+        # the camera goes to one end of the map: the detail follows it there
+        tiles = v.scene.cloud_tiles
+        eye = tiles.centres[np.argmin(tiles.centres[:, 0])] + [0, 0, 1.5]
+        shown = v.update_detail(eye)
+        assert sum(shown.values()) <= 20_000 and "of" in v.status.content
+        d = np.linalg.norm(tiles.centres - eye, axis=1)
+        near, far = int(np.argmin(d)), int(np.argmax(d))
+        assert shown[near] / tiles.counts[near] > 3 * shown.get(far, 0) / tiles.counts[far]
         assert v.add_measure_point([1.0, 1.0, 0.0]) is None
         got = v.add_measure_point([4.0, 5.0, 1.2])
         assert got["horizontal_m"] == pytest.approx(5.0) and got["distance_3d_m"] == pytest.approx(np.hypot(5, 1.2))
@@ -121,4 +151,82 @@ def test_loop_review_in_the_viewer(office_data):
         assert rows[queue[0]] == ("accepted", "kim") and rows[queue[1]] == ("accepted", "ana")
         assert rows[queue[2]] == ("rejected", "kim")
     finally:
+        v.stop()
+
+
+def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
+    """Place a landmark with a click in one sub-map and one in another (each shown alone), make it
+    a control point, move it, delete it, undo each step; re-optimise from the viewer and see the
+    progress, the new graph version and how far the trajectory moved; focus on a candidate."""
+    from sqlalchemy import select
+
+    from slamdesk.jobs import Worker
+    from slamdesk.store import models as m
+
+    store = Store(office_data)
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    v = MapViewer(store, port=port, max_cloud_points=10_000)
+    worker = Worker(store, poll_s=0.2).start()
+    try:
+        first, last = v.lm_submap_a.value, v.lm_submap_b.value
+        assert first == "0" and int(last) >= 1
+        v.reviewer.value = "lee"
+        v.start_placing()
+        shown = [h.visible for h in v.handles["sub-maps"]]
+        assert sum(shown) == 1 and shown[0]  # only the first sub-map while clicking in it
+        p = v.scene.nodes[len(v.scene.nodes) // 2][:2] + [0.5, 0.2]
+        v.add_landmark_click([*p, 0.0])
+        shown = [h.visible for h in v.handles["sub-maps"]]
+        assert sum(shown) == 1 and shown[int(last)]
+        v.add_landmark_click([*p, 0.0])
+        assert all(h.visible for h in v.handles["sub-maps"]) and not v.lm_save.disabled
+        v.lm_name.value = "column"
+        lm = v.save_landmark()
+        assert [o["submap_index"] for o in lm["observations"]] == [0, int(last)]
+        assert lm["created_by"] == "lee" and v.lm_select.value == f"{lm['id']}: column (virtual)"
+        assert any(h.name == f"/landmarks/{lm['id']}" for h in v.handles["landmarks"])
+
+        def row():
+            with store.session() as s:
+                x = s.get(m.Landmark, lm["id"])
+                return x.kind, x.surveyed_x, x.deleted, [(o.node_index, o.x_local, o.y_local) for o in x.observations]
+
+        placed = row()
+        v.set_surveyed((float(p[0]), float(p[1]), 0.0))
+        assert row()[:2] == ("control", float(p[0])) and v.lm_select.value.endswith("(control)")
+        assert v.undo() == "surveyed column" and row() == placed
+        v.start_placing()
+        v.add_landmark_click([*(p + 1.0), 0.0])
+        v.add_landmark_click([*(p + 1.0), 0.0])
+        v.move_landmark()
+        assert row()[3] != placed[3]
+        v.undo()
+        assert row() == placed
+        v.delete_landmark()
+        assert row()[2] is True and not any(h.name == f"/landmarks/{lm['id']}" for h in v.handles["landmarks"])
+        v.undo()
+        assert row() == placed and v.undo_button.label == "Undo new column"  # the steps before it remain
+        # re-optimise from the viewer, with the landmark
+        job_id = v.reoptimise()
+        assert v.optimise_button.disabled and v.progress.visible
+        deadline = time.monotonic() + 300
+        while v.optimise_button.disabled and time.monotonic() < deadline:
+            time.sleep(0.5)
+        with store.session() as s:
+            job = s.get(m.Job, job_id)
+            assert (job.status, job.created_by, job.stages) == ("done", "lee", ["optimise", "cloud"]), job.error
+            assert s.scalars(select(m.Trajectory.version).order_by(m.Trajectory.version.desc())).first() == 2
+        assert v.scene.graph_version == 2 and "the trajectory moved" in v.job_text.content
+        assert v.handles["previous trajectory"] and v.handles["cloud"]
+        # the dashboard's "open on the selected candidate"
+        with store.session() as s:
+            cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")).first()
+        at = v.focus(1, candidate_id=cand.id)
+        assert v.candidate.value == str(cand.id) and len(at["at"]) == 2
+        with pytest.raises(Exception, match="not found"):
+            v.focus(1, candidate_id=99_999)
+    finally:
+        worker.stop()
         v.stop()

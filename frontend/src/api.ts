@@ -93,6 +93,8 @@ export const api = {
   updateLandmark: (id: number, body: LandmarkUpdate) => call<Landmark>("PATCH", `/api/landmarks/${id}`, body),
   graphChange: (rid: number) => call<GraphChange>("GET", `/api/recordings/${rid}/graph/change`),
   viewer: () => call<{ url: string | null }>("GET", "/api/viewer"),
+  viewerFocus: (body: { recording_id: number; candidate_id?: number | null; landmark_id?: number | null }) =>
+    call<{ recording_id: number; candidate_id: number | null; at: [number, number] | null }>("POST", "/api/viewer/focus", body),
   mapGeometry: (rid: number) => call<MapGeometry>("GET", `/api/recordings/${rid}/map.json`),
   targets: (rid: number) => call<Target[]>("GET", `/api/recordings/${rid}/targets`),
   addTarget: (rid: number, body: { name: string; role?: string; x?: number; y?: number; z?: number }) =>

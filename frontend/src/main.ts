@@ -321,6 +321,14 @@ $<HTMLButtonElement>("#save-landmark").onclick = async () => {
   } catch (e) { showError(e); }
 };
 
+async function viewerFocus() {
+  const r = reviewing ?? surveying;
+  if (!r) return;
+  const cand = reviewing && selected >= 0 ? loops[selected] : undefined;
+  const at = await api.viewerFocus({ recording_id: r.id, candidate_id: cand?.id ?? null });
+  $("#view-in-3d").dataset.focused = JSON.stringify(at);
+}
+
 /** After a re-optimisation: how far the trajectory moved, and the map with both. */
 async function showChange() {
   if (!reviewing) return;
@@ -727,6 +735,16 @@ userInput.onchange = () => localStorage.setItem("slamdesk-user", userInput.value
       const a = $<HTMLAnchorElement>("#viewer-link");
       a.href = v.url;
       a.hidden = false;
+      // the viewer opens on what is selected here: the candidate under review, else the recording
+      a.onclick = () => { viewerFocus().catch(showError); };
+      const b = $<HTMLButtonElement>("#view-in-3d");
+      b.hidden = false;
+      b.onclick = async () => {
+        try {
+          await viewerFocus();
+          window.open(v.url!, "slamdesk-viewer");
+        } catch (e) { showError(e); }
+      };
     }
     const projects = await api.projects();
     const m = /^#project-(\d+)$/.exec(location.hash);

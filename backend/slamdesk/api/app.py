@@ -14,12 +14,13 @@ from ..errors import Conflict, InputError, NotFound
 from ..jobs import Worker
 from ..store import Store
 from .routers import jobs, projects, recordings, review, survey
-from .schemas import Health
+from .schemas import Health, ViewerFocus
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
 
-def create_app(store: Store, worker: bool = True, viewer_url: str | None = None) -> FastAPI:
+def create_app(store: Store, worker: bool = True, viewer_url: str | None = None, viewer=None) -> FastAPI:
+    """The API; `viewer` (a MapViewer in the same process, or None) answers /api/viewer/focus."""
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         w = Worker(store).start() if worker else None
@@ -55,9 +56,17 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None)
                       data_dir=str(store.data_dir), worker=getattr(app.state, "worker", None) is not None)
 
     @app.get("/api/viewer", tags=["health"])
-    def viewer():
+    def viewer_address():
         """Where the 3D viewer (viser) listens, if this server started one."""
         return {"url": viewer_url}
+
+    @app.post("/api/viewer/focus", tags=["health"])
+    def viewer_focus(body: ViewerFocus):
+        """Open the viewer on what the dashboard selected: a recording, a loop candidate (its
+        review comes up) or a landmark; the viewer's cameras look at it."""
+        if viewer is None:
+            raise Conflict("this server runs no viewer (started with --no-viewer)")
+        return viewer.focus(body.recording_id, candidate_id=body.candidate_id, landmark_id=body.landmark_id)
 
     app.include_router(projects.router)
     app.include_router(recordings.router)
@@ -90,7 +99,7 @@ def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_po
     print(f"slamdesk {__version__}: data {store.data_dir}; dashboard http://{host}:{port}/  API "
           f"http://{host}:{port}/docs" + (f"  viewer {viewer_url}" if viewer_url else ""))
     try:
-        uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url), host=host, port=port, log_level="info")
+        uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url, viewer=viewer), host=host, port=port, log_level="info")
     finally:
         if viewer is not None:
             viewer.stop()

@@ -169,6 +169,12 @@ class GraphEdgeOut(BaseModel):
     loop_candidate_id: int | None
 
 
+class ViewerFocus(BaseModel):
+    recording_id: int
+    candidate_id: int | None = None
+    landmark_id: int | None = None
+
+
 class GraphOut(BaseModel):
     recording_id: int
     version: int

@@ -6,10 +6,10 @@ import threading
 import time
 from typing import Callable
 
-from sqlalchemy import update
+from sqlalchemy import select, update
 
 from ..config import PipelineConfig
-from ..errors import InputError, NotFound
+from ..errors import Conflict, InputError, NotFound
 from ..store import Store
 from ..store import models as m
 from ..store import repo
@@ -62,6 +62,22 @@ def create_job(store: Store, project_id: int, *, input_path: str | None = None, 
         s.flush()
         repo.log_event(s, actor, "create", "job", job.id, project_id, stages=stages_)
         return job.id
+
+
+def queue_reoptimisation(store: Store, recording_id: int, actor: str = "cli") -> int:
+    """Queue a re-optimisation (optimise, then the cloud) with the decisions and landmarks as they
+    are now: what the API's Re-optimise and the viewer's both do."""
+    with store.session() as s:
+        rec = repo.get_or_404(s, m.Recording, recording_id)
+        if s.scalar(select(m.Node.id).where(m.Node.recording_id == recording_id).limit(1)) is None:
+            raise Conflict(f"recording {recording_id} has no pose graph yet: wait for its slam stage")
+        busy = s.scalar(select(m.Job.id).where(m.Job.recording_id == recording_id,
+                                               m.Job.status.in_(("queued", "running"))).limit(1))
+        if busy is not None:
+            raise Conflict(f"job {busy} is still processing recording {recording_id}: wait for it to finish")
+        project_id, cfg = rec.project_id, repo.config_of_recording(s, recording_id)
+    return create_job(store, project_id, recording_id=recording_id, stages_=["optimise", "cloud"], config=cfg,
+                      actor=actor)
 
 
 def request_cancel(store: Store, job_id: int, actor: str = "cli") -> str:

@@ -1,11 +1,16 @@
 """The viser viewer: the map, the graph, the targets and the coloured cloud of a recording, with
-layers to toggle, a top-down view, and a measure tool (two clicks on the cloud or the ground,
-3D and horizontal distance, saved as a span between two targets). It reads the same store as
-the API and writes through the same survey functions; it computes no SLAM."""
+layers to toggle, a top-down view, the cloud's level of detail following the camera, loop
+review, virtual landmarks (a click in one sub-map, a click in another; surveyed coordinates make
+a control point; move, delete, undo), re-optimisation with its progress and what it changed, and
+a measure tool (two clicks on the cloud or the ground, saved as a span between two targets). It
+reads the same store as the API and writes through the same API functions and jobs; it computes
+no SLAM."""
 
 from __future__ import annotations
 
 import threading
+import time
+from typing import Callable
 
 import numpy as np
 from sqlalchemy import select
@@ -15,10 +20,11 @@ from ..jobs.stages import cached_recording
 from ..store import Store
 from ..store import models as m
 from ..store.models import utcnow
-from .scene import EDGE_COLOURS, SceneData, load_scene, pick
+from .scene import EDGE_COLOURS, SceneData, allocate_points, load_scene, pick
 
-LAYERS = ("sub-maps", "trajectory", "nodes", "odometry", "accepted loops", "pending loops", "rejected loops",
-          "landmarks", "targets", "cameras", "cloud")
+LAYERS = ("sub-maps", "trajectory", "previous trajectory", "nodes", "odometry", "accepted loops", "pending loops",
+          "rejected loops", "landmarks", "targets", "cameras", "cloud")
+BEFORE_COLOUR = (255, 140, 0)
 
 
 class MapViewer:
@@ -32,9 +38,20 @@ class MapViewer:
         self.handles: dict[str, list] = {k: [] for k in LAYERS}
         self.measure_points: list[np.ndarray] = []
         self._queue: dict[int, str] = {}  # the review queue: candidate id -> the status shown
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        self._tiles_shown: dict[int, tuple[int, object]] = {}  # tile -> (points shown, handle)
+        self._eye: np.ndarray | None = None
+        self._detail_timer: threading.Timer | None = None
+        self._placing: str | None = None  # "a" or "b": the sub-map the next click places a landmark in
+        self._lm_clicks: dict[str, np.ndarray | None] = {"a": None, "b": None}
+        self._click_marks: dict[str, object] = {}
+        self.undo_steps: list[tuple[str, Callable[[], object]]] = []
+        self._before: tuple[int, np.ndarray, np.ndarray] | None = None  # the graph before a re-optimisation
+        self.job_id: int | None = None
+        self._focus: tuple[float, float] | None = None
         self._build_gui()
         self.server.scene.on_click()(self._on_click)
+        self.server.on_client_connect(self._client_connected)
         ids = self.recording_ids()
         if ids:
             self.show(ids[-1])
@@ -79,6 +96,37 @@ class MapViewer:
             reject.on_click(lambda _: self._decide("reject"))
             skip = gui.add_button("Skip")
             skip.on_click(lambda _: self.next_candidate())
+        with gui.add_folder("Virtual landmarks"):
+            self.lm_text = gui.add_markdown("Pick two sub-maps, then place: click the feature in the first "
+                                            "(only it is shown), then the same feature in the second.")
+            self.lm_submap_a = gui.add_dropdown("First sub-map", ("-",), initial_value="-")
+            self.lm_submap_b = gui.add_dropdown("Second sub-map", ("-",), initial_value="-")
+            self.lm_submap_a.on_update(lambda _: self._show_placing())
+            self.lm_submap_b.on_update(lambda _: self._show_placing())
+            place = gui.add_button("Place: click in the first, then the second")
+            place.on_click(lambda _: self.start_placing())
+            self.lm_name = gui.add_text("Name", initial_value="")
+            self.lm_save = gui.add_button("Save landmark", disabled=True)
+            self.lm_save.on_click(lambda _: self._guard(self.lm_text, self.save_landmark))
+            self.lm_select = gui.add_dropdown("Landmark", ("-",), initial_value="-")
+            self.lm_surveyed = gui.add_vector3("Surveyed x, y, z", (0.0, 0.0, 0.0), step=0.001)
+            self.lm_select.on_update(lambda _: self._landmark_selected())
+            set_surveyed = gui.add_button("Make it a control point (surveyed)")
+            set_surveyed.on_click(lambda _: self._guard(self.lm_text, lambda: self.set_surveyed(
+                tuple(float(v) for v in self.lm_surveyed.value))))
+            clear = gui.add_button("Clear surveyed")
+            clear.on_click(lambda _: self._guard(self.lm_text, lambda: self.set_surveyed(None)))
+            move = gui.add_button("Move it to the two clicks")
+            move.on_click(lambda _: self._guard(self.lm_text, self.move_landmark))
+            delete = gui.add_button("Delete it")
+            delete.on_click(lambda _: self._guard(self.lm_text, self.delete_landmark))
+            self.undo_button = gui.add_button("Undo", disabled=True)
+            self.undo_button.on_click(lambda _: self._guard(self.lm_text, self.undo))
+        with gui.add_folder("Re-optimise"):
+            self.optimise_button = gui.add_button("Re-optimise the graph")
+            self.optimise_button.on_click(lambda _: self._guard(self.job_text, self.reoptimise))
+            self.progress = gui.add_progress_bar(0.0, visible=False)
+            self.job_text = gui.add_markdown("")
         with gui.add_folder("Measure"):
             self.measure_on = gui.add_checkbox("Click two points", initial_value=False)
             self.measure_text = gui.add_markdown("Tick the box, then click two points on the cloud or the floor.")
@@ -118,6 +166,53 @@ class MapViewer:
             cl.camera.position = (float(c[0]), float(c[1]), 1.2 * extent + 5.0)
             cl.camera.look_at = (float(c[0]), float(c[1]), 0.0)
 
+    def _look_at(self, client, xy, height: float = 15.0) -> None:
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = (float(xy[0]) - 0.3 * height, float(xy[1]) - 0.3 * height, height)
+        client.camera.look_at = (float(xy[0]), float(xy[1]), 0.0)
+
+    def focus(self, recording_id: int, candidate_id: int | None = None, landmark_id: int | None = None) -> dict:
+        """Open the viewer on an item the dashboard selected: a recording, a loop candidate (its
+        review comes up, the cameras look at its edge) or a landmark."""
+        if self.scene is None or self.scene.recording_id != recording_id:
+            if str(recording_id) not in self.recording_select.options:
+                self.refresh()  # imported since the viewer started
+            if self.recording_select.value != str(recording_id):
+                self.recording_select.value = str(recording_id)  # its callback shows it
+            else:
+                self.show(recording_id)
+        if self.scene is None:
+            raise NotFound(f"recording {recording_id} has no map yet")
+        where = None
+        if candidate_id is not None:
+            with self.store.session() as s:
+                c = s.get(m.LoopCandidate, candidate_id)
+                if c is None or c.recording_id != recording_id:
+                    raise NotFound(f"loop candidate {candidate_id} not found in recording {recording_id}")
+            if candidate_id not in self._queue:
+                if self.queue_filter.value != "all":
+                    self.queue_filter.value = "all"  # its callback reloads the queue
+                else:
+                    self.load_queue()
+            self.select_candidate(candidate_id)
+            from ..store import repo
+
+            with self.store.session() as s:
+                poses = {n.index: n.pose for n in repo.load_nodes(s, recording_id)}
+            where = (poses[c.node_a][:2] + poses[c.node_b][:2]) / 2
+        elif landmark_id is not None:
+            hit = [xyz for lid, _, _, xyz in self.scene.landmarks if lid == landmark_id]
+            if not hit:
+                raise NotFound(f"landmark {landmark_id} not found in recording {recording_id}")
+            where = hit[0][:2]
+            self.lm_select.value = next(o for o in self.lm_select.options if o.startswith(f"{landmark_id}:"))
+        if where is not None:
+            self._focus = (float(where[0]), float(where[1]))
+            for cl in self.server.get_clients().values():
+                self._look_at(cl, self._focus)
+        return {"recording_id": recording_id, "candidate_id": candidate_id, "landmark_id": landmark_id,
+                "at": None if where is None else [float(where[0]), float(where[1])]}
+
     # -- the scene --------------------------------------------------------------------------------------
     def show(self, recording_id: int) -> None:
         """(Re)build the scene of a recording from the store as it is now (a recording still in
@@ -136,8 +231,9 @@ class MapViewer:
                 for h in hs:
                     h.remove()
             self.handles = {k: [] for k in LAYERS}
-            scene = load_scene(self.store, recording_id, self.max_cloud_points)
+            scene = load_scene(self.store, recording_id)
             self.scene = scene
+            self._tiles_shown = {}
             sc.set_up_direction("+z")
             for sm in scene.submaps:
                 self.handles["sub-maps"].append(sc.add_image(
@@ -158,32 +254,98 @@ class MapViewer:
                     self.handles[layer].append(sc.add_line_segments(
                         f"/edges/{kind}", seg + np.array([0, 0, 0.05]), EDGE_COLOURS[kind],
                         thickness=0.02 if kind == "odometry" else 0.04))
-            for name, xyz in scene.landmarks:
-                self._marker("landmarks", f"/landmarks/{name}", xyz, (160, 0, 160), name)
+            for lid, name, kind, xyz in scene.landmarks:
+                self._marker("landmarks", f"/landmarks/{lid}", xyz, (200, 30, 30) if kind == "control" else (160, 0, 160),
+                             name)
+            before = self._before
+            if before is not None and before[0] == recording_id and len(before[2]) > 1:
+                tr = np.c_[before[2][:, :2], np.full(len(before[2]), 0.025)]
+                self.handles["previous trajectory"].append(sc.add_line_segments(
+                    "/previous_trajectory", np.stack([tr[:-1], tr[1:]], axis=1), BEFORE_COLOUR, thickness=0.03))
             for name, role, xyz in scene.targets:
                 colour = {"control": (200, 30, 30), "check": (240, 120, 0)}.get(role, (30, 30, 200))
                 self._marker("targets", f"/targets/{name}", xyz, colour, name)
             if len(scene.cameras):
                 self.handles["cameras"].append(sc.add_point_cloud(
                     "/cameras", scene.cameras.astype(np.float32), (250, 200, 0), point_size=0.06, precision="float32"))
-            if scene.cloud_points is not None:
-                self.handles["cloud"].append(sc.add_point_cloud(
-                    "/cloud", scene.cloud_points, scene.cloud_colours, point_size=0.02, precision="float32",
-                    position=tuple(float(v) for v in scene.cloud_origin)))
+            self.update_detail(self._eye)
             for k in LAYERS:
                 self._set_visible(k)
             self.server.scene.add_line_segments("/review/edge", np.zeros((0, 2, 3)), (230, 0, 230))
-            shown = 0 if scene.cloud_points is None else len(scene.cloud_points)
-            self.status.content = (f"Recording {recording_id}, graph version {scene.graph_version}: "
-                                   f"{len(scene.submaps)} sub-maps, {len(scene.nodes)} nodes, "
-                                   f"{sum(len(v) for k, v in scene.edges.items() if k != 'odometry')} loops, "
-                                   f"cloud {shown:,} of {scene.cloud_total:,} points")
+            subs = tuple(str(sm.index) for sm in scene.submaps) or ("-",)
+            for dd, initial in ((self.lm_submap_a, subs[0]), (self.lm_submap_b, subs[-1])):
+                value = dd.value
+                dd.options = subs
+                dd.value = value if value in subs else initial
+            names = tuple(f"{lid}: {name} ({kind})" for lid, name, kind, _ in scene.landmarks) or ("-",)
+            value = self.lm_select.value
+            self.lm_select.options = names
+            self.lm_select.value = value if value in names else names[-1]
+            self._placing, self._lm_clicks = None, {"a": None, "b": None}
+            self.lm_save.disabled = True
+            self._update_status()
+
+    def _update_status(self) -> None:
+        scene = self.scene
+        if scene is None:
+            return
+        shown = sum(n for n, _ in self._tiles_shown.values())
+        self.status.content = (f"Recording {scene.recording_id}, graph version {scene.graph_version}: "
+                               f"{len(scene.submaps)} sub-maps, {len(scene.nodes)} nodes, "
+                               f"{sum(len(v) for k, v in scene.edges.items() if k != 'odometry')} loops, "
+                               f"cloud {shown:,} of {scene.cloud_total:,} points shown")
+
+    # -- the cloud's level of detail ------------------------------------------------------------------
+    def _client_connected(self, client) -> None:
+        client.camera.on_update(lambda cam: self._camera_moved(cam.position))
+        if self._focus is not None:
+            self._look_at(client, self._focus)
+
+    def _camera_moved(self, position) -> None:
+        """Debounced: the detail follows the camera once it has stopped for a moment."""
+        self._eye = np.asarray(position, float)
+        if self._detail_timer is not None:
+            self._detail_timer.cancel()
+        self._detail_timer = threading.Timer(0.4, lambda: self.update_detail(self._eye))
+        self._detail_timer.daemon = True
+        self._detail_timer.start()
+
+    def update_detail(self, eye=None) -> dict[int, int]:
+        """Share the point budget between the cloud's tiles by their distance from the eye, and
+        re-send the tiles now over their share or more than a fifth under it (so the total stays
+        within the budget). Returns tile -> points shown."""
+        with self._lock:
+            scene = self.scene
+            if scene is None or scene.cloud_tiles is None:
+                return {}
+            tiles = scene.cloud_tiles
+            want = allocate_points(tiles.counts, tiles.centres, eye, self.max_cloud_points, near=tiles.size)
+            sc = self.server.scene
+            for k, n in enumerate(want):
+                n = int(n)
+                old, handle = self._tiles_shown.get(k, (0, None))
+                if handle is not None and 0.8 * n <= old <= n:  # a little short of its share: keep (never over)
+                    continue
+                if handle is not None:
+                    handle.remove()
+                    self.handles["cloud"] = [h for h in self.handles["cloud"] if h is not handle]  # not ==: arrays
+                if n == 0:
+                    self._tiles_shown.pop(k, None)
+                    continue
+                handle = sc.add_point_cloud(f"/cloud/{k}", tiles.points[k][:n], tiles.colours[k][:n], point_size=0.02,
+                                            precision="float32", position=tuple(float(v) for v in tiles.origin),
+                                            visible=self.layer_boxes["cloud"].value)
+                self.handles["cloud"].append(handle)
+                self._tiles_shown[k] = (n, handle)
+            self._update_status()
+            return {k: n for k, (n, _) in self._tiles_shown.items()}
 
     def _marker(self, layer: str, name: str, xyz, colour, label: str) -> None:
         sc = self.server.scene
         p = tuple(float(v) for v in xyz)
         self.handles[layer].append(sc.add_icosphere(name, radius=0.08, color=colour, position=p))
-        self.handles[layer].append(sc.add_label(name + "/label", label, position=(0.0, 0.0, 0.15)))
+        # a sibling, not a child: removing the marker would remove a child label with it
+        self.handles[layer].append(sc.add_label(name + "_label", label, position=(p[0], p[1], p[2] + 0.15)))
 
     # -- loop review ------------------------------------------------------------------------------------
     def load_queue(self) -> list[int]:
@@ -274,12 +436,246 @@ class MapViewer:
             out = decide(cid, Decision(decision=decision, reason=reason, expected_status=expected), s, actor)
             result = {"id": out.id, "status": out.status, "decided_by": out.decided_by}
         self.reason.value = ""
-        self.load_queue()
+        queue = self.load_queue()
+        later = [i for i in queue if i > cid]
+        if later:  # the next one after it comes up, not the top of the queue
+            self.select_candidate(later[0])
         return result
+
+    # -- virtual landmarks ------------------------------------------------------------------------------
+    @staticmethod
+    def _guard(text, action: Callable[[], object]) -> None:
+        try:
+            action()
+        except Exception as e:  # the operator sees why; the API functions changed nothing
+            text.content = f"**could not do that:** {e}"
+
+    def _submap_choice(self, side: str) -> int | None:
+        v = (self.lm_submap_a if side == "a" else self.lm_submap_b).value
+        return int(v) if v.isdigit() else None
+
+    def start_placing(self) -> None:
+        if self._submap_choice("a") is None or self._submap_choice("b") is None:
+            raise ValueError("the recording has no sub-maps")
+        if self._submap_choice("a") == self._submap_choice("b"):
+            raise ValueError("pick two different sub-maps: a landmark ties one to the other")
+        self._placing, self._lm_clicks = "a", {"a": None, "b": None}
+        self.lm_save.disabled = True
+        self._show_placing()
+        self.lm_text.content = f"Click the feature in sub-map {self._submap_choice('a')} (the only one shown)."
+
+    def _show_placing(self) -> None:
+        """While placing, only the sub-map being clicked is shown, so that its copy of the feature
+        is the one under the cursor; otherwise the layer box decides."""
+        if self.scene is None:
+            return
+        only = self._submap_choice(self._placing) if self._placing else None
+        for sm, h in zip(self.scene.submaps, self.handles["sub-maps"]):
+            h.visible = self.layer_boxes["sub-maps"].value and (only is None or sm.index == only)
+
+    def add_landmark_click(self, xyz) -> None:
+        """A click while placing: the first sub-map's point, then the second's."""
+        side = self._placing
+        if side is None:
+            return
+        self._lm_clicks[side] = np.asarray(xyz, float)[:2]
+        self._click_marks[side] = self.server.scene.add_icosphere(
+            f"/landmark_click/{side}", radius=0.07, color=(160, 0, 160), position=(float(xyz[0]), float(xyz[1]), 0.05))
+        if side == "a":
+            self._placing = "b"
+            self.lm_text.content = (f"Now the same feature in sub-map {self._submap_choice('b')} "
+                                    f"(the only one shown).")
+        else:
+            self._placing = None
+            self.lm_save.disabled = False
+            self.lm_text.content = "Both clicked: save it as a new landmark, or move the selected one there."
+        self._show_placing()
+
+    def _observations(self):
+        from ..api.schemas import ObservationIn
+
+        if self._lm_clicks["a"] is None or self._lm_clicks["b"] is None:
+            raise ValueError("click the feature in both sub-maps first (Place)")
+        return [ObservationIn(submap_index=self._submap_choice(side), x=float(self._lm_clicks[side][0]),
+                              y=float(self._lm_clicks[side][1])) for side in ("a", "b")]
+
+    def _actor(self) -> str:
+        return self.reviewer.value.strip() or "viewer"
+
+    def _after_edit(self, label: str, undo: Callable[[], object] | None, message: str) -> None:
+        if undo is not None:
+            self.undo_steps.append((label, undo))
+        self.undo_button.disabled = not self.undo_steps
+        self.undo_button.label = f"Undo {self.undo_steps[-1][0]}" if self.undo_steps else "Undo"
+        for h in self._click_marks.values():
+            h.remove()
+        self._click_marks = {}
+        self.show(self.scene.recording_id)
+        self.lm_text.content = message
+
+    def _landmark_selected(self) -> None:
+        """Start the surveyed coordinates from the landmark's (surveyed, else mapped) position."""
+        v = self.lm_select.value.split(":")[0]
+        if not v.isdigit():
+            return
+        with self.store.session() as s:
+            lm = s.get(m.Landmark, int(v))
+            if lm is None:
+                return
+            xyz = ((lm.surveyed_x, lm.surveyed_y, lm.surveyed_z or 0.0) if lm.surveyed_x is not None
+                   else (lm.x or 0.0, lm.y or 0.0, 0.0))
+        self.lm_surveyed.value = tuple(round(float(c), 3) for c in xyz)
+
+    def _selected_landmark(self) -> int:
+        v = self.lm_select.value
+        if not v.split(":")[0].isdigit():
+            raise ValueError("no landmark selected")
+        return int(v.split(":")[0])
+
+    def _landmark_call(self, fn, *args):
+        """One of the API's landmark functions in a session of its own (committed on return)."""
+        from ..api.schemas import LandmarkOut
+
+        with self.store.session() as s:
+            out = fn(*args, s, self._actor())
+            s.flush()
+            return LandmarkOut.model_validate(out)
+
+    def _landmark(self, landmark_id: int):
+        from ..api.schemas import LandmarkOut
+
+        with self.store.session() as s:
+            lm = s.get(m.Landmark, landmark_id)
+            if lm is None:
+                raise NotFound(f"landmark {landmark_id} not found")
+            return LandmarkOut.model_validate(lm)
+
+    def save_landmark(self) -> dict:
+        """The two clicks as a new landmark, through the API's function."""
+        from ..api.routers.review import create_landmark, delete_landmark
+        from ..api.schemas import LandmarkCreate
+
+        body = LandmarkCreate(name=self.lm_name.value.strip(), observations=self._observations())
+        lm = self._landmark_call(create_landmark, self.scene.recording_id, body)
+        self.lm_name.value = ""
+        self._after_edit(f"new {lm.name}", lambda: self._landmark_call(delete_landmark, lm.id),
+                         f"saved landmark {lm.name} (sub-maps {lm.observations[0].submap_index} and "
+                         f"{lm.observations[1].submap_index}); it pulls them together at the next re-optimisation")
+        self.lm_select.value = next(o for o in self.lm_select.options if o.startswith(f"{lm.id}:"))
+        return lm.model_dump()
+
+    def set_surveyed(self, xyz: tuple[float, float, float] | None) -> dict:
+        """Surveyed coordinates make the selected landmark a control point; None makes it virtual."""
+        from ..api.routers.review import update_landmark
+        from ..api.schemas import LandmarkUpdate
+
+        lid = self._selected_landmark()
+        before = self._landmark(lid)
+        was = None if before.surveyed_x is None else (before.surveyed_x, before.surveyed_y, before.surveyed_z or 0.0)
+        body = LandmarkUpdate(clear_surveyed=True) if xyz is None else LandmarkUpdate(surveyed=xyz)
+        lm = self._landmark_call(update_landmark, lid, body)
+        back = LandmarkUpdate(clear_surveyed=True) if was is None else LandmarkUpdate(surveyed=was)
+        self._after_edit(f"surveyed {lm.name}", lambda: self._landmark_call(update_landmark, lid, back),
+                         f"{lm.name} is now a {lm.kind} landmark")
+        return lm.model_dump()
+
+    def move_landmark(self) -> dict:
+        from ..api.routers.review import update_landmark
+        from ..api.schemas import LandmarkUpdate, ObservationIn
+
+        lid = self._selected_landmark()
+        obs = self._observations()
+        before = self._landmark(lid)
+        back = LandmarkUpdate(observations=[ObservationIn(node_index=o.node_index, x_local=o.x_local,
+                                                          y_local=o.y_local) for o in before.observations])
+        lm = self._landmark_call(update_landmark, lid, LandmarkUpdate(observations=obs))
+        self._after_edit(f"move of {lm.name}", lambda: self._landmark_call(update_landmark, lid, back),
+                         f"moved {lm.name}")
+        return lm.model_dump()
+
+    def delete_landmark(self) -> dict:
+        from ..api.routers.review import delete_landmark, restore_landmark
+
+        lid = self._selected_landmark()
+        lm = self._landmark_call(delete_landmark, lid)
+        self._after_edit(f"delete of {lm.name}", lambda: self._landmark_call(restore_landmark, lid),
+                         f"deleted {lm.name} (Undo brings it back)")
+        return lm.model_dump()
+
+    def undo(self) -> str:
+        if not self.undo_steps:
+            raise ValueError("nothing to undo")
+        label, step = self.undo_steps.pop()
+        step()
+        self._after_edit(label, None, f"undone: {label}")
+        return label
+
+    # -- re-optimisation ---------------------------------------------------------------------------------
+    def reoptimise(self) -> int:
+        """Queue the re-optimisation job (the API's), follow its progress, and when it is done
+        show the new map with the trajectory before it and how far it moved."""
+        from ..jobs import queue_reoptimisation
+
+        if self.scene is None:
+            raise ValueError("no recording shown")
+        rid = self.scene.recording_id
+        job_id = queue_reoptimisation(self.store, rid, self._actor())
+        self._before = (rid, self.scene.timestamps.copy(), self.scene.trajectory.copy())
+        self.job_id = job_id
+        self.optimise_button.disabled = True
+        self.progress.visible, self.progress.value = True, 0.0
+        self.job_text.content = f"job {job_id} queued"
+        threading.Thread(target=self._follow, args=(job_id,), daemon=True).start()
+        return job_id
+
+    def _follow(self, job_id: int, poll_s: float = 0.5) -> None:
+        while True:
+            with self.store.session() as s:
+                job = s.get(m.Job, job_id)
+                status_, stage, fraction, message = job.status, job.stage, job.fraction or 0.0, job.message
+                done, total, error = len(job.finished_stages), max(len(job.stages), 1), job.error
+            if status_ in ("done", "failed", "cancelled"):
+                break
+            self.progress.value = float(100 * min((done + fraction) / total, 1.0))
+            self.job_text.content = f"job {job_id}: {stage or status_} ({done + 1}/{total}) {message or ''}"
+            time.sleep(poll_s)
+        self.progress.value = 100.0
+        try:
+            if status_ != "done":
+                self.job_text.content = f"**job {job_id} {status_}**: {error or message}"
+                return
+            self.show(self._before[0])  # the new map, cloud and graph, the old trajectory beside them
+            self.job_text.content = self.change_text()
+        finally:
+            self.progress.visible = False
+            self.optimise_button.disabled = False
+
+    def change_text(self) -> str:
+        from ..graph import trajectory_change
+
+        if self._before is None or self.scene is None or self._before[0] != self.scene.recording_id:
+            return ""
+        c = trajectory_change(self._before[1], self._before[2], self.scene.timestamps, self.scene.trajectory)
+        sm = c.summary()
+        if not sm["scans"]:
+            return ""
+        return (f"Graph version {self.scene.graph_version}: the trajectory moved {100 * sm['mean_m']:.1f} cm on average, "
+                f"{100 * sm['p95_m']:.1f} cm at the 95th percentile, at most **{100 * sm['max_m']:.1f} cm** at "
+                f"({sm['max_at'][0]:.2f}, {sm['max_at'][1]:.2f}); rotation at most {sm['max_rotation_deg']:.2f} "
+                f"degrees. Orange: the trajectory before.")
 
     # -- measuring --------------------------------------------------------------------------------------
     def _on_click(self, event) -> None:
-        if not self.measure_on.value or self.scene is None:
+        if self.scene is None:
+            return
+        if self._placing is not None:  # a landmark lies on the 2D map: the floor, not the cloud
+            try:
+                xyz, _ = pick(event.ray_origin, event.ray_direction, None)
+            except ValueError:
+                return
+            self.add_landmark_click(xyz)
+            return
+        if not self.measure_on.value:
             return
         try:
             xyz, where = pick(event.ray_origin, event.ray_direction, self.scene.cloud_full)

@@ -5,7 +5,7 @@ targets, camera positions, and the cloud thinned to a level of detail in a local
 from __future__ import annotations
 
 import colorsys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import select
@@ -35,15 +35,14 @@ class SceneData:
     recording_id: int
     graph_version: int
     submaps: list[SubmapImage]
+    timestamps: np.ndarray  # [N] every scan's time
     trajectory: np.ndarray  # [N, 3] every scan's pose
     nodes: np.ndarray  # [K, 3]
     edges: dict[str, np.ndarray]  # kind -> [E, 2, 3] segment end points
-    landmarks: list[tuple[str, np.ndarray]]
+    landmarks: list[tuple[int, str, str, np.ndarray]]  # id, name, kind, xyz
     targets: list[tuple[str, str, np.ndarray]]  # name, role, xyz
     cameras: np.ndarray  # [C, 3] camera centres
-    cloud_points: np.ndarray | None = None  # [P, 3] float32 in the local frame (relative to cloud_origin)
-    cloud_colours: np.ndarray | None = None  # [P, 3] uint8
-    cloud_origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cloud_tiles: "CloudTiles | None" = None  # the cloud for display, with level of detail
     cloud_total: int = 0
     cloud_full: Cloud | None = None  # for picking: every point, float64
 
@@ -66,8 +65,7 @@ def submap_rgba(grey: np.ndarray, colour: tuple[int, int, int] | None) -> np.nda
     return out
 
 
-def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000, coloured_submaps: bool = True,
-               seed: int = 0) -> SceneData:
+def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, seed: int = 0) -> SceneData:
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
@@ -88,7 +86,7 @@ def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000,
         for c in s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)):
             if c.node_a in node_pose and c.node_b in node_pose:
                 edges[c.status].append((node_pose[c.node_a], node_pose[c.node_b]))
-        lms = [(lm.name or f"landmark {lm.id}", np.array([lm.x, lm.y, 0.0]))
+        lms = [(lm.id, lm.name or f"landmark {lm.id}", lm.kind, np.array([lm.x, lm.y, 0.0]))
                for lm in s.scalars(select(m.Landmark).where(m.Landmark.recording_id == recording_id,
                                                             m.Landmark.deleted.is_(False)))
                if lm.x is not None]
@@ -110,28 +108,78 @@ def load_scene(store: Store, recording_id: int, max_cloud_points: int = 200_000,
         cams = np.c_[base[:, 0] + np.cos(base[:, 2]) * T[0, 3] - np.sin(base[:, 2]) * T[1, 3],
                      base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
                      np.full(len(base), T[2, 3])]
-    scene = SceneData(recording_id, traj.version, subs, poses, np.stack([n.pose for n in nodes]) if nodes
+    scene = SceneData(recording_id, traj.version, subs, t, poses, np.stack([n.pose for n in nodes]) if nodes
                       else np.zeros((0, 3)), seg, lms, tgs, cams)
     if cloud_path is not None and cloud_path.is_file():
         cloud = Cloud.load(cloud_path)
         scene.cloud_full, scene.cloud_total = cloud, len(cloud)
-        pts, cols = level_of_detail(cloud, max_cloud_points, seed)
-        scene.cloud_origin = np.round(cloud.xyz.mean(axis=0), 1)
-        scene.cloud_points = (pts - scene.cloud_origin).astype(np.float32)  # float32 near the origin: mm steps
-        scene.cloud_colours = cols
+        scene.cloud_tiles = tile_cloud(cloud, seed=seed)
     return scene
 
 
-def level_of_detail(cloud: Cloud, max_points: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """At most max_points of the cloud, an even random sample (the browser renders a few hundred
-    thousand points smoothly; the full cloud stays on the server for picking and exports).
-    Uncoloured points show grey."""
-    n = len(cloud)
-    idx = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points,
-                                                                                         replace=False))
-    cols = cloud.rgb[idx].copy()
-    cols[~cloud.coloured[idx]] = (128, 128, 128)
-    return cloud.xyz[idx], cols
+# -- level of detail ----------------------------------------------------------------------------------
+# The browser renders a few hundred thousand points smoothly; a building's cloud has tens of
+# millions. The cloud is cut into square tiles on the floor plan, each tile's points shuffled so
+# that any prefix of it is an even sample; a point budget is shared between the tiles by their
+# distance from the eye (a tile twice as far looks a quarter as big, so it needs a quarter of the
+# points for the same density on screen). The full cloud stays on the server for picking/exports.
+
+@dataclass
+class CloudTiles:
+    origin: np.ndarray  # the local frame's origin in the map frame: float32 offsets keep mm steps
+    size: float  # metres per tile side
+    centres: np.ndarray  # [T, 3] map frame
+    points: list[np.ndarray]  # per tile [n, 3] float32 relative to origin, in shuffled order
+    colours: list[np.ndarray]  # per tile [n, 3] uint8; uncoloured points grey
+
+    @property
+    def counts(self) -> np.ndarray:
+        return np.array([len(p) for p in self.points], np.int64)
+
+
+def tile_cloud(cloud: Cloud, size: float = 8.0, seed: int = 0) -> CloudTiles:
+    xyz = cloud.xyz
+    origin = np.round(xyz.mean(axis=0), 1) if len(xyz) else np.zeros(3)
+    if not len(xyz):
+        return CloudTiles(origin, size, np.zeros((0, 3)), [], [])
+    key = np.floor(xyz[:, :2] / size).astype(np.int64)
+    order = np.random.default_rng(seed).permutation(len(xyz))
+    _, tile_of = np.unique(key, axis=0, return_inverse=True)
+    tile_of = tile_of.ravel()
+    order = order[np.argsort(tile_of[order], kind="stable")]  # by tile, shuffled within each
+    bounds = np.searchsorted(tile_of[order], np.arange(tile_of.max() + 2))
+    cols_all = cloud.rgb.copy()
+    cols_all[~cloud.coloured] = (128, 128, 128)
+    pts, cols, centres = [], [], []
+    for k in range(len(bounds) - 1):
+        idx = order[bounds[k]:bounds[k + 1]]
+        pts.append((xyz[idx] - origin).astype(np.float32))
+        cols.append(cols_all[idx])
+        centres.append(xyz[idx].mean(axis=0))
+    return CloudTiles(origin, size, np.array(centres), pts, cols)
+
+
+def allocate_points(counts: np.ndarray, centres: np.ndarray, eye, budget: int, near: float = 8.0) -> np.ndarray:
+    """Points to show per tile: every point if the whole cloud fits the budget; else each tile
+    gets lam * count / max(d, near)^2 (capped at its count), lam chosen so the shares fill the
+    budget. Without an eye (no camera yet), the same fraction of every tile."""
+    counts = np.asarray(counts, np.int64)
+    if counts.sum() <= budget:
+        return counts.copy()
+    if eye is None:
+        w = np.ones(len(counts))
+    else:
+        d = np.linalg.norm(np.asarray(centres, float) - np.asarray(eye, float), axis=1)
+        w = 1.0 / np.maximum(d, near) ** 2
+    share = counts * w
+    lo, hi = 0.0, float(budget / share.min()) if share.min() > 0 else 1e12
+    for _ in range(60):  # bisection on lam: sum(min(count, lam * share)) = budget
+        lam = 0.5 * (lo + hi)
+        if np.minimum(counts, lam * share).sum() > budget:
+            hi = lam
+        else:
+            lo = lam
+    return np.minimum(counts, np.floor(lo * share)).astype(np.int64)
 
 
 def pick(origin, direction, cloud: Cloud | None, max_distance: float = 0.05) -> tuple[np.ndarray, str]:

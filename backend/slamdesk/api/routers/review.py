@@ -11,7 +11,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from ...errors import Conflict, InputError, NotFound
-from ...jobs import create_job
+from ...jobs import queue_reoptimisation
 from ...jobs.stages import cached_recording
 from ...loops.overlay import end_image
 from ...slam import se2
@@ -340,16 +340,7 @@ def graph_change_image(recording_id: int, before: int | None = None, after: int 
 def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_store),
                actor: str = Depends(get_actor)):
     """Re-optimise the graph with the decisions and landmarks as they are now (a job)."""
-    with store.session() as s:
-        rec = repo.get_or_404(s, m.Recording, recording_id)
-        if s.scalar(select(m.Node.id).where(m.Node.recording_id == recording_id).limit(1)) is None:
-            raise Conflict(f"recording {recording_id} has no pose graph yet: wait for its slam stage")
-        busy = s.scalar(select(m.Job.id).where(m.Job.recording_id == recording_id,
-                                               m.Job.status.in_(("queued", "running"))).limit(1))
-        if busy is not None:
-            raise Conflict(f"job {busy} is still processing recording {recording_id}: wait for it to finish")
-        project_id, cfg = rec.project_id, repo.config_of_recording(s, recording_id)
-    job_id = create_job(store, project_id, recording_id=recording_id, stages_=["optimise", "cloud"], config=cfg, actor=actor)
+    job_id = queue_reoptimisation(store, recording_id, actor)
     request.app.state.wake_worker()
     with store.session() as s:
         return JobOut.model_validate(s.get(m.Job, job_id))
