@@ -25,6 +25,13 @@ def test_health_and_openapi(client):
     assert client.get("/docs").status_code == 200
 
 
+def test_viewer_address_and_focus_without_a_viewer(client):
+    assert client.get("/api/viewer").json() == {"url": None}
+    r = client.post("/api/viewer/focus", json={"recording_id": 1})
+    assert r.status_code == 409 and "--no-viewer" in r.json()["detail"]
+    assert client.post("/api/viewer/focus", json={"candidate_id": 3}).status_code == 422  # no recording
+
+
 def test_projects_round_trip(client):
     r = client.post("/api/projects", json={"name": "Building 7", "description": "ground floor"})
     assert r.status_code == 201

@@ -86,6 +86,11 @@ def test_the_viewer_scene_and_a_measured_span(office_data):
         assert span["name"] == "door to pillar" and span["distance_3d_m"] == pytest.approx(got["distance_3d_m"])
         v.show(1)  # a refresh shows the two new targets
         assert len(v.handles["targets"]) == 4  # a marker and a label each
+        walls = v.scene.submaps[1].rgba[..., 3] == 255
+        assert walls.any() and (v.scene.submaps[1].rgba[walls, :3] != 0).any()  # the sub-map's colour
+        v.submap_colours.value = False  # occupancy grey: walls black
+        walls = v.scene.submaps[1].rgba[..., 3] == 255
+        assert walls.any() and (v.scene.submaps[1].rgba[walls, :3] == 0).all()
     finally:
         v.stop()
 

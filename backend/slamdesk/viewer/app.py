@@ -75,6 +75,8 @@ class MapViewer:
         self.status = gui.add_markdown("")
         with gui.add_folder("Layers"):
             self.layer_boxes = {k: gui.add_checkbox(k, initial_value=k != "cameras") for k in LAYERS}
+            self.submap_colours = gui.add_checkbox("one colour per sub-map (else occupancy grey)", initial_value=True)
+            self.submap_colours.on_update(lambda _: self._select())
         for k, box in self.layer_boxes.items():
             box.on_update(lambda _, k=k: self._set_visible(k))
         top = gui.add_button("Top-down view")
@@ -231,7 +233,7 @@ class MapViewer:
                 for h in hs:
                     h.remove()
             self.handles = {k: [] for k in LAYERS}
-            scene = load_scene(self.store, recording_id)
+            scene = load_scene(self.store, recording_id, coloured_submaps=self.submap_colours.value)
             self.scene = scene
             self._tiles_shown = {}
             sc.set_up_direction("+z")

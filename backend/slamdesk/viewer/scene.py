@@ -142,12 +142,15 @@ def tile_cloud(cloud: Cloud, size: float = 8.0, seed: int = 0) -> CloudTiles:
     origin = np.round(xyz.mean(axis=0), 1) if len(xyz) else np.zeros(3)
     if not len(xyz):
         return CloudTiles(origin, size, np.zeros((0, 3)), [], [])
-    key = np.floor(xyz[:, :2] / size).astype(np.int64)
+    cell = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / size).astype(np.int64)
+    key = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]  # one integer per tile: a 1-D unique is fast
+    _, tile_of, per_tile = np.unique(key, return_inverse=True, return_counts=True)
     order = np.random.default_rng(seed).permutation(len(xyz))
-    _, tile_of = np.unique(key, axis=0, return_inverse=True)
-    tile_of = tile_of.ravel()
-    order = order[np.argsort(tile_of[order], kind="stable")]  # by tile, shuffled within each
-    bounds = np.searchsorted(tile_of[order], np.arange(tile_of.max() + 2))
+    by = tile_of[order]
+    if len(per_tile) < 2**15:
+        by = by.astype(np.int16)  # numpy's stable sort of 16-bit keys is a radix sort: linear
+    order = order[np.argsort(by, kind="stable")]  # by tile, shuffled within each
+    bounds = np.r_[0, np.cumsum(per_tile)]
     cols_all = cloud.rgb.copy()
     cols_all[~cloud.coloured] = (128, 128, 128)
     pts, cols, centres = [], [], []
