@@ -124,6 +124,17 @@ def test_the_office_loop_spans_are_within_the_tolerance(client, office):
                           .group(1).replace("&quot;", '"').replace("&#x27;", "'").replace("&amp;", "&")
                           .replace("&lt;", "<").replace("&gt;", ">"))
     assert embedded["summary"]["rmse_m"] == pytest.approx(report["summary"]["rmse_m"])
+    # the PDF, read back by another library (pypdf): the verdict, the numbers, every span, the map
+    import pypdf
+
+    pdf = client.get(f"/api/recordings/{rid}/report.pdf")
+    assert pdf.headers["content-type"] == "application/pdf" and pdf.content.startswith(b"%PDF-")
+    doc = pypdf.PdfReader(io.BytesIO(pdf.content))
+    text = " ".join(p.extract_text() for p in doc.pages)
+    assert verdict[1:] in text and f"RMSE {report['summary']['rmse_m']:.4f} m" in text
+    assert all(f"{s['target_a']}-{s['target_b']}" in text for s in spans)
+    assert f"{spans[0]['error_m']:+.4f}" in text
+    assert sum(len(p.images) for p in doc.pages) == 1 and doc.metadata.title.startswith("Accuracy report")
     with client.store.session() as s:
         ev = s.scalars(select(m.Event).where(m.Event.entity == "target", m.Event.action == "update")).all()
         assert len(ev) == 10 and ev[0].actor == "sam"

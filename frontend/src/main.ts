@@ -488,10 +488,11 @@ async function openSurvey(r: Recording) {
   const img = $<HTMLImageElement>("#survey-map-img");
   img.src = `/api/recordings/${r.id}/map.png?t=${Date.now()}`;
   img.onload = () => drawPins();
-  for (const [id, file] of [["export-csv", "report.csv"], ["report-html", "report.html"], ["report-json", "report"]]) {
+  for (const [id, file] of [["export-csv", "report.csv"], ["report-html", "report.html"], ["report-pdf", "report.pdf"], ["report-json", "report"]]) {
     const a = $<HTMLAnchorElement>(`#${id}`);
     a.href = `/api/recordings/${r.id}/${file}`;
     if (id === "export-csv") a.download = `${r.name}-spans.csv`;
+    if (id === "report-pdf") a.download = `${r.name}-report.pdf`;
   }
   measured = [];
   await loadSurvey();

@@ -1,10 +1,11 @@
 """Survey accuracy: targets (anchored to the map), spans against reference distances, and the
 accuracy report."""
 
-from .report import ReportInputs, ReportTarget, build_report, draw_targets, report_csv, report_html
+from .report import (ReportInputs, ReportTarget, build_report, draw_targets, report_csv, report_html,
+                     report_pdf)
 from .spans import DEFAULT_TOLERANCE, SpanResult, measure, read_references_csv, summarise
 from .targets import Anchor, SurveyedTarget, anchor_point, locate, read_targets_csv
 
 __all__ = ["Anchor", "DEFAULT_TOLERANCE", "ReportInputs", "ReportTarget", "SpanResult", "SurveyedTarget",
            "anchor_point", "build_report", "draw_targets", "locate", "measure", "read_references_csv",
-           "read_targets_csv", "report_csv", "report_html", "summarise"]
+           "read_targets_csv", "report_csv", "report_html", "report_pdf", "summarise"]

@@ -172,3 +172,97 @@ rejected by a reviewer, {lp.get('pending', 0)} pending.</p>
 <script type="application/json" id="report">{e(json.dumps(report))}</script>
 </body></html>
 """
+
+
+def _latin1(text: str) -> str:
+    """The PDF's core fonts (Helvetica) cover Latin-1: anything else is shown as '?'."""
+    return str(text).replace("\u2013", "-").replace("\u2014", "-").encode("latin-1", "replace").decode("latin-1")
+
+
+def report_pdf(report: dict, map_bgr: np.ndarray | None) -> bytes:
+    """The report as an A4 PDF (fpdf2): the verdict and summary, the Table I rows (failures
+    shaded), the map with the targets, the loops and their residuals."""
+    from fpdf import FPDF
+    from fpdf.fonts import FontFace
+
+    sm, lp = report["summary"], report["loops"]
+    pdf = FPDF(orientation="P", unit="mm", format="A4")
+    pdf.set_auto_page_break(True, margin=15)
+    pdf.set_title(_latin1(f"Accuracy report: {report['recording']}"))
+    pdf.set_creator("slamdesk")
+    pdf.add_page()
+    pdf.set_font("Helvetica", "B", 16)
+    pdf.cell(0, 10, "Accuracy report", new_x="LMARGIN", new_y="NEXT")
+    pdf.set_font("Helvetica", size=10)
+    pdf.multi_cell(0, 5, _latin1(
+        f"Project {report['project']}, recording {report['recording']} (id {report['recording_id']}), graph version "
+        f"{report['graph_version']}, made {report['created_at']}; coordinates in the {report['frame']} frame."),
+        new_x="LMARGIN", new_y="NEXT")
+    verdict = ("All spans within the tolerance" if sm["all_within_tolerance"] else
+               f"{sm['failed']} span(s) outside the tolerance" if sm["with_reference"] else "No reference distances yet")
+    pdf.ln(2)
+    pdf.set_font("Helvetica", "B", 12)
+    pdf.multi_cell(0, 6, _latin1(f"{verdict}: {sm['passed']} of {sm['with_reference']} within "
+                                 f"{sm['tolerance_m'] * 100:.0f} cm, {sm['within_2cm']} within 2 cm."),
+                   new_x="LMARGIN", new_y="NEXT")
+    pdf.set_font("Helvetica", size=10)
+
+    def num(k):
+        return "-" if sm[k] is None else f"{sm[k]:.4f} m"
+
+    pdf.multi_cell(0, 5, f"Mean error {num('mean_error_m')}, RMSE {num('rmse_m')}, largest {num('max_abs_error_m')}.",
+                   new_x="LMARGIN", new_y="NEXT")
+    pdf.ln(2)
+
+    def f(v, d=4, signed=False):
+        if v is None:
+            return "-"
+        if isinstance(v, bool):
+            return "pass" if v else "FAIL"
+        return f"{v:+.{d}f}" if signed else f"{v:.{d}f}"
+
+    pdf.set_font("Helvetica", size=8)
+    fail = FontFace(fill_color=(253, 226, 226))
+    head = ("span", "targets", "reference (m)", "3D (m)", "horizontal (m)", "kind", "error (m)", "error (%)",
+            f"+-{sm['tolerance_m'] * 100:.0f} cm")
+    with pdf.table(col_widths=(30, 22, 20, 18, 20, 16, 18, 16, 14), text_align="RIGHT",
+                   headings_style=FontFace(emphasis="BOLD", fill_color=(235, 235, 235))) as table:
+        row = table.row()
+        for h in head:
+            row.cell(h)
+        for s in report["spans"]:
+            style = fail if s["passed"] is False else None
+            row = table.row()
+            for v in (_latin1(s["name"]), _latin1(f"{s['target_a']}-{s['target_b']}"), f(s["reference_m"]),
+                      f(s["distance_3d_m"]), f(s["horizontal_m"]), s["reference_kind"], f(s["error_m"], 4, True),
+                      f(s["error_pct"], 2, True), f(s["passed"])):
+                row.cell(v, style=style)
+    if map_bgr is not None:
+        ok, png = cv2.imencode(".png", map_bgr)
+        h, w = map_bgr.shape[:2]
+        width = 180.0 if w >= h else 180.0 * w / h
+        if pdf.get_y() + width * h / w > pdf.h - 15:
+            pdf.add_page()
+        pdf.set_font("Helvetica", "B", 12)
+        pdf.cell(0, 8, "Map with the targets", new_x="LMARGIN", new_y="NEXT")
+        pdf.image(io.BytesIO(png.tobytes()), w=min(width, 180.0))
+    pdf.ln(3)
+    pdf.set_font("Helvetica", "B", 12)
+    pdf.cell(0, 8, "Loops", new_x="LMARGIN", new_y="NEXT")
+    pdf.set_font("Helvetica", size=10)
+    pdf.multi_cell(0, 5, f"{lp.get('auto_accepted', 0)} accepted automatically, {lp.get('approved', 0)} approved and "
+                         f"{lp.get('rejected', 0)} rejected by a reviewer, {lp.get('pending', 0)} pending.",
+                   new_x="LMARGIN", new_y="NEXT")
+    if report["loop_edges"]:
+        pdf.set_font("Helvetica", size=8)
+        with pdf.table(col_widths=(25, 35, 30, 40, 40), text_align="RIGHT",
+                       headings_style=FontFace(emphasis="BOLD", fill_color=(235, 235, 235))) as table:
+            row = table.row()
+            for h in ("candidate", "nodes", "found by", "decided by", "residual (Mahalanobis)"):
+                row.cell(h)
+            for x in report["loop_edges"]:
+                row = table.row()
+                for v in (str(x["candidate"]), f"{x['node_from']}-{x['node_to']}", _latin1(str(x["method"])),
+                          _latin1(str(x["decided_by"] or "auto")), f(x["residual"], 2)):
+                    row.cell(v)
+    return bytes(pdf.output())

@@ -15,7 +15,7 @@ from ...jobs.products import survey_report
 from ...store import Store
 from ...store import models as m
 from ...store import repo
-from ...survey import anchor_point, read_references_csv, read_targets_csv, report_csv, report_html
+from ...survey import anchor_point, read_references_csv, read_targets_csv, report_csv, report_html, report_pdf
 from ..deps import get_actor, get_session, get_store
 from ..schemas import CsvImport, SpanCreate, SpanOut, SpanUpdate, TargetCreate, TargetOut, TargetUpdate
 
@@ -284,3 +284,11 @@ def report_as_csv(recording_id: int, store: Store = Depends(get_store)):
 def report_as_html(recording_id: int, store: Store = Depends(get_store)):
     report, img = _report(store, recording_id)
     return Response(report_html(report, img), media_type="text/html")
+
+
+@router.get("/api/recordings/{recording_id}/report.pdf")
+def report_as_pdf(recording_id: int, store: Store = Depends(get_store)):
+    """The same report as an A4 PDF."""
+    report, img = _report(store, recording_id)
+    return Response(report_pdf(report, img), media_type="application/pdf", headers={
+        "Content-Disposition": f'attachment; filename="recording-{recording_id}-report.pdf"'})
