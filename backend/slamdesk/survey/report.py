@@ -117,12 +117,22 @@ def draw_targets(r: ReportInputs, max_px: int = 1400) -> np.ndarray | None:
     return img
 
 
-def _fmt(v, digits=3, pct=False):
+def _plain(v, digits=3, signed=False) -> str:
+    """A table cell as text: '-' for nothing, pass / FAIL, numbers to `digits` (signed errors)."""
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "pass" if v else "FAIL"
+    return f"{v:+.{digits}f}" if signed else f"{v:.{digits}f}"
+
+
+def _fmt(v, digits=3, pct=False) -> str:
+    """The same for the HTML page."""
     if v is None:
         return "&ndash;"
-    if isinstance(v, bool):
-        return "pass" if v else "<b>fail</b>"
-    return f"{v:+.{digits}f}" if pct else f"{v:.{digits}f}"
+    if v is False:
+        return "<b>fail</b>"
+    return _plain(v, digits, pct)
 
 
 def report_html(report: dict, map_bgr: np.ndarray | None) -> str:
@@ -214,13 +224,7 @@ def report_pdf(report: dict, map_bgr: np.ndarray | None) -> bytes:
                    new_x="LMARGIN", new_y="NEXT")
     pdf.ln(2)
 
-    def f(v, d=4, signed=False):
-        if v is None:
-            return "-"
-        if isinstance(v, bool):
-            return "pass" if v else "FAIL"
-        return f"{v:+.{d}f}" if signed else f"{v:.{d}f}"
-
+    f = _plain
     pdf.set_font("Helvetica", size=8)
     fail = FontFace(fill_color=(253, 226, 226))
     head = ("span", "targets", "reference (m)", "3D (m)", "horizontal (m)", "kind", "error (m)", "error (%)",
