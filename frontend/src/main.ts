@@ -154,8 +154,10 @@ async function loadSubmaps() {
   submaps = await api.submaps(reviewing.id);
   (["a", "b"] as const).forEach((side, k) => {
     const sel = $<HTMLSelectElement>(`#submap-${side}`);
+    const was = sel.value;  // a reload (after a re-optimisation) keeps the reviewer's choice
     sel.replaceChildren(...submaps.map((sm) => new Option(`${sm.index}`, String(sm.index))));
-    sel.value = String(k === 0 ? submaps[0]?.index ?? 0 : submaps[submaps.length - 1]?.index ?? 0);
+    sel.value = submaps.some((sm) => String(sm.index) === was) ? was
+      : String(k === 0 ? submaps[0]?.index ?? 0 : submaps[submaps.length - 1]?.index ?? 0);
     sel.onchange = () => showSubmap(side);
     showSubmap(side);
   });
@@ -165,7 +167,7 @@ function showSubmap(side: "a" | "b") {
   if (!reviewing) return;
   const index = Number($<HTMLSelectElement>(`#submap-${side}`).value);
   const img = $<HTMLImageElement>(`#submap-img-${side}`);
-  img.src = `/api/recordings/${reviewing.id}/submaps/${index}.png`;
+  img.src = `/api/recordings/${reviewing.id}/submaps/${index}.png?t=${Date.now()}`;  // re-rendered after each optimisation
   img.dataset.submap = String(index);
   clicks[side] = null;
   (img.parentElement!.querySelector(".marker") as HTMLElement).hidden = true;
@@ -672,6 +674,7 @@ function follow(job: Job) {
       showGraphVersion().catch(showError);
       loadLoops().catch(showError);
       loadLandmarks().catch(showError);
+      loadSubmaps().catch(showError);
       showChange().catch(showError);
     }
     if (surveying && job.recording_id === surveying.id) loadSurvey().catch(showError);
