@@ -1,18 +1,35 @@
 """The whole review-and-correct workflow in a real browser, from an empty server: import the
-simulated survey through the dashboard and follow its job; approve one loop candidate and
-reject another; place a landmark with two clicks; re-optimise; measure a span and export the
-CSV; open the 3D viewer on the result. Each effect is checked in the database and in the
+simulated survey through the dashboard and follow its job; in the 3D viewer, approve one loop
+candidate and reject another, place a landmark with two clicks and re-optimise; back in the
+dashboard, measure a span and export the CSV. Each effect is checked in the database and in the
 exported file; the screenshots stay in out/screenshots/e2e-*.png."""
 
 import csv
 import io
+import re
 import shutil
 import sqlite3
+import time
 from pathlib import Path
 
 from playwright.sync_api import expect
 
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
+
+
+def _wait_db(db, sql, want, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    got = db.execute(sql).fetchall()
+    while got != want and time.monotonic() < deadline:
+        time.sleep(0.2)
+        got = db.execute(sql).fetchall()
+    assert got == want
+
+
+def _input(page, label):
+    """A viser text input by its label (its labels do not point at their inputs)."""
+    row = page.locator("div.mantine-Flex-root", has=page.locator("label", has_text=re.compile(f"^{re.escape(label)}$")))
+    return row.last.locator("input").first
 
 
 def test_import_review_landmark_reoptimise_measure_export(viewer_server, office, page):
@@ -34,39 +51,60 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
         ("done", '["import", "slam", "loops", "optimise", "cloud"]', "qa-lee")
     assert db.execute("select count(*) from cloud where num_points > 1000000").fetchone()[0] == 1
     page.screenshot(path=str(SHOTS / "e2e-1-imported.png"), full_page=True)
-    # 2. approve one candidate, reject another
-    page.click("#recordings button.review-loops")
-    rows = page.locator("#loops tbody tr")
-    expect(rows.first).to_be_visible()
-    first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
-    rows.nth(0).locator("button.approve").click()
-    expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(11)).to_have_text("qa-lee")
-    page.fill("#reason", "the two images show different doors")
-    page.locator(f"#loops tr[data-candidate-id='{second}'] button.reject").click()
-    expect(page.locator(f"#loops tr[data-candidate-id='{second}']")).to_have_attribute("data-status", "rejected")
-    assert db.execute("select status, decided_by from loop_candidate where id = ?", (first,)).fetchone() == \
-        ("accepted", "qa-lee")
-    assert db.execute("select status, reason from loop_candidate where id = ?", (second,)).fetchone() == \
-        ("rejected", "the two images show different doors")
-    # 3. a landmark: the same feature in two sub-maps
-    for side in ("a", "b"):
-        page.wait_for_function(f"document.querySelector('#submap-img-{side}').naturalWidth > 50")
-    page.fill("#landmark-name", "door frame")
-    page.locator("#submap-img-a").click(position={"x": 40, "y": 30})
-    page.locator("#submap-img-b").click(position={"x": 60, "y": 45})
-    page.click("#save-landmark")
-    expect(page.locator("#landmarks tbody tr")).to_have_count(1, timeout=30_000)
-    lm = db.execute("select id, name from landmark").fetchone()
-    assert lm[1] == "door frame"
-    assert db.execute("select count(*) from observation where landmark_id = ?", (lm[0],)).fetchone()[0] == 2
-    page.screenshot(path=str(SHOTS / "e2e-2-reviewed.png"), full_page=True)
-    # 4. re-optimise: graph version 2, the rejected loop out of the graph, the cloud rebuilt
-    page.click("#reoptimise")
-    expect(page.locator("#graph-version")).to_have_attribute("data-version", "2", timeout=300_000)
+    # 2. open the viewer (from the dashboard's link), approve one pending candidate, reject the other
+    pending = [r[0] for r in db.execute("select id from loop_candidate where status = 'pending' order by id")]
+    assert len(pending) >= 2
+    first, second = pending[:2]
+    viewer = page  # the same tab: the viewer, then back to the dashboard
+    viewer.set_viewport_size({"width": 1280, "height": 800})
+    viewer.goto(page.locator("#viewer-link").get_attribute("href"))
+    expect(viewer.locator("canvas[data-engine]").first).to_be_visible(timeout=60_000)
+    viewer.get_by_role("button", name="Refresh (after a re-optimisation)").click()  # imported after it started
+    expect(viewer.get_by_text("graph version 1", exact=False)).to_be_visible(timeout=60_000)
+    a, b = db.execute("select node_a, node_b from loop_candidate where id = ?", (first,)).fetchone()
+    expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
+    _input(viewer, "Reviewer").fill("qa-lee")
+    _input(viewer, "Reviewer").press("Enter")
+    viewer.get_by_role("button", name="Approve").click()
+    _wait_db(db, f"select status, decided_by from loop_candidate where id = {first}", [("accepted", "qa-lee")])
+    a, b = db.execute("select node_a, node_b from loop_candidate where id = ?", (second,)).fetchone()
+    expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
+    _input(viewer, "Reason (to reject)").fill("the two images show different doors")
+    _input(viewer, "Reason (to reject)").press("Enter")
+    viewer.get_by_role("button", name="Reject").click()
+    _wait_db(db, f"select status, decided_by, reason from loop_candidate where id = {second}",
+             [("rejected", "qa-lee", "the two images show different doors")])
+    viewer.screenshot(path=str(SHOTS / "e2e-2-reviewed.png"))
+    # 3. a landmark: the same feature clicked in two sub-maps, on the map seen from above
+    viewer.get_by_text("Top-down view").click()
+    viewer.wait_for_timeout(1500)
+    viewer.get_by_role("button", name="Place: click in the first, then the second").click()
+    canvas = viewer.locator("canvas[data-engine]").first
+    box = canvas.bounding_box()
+    canvas.click(position={"x": 0.35 * box["width"], "y": 0.45 * box["height"]})
+    expect(viewer.get_by_text("Now the same feature", exact=False)).to_be_visible(timeout=15_000)
+    canvas.click(position={"x": 0.36 * box["width"], "y": 0.46 * box["height"]})
+    expect(viewer.get_by_text("Both clicked", exact=False)).to_be_visible(timeout=15_000)
+    _input(viewer, "Name").fill("door frame")
+    _input(viewer, "Name").press("Enter")
+    viewer.get_by_role("button", name="Save landmark").click()
+    _wait_db(db, "select name, created_by from landmark", [("door frame", "qa-lee")])
+    lm = db.execute("select id from landmark").fetchone()[0]
+    assert db.execute("select count(*) from observation where landmark_id = ?", (lm,)).fetchone()[0] == 2
+    # 4. re-optimise from the viewer: its progress, then graph version 2 with the trajectory's change;
+    # the rejected loop out of the graph, the cloud rebuilt
+    viewer.get_by_role("button", name="Re-optimise the graph").click()
+    expect(viewer.get_by_text("the trajectory moved", exact=False)).to_be_visible(timeout=300_000)
+    expect(viewer.get_by_text("graph version 2", exact=False).first).to_be_visible(timeout=60_000)
+    job = db.execute("select status, stages, created_by from job order by id desc").fetchone()
+    assert job == ("done", '["optimise", "cloud"]', "qa-lee")
     loop_edges = {r[0] for r in db.execute("select loop_candidate_id from edge where kind = 'loop'")}
     assert first in loop_edges and second not in loop_edges
-    expect(page.locator("#jobs tbody tr").first).to_have_attribute("data-status", "done", timeout=120_000)
     assert db.execute("select graph_version from cloud").fetchone()[0] == 2
+    viewer.wait_for_timeout(2000)
+    viewer.screenshot(path=str(SHOTS / "e2e-3-reoptimised.png"))
+    page.set_viewport_size({"width": 1400, "height": 1600})
+    page.goto(viewer_server["url"])
     # 5. measure a span on the map, with a reference, and export the CSV
     page.click("#recordings button.open-survey")
     page.wait_for_function("document.querySelector('#survey-map-img').naturalWidth > 100")
@@ -89,12 +127,4 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     (span,) = rows
     assert span["name"] == "hall diagonal" and abs(float(span["error_m"]) - 0.02) < 2e-3
     assert "graph version 2" in Path(dl.value.path()).read_text()
-    page.screenshot(path=str(SHOTS / "e2e-3-measured.png"), full_page=True)
-    # 6. the 3D viewer shows the re-optimised map
-    url = page.locator("#viewer-link").get_attribute("href")
-    page.goto(url)
-    page.get_by_text("Refresh (after a re-optimisation)").click()
-    expect(page.get_by_text("graph version 2", exact=False)).to_be_visible(timeout=60_000)
-    page.get_by_text("Top-down view").click()
-    page.wait_for_timeout(2000)
-    page.screenshot(path=str(SHOTS / "e2e-4-viewer.png"))
+    page.screenshot(path=str(SHOTS / "e2e-4-measured.png"), full_page=True)
