@@ -6,30 +6,15 @@ exported file; the screenshots stay in out/screenshots/e2e-*.png."""
 
 import csv
 import io
-import re
 import shutil
 import sqlite3
-import time
 from pathlib import Path
 
 from playwright.sync_api import expect
 
+from viewertools import decide_in_viewer, place_landmark_in_viewer, wait_db
+
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
-
-
-def _wait_db(db, sql, want, timeout=30.0):
-    deadline = time.monotonic() + timeout
-    got = db.execute(sql).fetchall()
-    while got != want and time.monotonic() < deadline:
-        time.sleep(0.2)
-        got = db.execute(sql).fetchall()
-    assert got == want
-
-
-def _input(page, label):
-    """A viser text input by its label (its labels do not point at their inputs)."""
-    row = page.locator("div.mantine-Flex-root", has=page.locator("label", has_text=re.compile(f"^{re.escape(label)}$")))
-    return row.last.locator("input").first
 
 
 def test_import_review_landmark_reoptimise_measure_export(viewer_server, office, page):
@@ -61,34 +46,14 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     expect(viewer.locator("canvas[data-engine]").first).to_be_visible(timeout=60_000)
     viewer.get_by_role("button", name="Refresh (after a re-optimisation)").click()  # imported after it started
     expect(viewer.get_by_text("graph version 1", exact=False)).to_be_visible(timeout=60_000)
-    a, b = db.execute("select node_a, node_b from loop_candidate where id = ?", (first,)).fetchone()
-    expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
-    _input(viewer, "Reviewer").fill("qa-lee")
-    _input(viewer, "Reviewer").press("Enter")
-    viewer.get_by_role("button", name="Approve").click()
-    _wait_db(db, f"select status, decided_by from loop_candidate where id = {first}", [("accepted", "qa-lee")])
-    a, b = db.execute("select node_a, node_b from loop_candidate where id = ?", (second,)).fetchone()
-    expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
-    _input(viewer, "Reason (to reject)").fill("the two images show different doors")
-    _input(viewer, "Reason (to reject)").press("Enter")
-    viewer.get_by_role("button", name="Reject").click()
-    _wait_db(db, f"select status, decided_by, reason from loop_candidate where id = {second}",
-             [("rejected", "qa-lee", "the two images show different doors")])
+    decide_in_viewer(viewer, db, first, "qa-lee", "approve")
+    decide_in_viewer(viewer, db, second, "qa-lee", "reject", "the two images show different doors")
+    assert db.execute("select reason from loop_candidate where id = ?", (second,)).fetchone() == \
+        ("the two images show different doors",)
     viewer.screenshot(path=str(SHOTS / "e2e-2-reviewed.png"))
     # 3. a landmark: the same feature clicked in two sub-maps, on the map seen from above
-    viewer.get_by_text("Top-down view").click()
-    viewer.wait_for_timeout(1500)
-    viewer.get_by_role("button", name="Place: click in the first, then the second").click()
-    canvas = viewer.locator("canvas[data-engine]").first
-    box = canvas.bounding_box()
-    canvas.click(position={"x": 0.35 * box["width"], "y": 0.45 * box["height"]})
-    expect(viewer.get_by_text("Now the same feature", exact=False)).to_be_visible(timeout=15_000)
-    canvas.click(position={"x": 0.36 * box["width"], "y": 0.46 * box["height"]})
-    expect(viewer.get_by_text("Both clicked", exact=False)).to_be_visible(timeout=15_000)
-    _input(viewer, "Name").fill("door frame")
-    _input(viewer, "Name").press("Enter")
-    viewer.get_by_role("button", name="Save landmark").click()
-    _wait_db(db, "select name, created_by from landmark", [("door frame", "qa-lee")])
+    place_landmark_in_viewer(viewer, "door frame")
+    wait_db(db, "select name, created_by from landmark", [("door frame", "qa-lee")])
     lm = db.execute("select id from landmark").fetchone()[0]
     assert db.execute("select count(*) from observation where landmark_id = ?", (lm,)).fetchone()[0] == 2
     # 4. re-optimise from the viewer: its progress, then graph version 2 with the trajectory's change;

@@ -5,29 +5,13 @@ checked in the database."""
 
 import re
 import sqlite3
-import time
 from pathlib import Path
 
 from playwright.sync_api import expect
 
+from viewertools import decide_in_viewer, place_landmark_in_viewer, wait_db
+
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
-
-
-def _wait_db(db, sql, want, timeout=30.0):
-    deadline = time.monotonic() + timeout
-    got = db.execute(sql).fetchall()
-    while got != want and time.monotonic() < deadline:
-        time.sleep(0.2)
-        got = db.execute(sql).fetchall()
-    assert got == want
-    return got
-
-
-def _input(page, label):
-    """A viser text input by its label (viser's labels do not point at their inputs): the input in
-    the innermost row holding that label."""
-    row = page.locator("div.mantine-Flex-root", has=page.locator("label", has_text=re.compile(f"^{re.escape(label)}$")))
-    return row.last.locator("input").first
 
 
 def test_the_viewer_review_and_landmarks_in_a_browser(office_viewer_server, page):
@@ -56,36 +40,16 @@ def test_the_viewer_review_and_landmarks_in_a_browser(office_viewer_server, page
     expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
     for layer in ("sub-maps", "accepted loops", "cloud", "targets", "previous trajectory"):
         expect(viewer.get_by_text(layer, exact=True).first).to_be_attached()
-    # review in the viewer: approve the shown candidate as the named reviewer
-    _input(viewer, "Reviewer").fill("qa-kim")
-    _input(viewer, "Reviewer").press("Enter")
-    viewer.get_by_role("button", name="Approve").click()
-    _wait_db(db, f"select status, decided_by from loop_candidate where id = {cid}", [("accepted", "qa-kim")])
-    # the next pending one comes up; reject it with a reason
+    # review in the viewer: approve the shown candidate as the named reviewer; the next pending one
+    # comes up: reject it with a reason
+    decide_in_viewer(viewer, db, cid, "qa-kim", "approve")
     nxt = db.execute("select id from loop_candidate where status = 'pending' and id > ? order by id", (cid,)).fetchone()[0]
-    a, b = db.execute("select node_a, node_b from loop_candidate where id = ?", (nxt,)).fetchone()
-    expect(viewer.get_by_text(f"nodes {a} -> {b}", exact=False)).to_be_visible(timeout=30_000)
-    _input(viewer, "Reason (to reject)").fill("the walls are doubled")
-    _input(viewer, "Reason (to reject)").press("Enter")
-    viewer.get_by_role("button", name="Reject").click()
-    _wait_db(db, f"select status, decided_by, reason from loop_candidate where id = {nxt}",
-             [("rejected", "qa-kim", "the walls are doubled")])
+    decide_in_viewer(viewer, db, nxt, "qa-kim", "reject", "the walls are doubled")
+    assert db.execute("select reason from loop_candidate where id = ?", (nxt,)).fetchone() == ("the walls are doubled",)
     viewer.screenshot(path=str(SHOTS / "viewer-review.png"))
     # a landmark: two clicks on the map from above, one in each sub-map
-    viewer.get_by_text("Top-down view").click()
-    viewer.wait_for_timeout(1500)
-    viewer.get_by_role("button", name="Place: click in the first, then the second").click()
-    expect(viewer.get_by_text("the only one shown", exact=False).first).to_be_visible(timeout=10_000)
-    canvas = viewer.locator("canvas[data-engine]").first  # the three.js one (the panel is on the right)
-    box = canvas.bounding_box()
-    canvas.click(position={"x": 0.35 * box["width"], "y": 0.45 * box["height"]})
-    expect(viewer.get_by_text("Now the same feature", exact=False)).to_be_visible(timeout=15_000)
-    canvas.click(position={"x": 0.36 * box["width"], "y": 0.46 * box["height"]})
-    expect(viewer.get_by_text("Both clicked", exact=False)).to_be_visible(timeout=15_000)
-    _input(viewer, "Name").fill("stair post")
-    _input(viewer, "Name").press("Enter")
-    viewer.get_by_role("button", name="Save landmark").click()
-    _wait_db(db, "select name, created_by, deleted from landmark", [("stair post", "qa-kim", 0)])
+    place_landmark_in_viewer(viewer, "stair post")
+    wait_db(db, "select name, created_by, deleted from landmark", [("stair post", "qa-kim", 0)])
     last = db.execute('select max("index") from submap').fetchone()[0]
     assert [r[0] for r in db.execute("select submap_index from observation order by id")] == [0, last]
     expect(viewer.get_by_text("saved landmark stair post", exact=False)).to_be_visible(timeout=30_000)
