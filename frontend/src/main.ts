@@ -349,7 +349,7 @@ async function showChange() {
     `Graph version ${c.before_version} -> ${c.after_version}: the trajectory moved ${(100 * c.mean_m).toFixed(1)} cm ` +
     `on average, ${(100 * c.p95_m).toFixed(1)} cm at the 95th percentile, at most ${(100 * c.max_m).toFixed(1)} cm` +
     (c.max_at ? ` at (${c.max_at[0].toFixed(2)}, ${c.max_at[1].toFixed(2)})` : "") +
-    `; rotation at most ${c.max_rotation_deg.toFixed(2)} degrees. Orange: before, blue: after.`;
+    `; rotation at most ${c.max_rotation_deg.toFixed(2)} degrees. Orange: before, blue: after, red ticks: the moves magnified.`;
 }
 
 async function showGraphVersion() {

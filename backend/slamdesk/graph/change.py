@@ -48,8 +48,9 @@ def trajectory_change(t_before: np.ndarray, p_before: np.ndarray, t_after: np.nd
 
 
 def change_image(map_grey: np.ndarray, origin, resolution: float, change: TrajectoryChange) -> np.ndarray:
-    """The map (BGR) with the trajectory before (orange) and after (blue), and a red ring where
-    it moved most, with the distance written beside it."""
+    """The map (BGR) with the trajectory before (orange) and after (blue), the moves magnified
+    every half metre (red ticks, the gain written in the corner), and a red ring where it moved
+    most, with the distance written beside it."""
     import cv2
 
     img = cv2.cvtColor(map_grey, cv2.COLOR_GRAY2BGR)
@@ -64,6 +65,16 @@ def change_image(map_grey: np.ndarray, origin, resolution: float, change: Trajec
             cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA, shift=2)
     s = change.summary()
     if s["scans"] and s["max_m"] > 0:
+        # centimetre moves vanish at a few cm per pixel: draw them magnified, the largest 30 px long
+        gain = float(np.clip(30 * resolution / s["max_m"], 1.0, 500.0))
+        path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(change.after[:, :2], axis=0).T))]
+        every = np.searchsorted(path, np.arange(0.0, path[-1], 0.5))  # one arrow per half metre
+        a = px(change.after[every, :2])
+        b = px(change.after[every, :2] + gain * (change.after[every, :2] - change.before[every, :2]))
+        for p, q in zip(np.round(a).astype(int), np.round(b).astype(int)):
+            cv2.line(img, tuple(int(v) for v in p), tuple(int(v) for v in q), (60, 60, 200), 1, cv2.LINE_AA)
+        cv2.putText(img, f"moves drawn x{gain:.0f}", (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (60, 60, 200), 1,
+                    cv2.LINE_AA)
         c = tuple(int(v) for v in np.round(px(np.array([s["max_at"]]))[0]))
         cv2.circle(img, c, 9, (30, 30, 220), 2, cv2.LINE_AA)
         cv2.putText(img, f"{100 * s['max_m']:.1f} cm", (c[0] + 11, c[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
