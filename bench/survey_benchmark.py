@@ -2,7 +2,7 @@
 their surveyed distances (the issue's bar: every span within 5 cm; aim 2 cm).
 
     .venv/bin/python bench/survey_benchmark.py [--world builtin:office-loop] [--recording DIR] [--map DIR]
-                                               [--out DIR]
+                                               [--out DIR] [--seed N]
 
 Without --recording it simulates the world (seed 1); without --map it runs `slamdesk map` on it.
 The targets.csv of the ground truth is imported through the API as check points; each target is
@@ -43,6 +43,8 @@ def main() -> None:
     ap.add_argument("--recording", type=Path)
     ap.add_argument("--map", type=Path, help="a `slamdesk map` output folder (project.sqlite) of the recording")
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--seed", type=int, default=0, help="the filter's seed for `slamdesk map` (without --map): the "
+                    "spans change with it, so judge a change over several")
     ap.add_argument("--controls", default="", help="targets to import as control points (comma-separated); the "
                     "graph is re-optimised with them and only the others are measured")
     args = ap.parse_args()
@@ -55,7 +57,7 @@ def main() -> None:
     if map_dir is None:
         map_dir = tmp / "map"
         t0 = time.perf_counter()
-        run("map", rec_dir, "--out", map_dir)
+        run("map", rec_dir, "--out", map_dir, "--seed", args.seed)
         print(f"slamdesk map: {time.perf_counter() - t0:.1f} s")
     # work on a copy of the database: the benchmark's targets stay out of the map's own
     data = tmp / "data"
