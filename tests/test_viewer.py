@@ -223,8 +223,8 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
             job = s.get(m.Job, job_id)
             assert (job.status, job.created_by, job.stages) == ("done", "lee", ["optimise", "cloud"]), job.error
             assert s.scalars(select(m.Trajectory.version).order_by(m.Trajectory.version.desc())).first() == 2
-        assert v.scene.graph_version == 2 and "the trajectory moved" in v.job_text.content
-        assert v.handles["previous trajectory"] and v.handles["cloud"]
+        assert v.scene.graph_version == 2 and v.job_text.content.startswith("Graph version 1 -> 2: the trajectory moved")
+        assert v.scene.previous[0] == 1 and v.handles["previous trajectory"] and v.handles["cloud"]
         # the dashboard's "open on the selected candidate"
         with store.session() as s:
             cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")).first()

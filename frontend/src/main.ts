@@ -327,8 +327,7 @@ async function viewerFocus() {
   const r = reviewing ?? surveying;
   if (!r) return;
   const cand = reviewing && selected >= 0 ? loops[selected] : undefined;
-  const at = await api.viewerFocus({ recording_id: r.id, candidate_id: cand?.id ?? null });
-  $("#view-in-3d").dataset.focused = JSON.stringify(at);
+  await api.viewerFocus({ recording_id: r.id, candidate_id: cand?.id ?? null });
 }
 
 /** After a re-optimisation: how far the trajectory moved, and the map with both. */

@@ -2,10 +2,11 @@
 candidate, reject another (with a reason), re-optimise; each effect checked in the database."""
 
 import sqlite3
-import time
 from pathlib import Path
 
 from playwright.sync_api import expect
+
+from viewertools import wait_db
 
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
 
@@ -122,12 +123,5 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
     assert len(moved) == 2 and moved != before
     page.click("#undo-landmark")
 
-    def observations():
-        rows = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
-        return [(n, round(x, 9), round(y, 9)) for n, x, y in rows]
-
-    want = [(n, round(x, 9), round(y, 9)) for n, x, y in before]
-    deadline = time.monotonic() + 30
-    while observations() != want and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert observations() == want
+    obs = "select node_index, round(x_local, 9), round(y_local, 9) from observation order by id"
+    wait_db(db, obs, [(n, round(x, 9), round(y, 9)) for n, x, y in before])

@@ -1,5 +1,6 @@
-"""Driving the viser viewer in a real browser: its inputs by label, a decision on the shown loop
-candidate, a landmark placed with two clicks on the map; the database polled for the effect."""
+"""Browser-test helpers: the database polled for an effect, and the viser viewer driven in a real
+browser (its inputs by label, a decision on the shown loop candidate, a landmark placed with two
+clicks on the map)."""
 
 import re
 import time

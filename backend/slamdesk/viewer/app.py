@@ -46,8 +46,6 @@ class MapViewer:
         self._lm_clicks: dict[str, np.ndarray | None] = {"a": None, "b": None}
         self._click_marks: dict[str, object] = {}
         self.undo_steps: list[tuple[str, Callable[[], object]]] = []
-        self._before: tuple[int, np.ndarray, np.ndarray] | None = None  # the graph before a re-optimisation
-        self.job_id: int | None = None
         self._focus: tuple[float, float] | None = None
         self._build_gui()
         self.server.scene.on_click()(self._on_click)
@@ -187,21 +185,20 @@ class MapViewer:
             raise NotFound(f"recording {recording_id} has no map yet")
         where = None
         if candidate_id is not None:
+            from ..store import repo
+
             with self.store.session() as s:
                 c = s.get(m.LoopCandidate, candidate_id)
                 if c is None or c.recording_id != recording_id:
                     raise NotFound(f"loop candidate {candidate_id} not found in recording {recording_id}")
+                poses = {n.index: n.pose for n in repo.load_nodes(s, recording_id)}
+                where = (poses[c.node_a][:2] + poses[c.node_b][:2]) / 2
             if candidate_id not in self._queue:
                 if self.queue_filter.value != "all":
                     self.queue_filter.value = "all"  # its callback reloads the queue
                 else:
                     self.load_queue()
             self.select_candidate(candidate_id)
-            from ..store import repo
-
-            with self.store.session() as s:
-                poses = {n.index: n.pose for n in repo.load_nodes(s, recording_id)}
-            where = (poses[c.node_a][:2] + poses[c.node_b][:2]) / 2
         elif landmark_id is not None:
             hit = [xyz for lid, _, _, xyz in self.scene.landmarks if lid == landmark_id]
             if not hit:
@@ -259,9 +256,9 @@ class MapViewer:
             for lid, name, kind, xyz in scene.landmarks:
                 self._marker("landmarks", f"/landmarks/{lid}", xyz, (200, 30, 30) if kind == "control" else (160, 0, 160),
                              name)
-            before = self._before
-            if before is not None and before[0] == recording_id and len(before[2]) > 1:
-                tr = np.c_[before[2][:, :2], np.full(len(before[2]), 0.025)]
+            if scene.previous is not None and len(scene.previous[2]) > 1:
+                prev = scene.previous[2]
+                tr = np.c_[prev[:, :2], np.full(len(prev), 0.025)]
                 self.handles["previous trajectory"].append(sc.add_line_segments(
                     "/previous_trajectory", np.stack([tr[:-1], tr[1:]], axis=1), BEFORE_COLOUR, thickness=0.03))
             for name, role, xyz in scene.targets:
@@ -420,10 +417,7 @@ class MapViewer:
             self.select_candidate(ids[(ids.index(int(v)) + 1) % len(ids)])
 
     def _decide(self, decision: str) -> None:
-        try:
-            self.decide(decision, self.reason.value)
-        except Exception as e:  # the operator sees why, and nothing changed
-            self.candidate_text.content = f"could not {decision}: {e}"
+        self._guard(self.candidate_text, lambda: self.decide(decision, self.reason.value))
 
     def decide(self, decision: str, reason: str = "") -> dict:
         """Approve or reject the shown candidate through the API's function (the status shown is
@@ -622,15 +616,13 @@ class MapViewer:
             raise ValueError("no recording shown")
         rid = self.scene.recording_id
         job_id = queue_reoptimisation(self.store, rid, self._actor())
-        self._before = (rid, self.scene.timestamps.copy(), self.scene.trajectory.copy())
-        self.job_id = job_id
         self.optimise_button.disabled = True
         self.progress.visible, self.progress.value = True, 0.0
         self.job_text.content = f"job {job_id} queued"
-        threading.Thread(target=self._follow, args=(job_id,), daemon=True).start()
+        threading.Thread(target=self._follow, args=(job_id, rid), daemon=True).start()
         return job_id
 
-    def _follow(self, job_id: int, poll_s: float = 0.5) -> None:
+    def _follow(self, job_id: int, recording_id: int, poll_s: float = 0.5) -> None:
         while True:
             with self.store.session() as s:
                 job = s.get(m.Job, job_id)
@@ -646,22 +638,24 @@ class MapViewer:
             if status_ != "done":
                 self.job_text.content = f"**job {job_id} {status_}**: {error or message}"
                 return
-            self.show(self._before[0])  # the new map, cloud and graph, the old trajectory beside them
+            self.show(recording_id)  # the new map, cloud and graph, the old trajectory beside them
             self.job_text.content = self.change_text()
         finally:
             self.progress.visible = False
             self.optimise_button.disabled = False
 
     def change_text(self) -> str:
+        """How far the last optimisation moved the trajectory (the graph's versions in the store,
+        as GET .../graph/change gives them)."""
         from ..graph import trajectory_change
 
-        if self._before is None or self.scene is None or self._before[0] != self.scene.recording_id:
+        if self.scene is None or self.scene.previous is None:
             return ""
-        c = trajectory_change(self._before[1], self._before[2], self.scene.timestamps, self.scene.trajectory)
-        sm = c.summary()
+        version, t_prev, p_prev = self.scene.previous
+        sm = trajectory_change(t_prev, p_prev, self.scene.timestamps, self.scene.trajectory).summary()
         if not sm["scans"]:
             return ""
-        return (f"Graph version {self.scene.graph_version}: the trajectory moved {100 * sm['mean_m']:.1f} cm on average, "
+        return (f"Graph version {version} -> {self.scene.graph_version}: the trajectory moved {100 * sm['mean_m']:.1f} cm on average, "
                 f"{100 * sm['p95_m']:.1f} cm at the 95th percentile, at most **{100 * sm['max_m']:.1f} cm** at "
                 f"({sm['max_at'][0]:.2f}, {sm['max_at'][1]:.2f}); rotation at most {sm['max_rotation_deg']:.2f} "
                 f"degrees. Orange: the trajectory before.")

@@ -5,12 +5,14 @@ targets, camera positions, and the cloud thinned to a level of detail in a local
 from __future__ import annotations
 
 import colorsys
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import select
 
 from ..cloud import Cloud
+from ..errors import NotFound
 from ..export.occupancy import OCCUPIED, UNKNOWN, occupancy_image
 from ..jobs.stages import cached_recording
 from ..recording.model import interpolate_poses
@@ -42,6 +44,7 @@ class SceneData:
     landmarks: list[tuple[int, str, str, np.ndarray]]  # id, name, kind, xyz
     targets: list[tuple[str, str, np.ndarray]]  # name, role, xyz
     cameras: np.ndarray  # [C, 3] camera centres
+    previous: tuple[int, np.ndarray, np.ndarray] | None = None  # the version before: (version, times, poses)
     cloud_tiles: "CloudTiles | None" = None  # the cloud for display, with level of detail
     cloud_total: int = 0
     cloud_full: Cloud | None = None  # for picking: every point, float64
@@ -70,6 +73,11 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
         repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
         traj, t, poses = repo.latest_trajectory(s, recording_id)
+        try:  # what the last optimisation changed (the first one: the SLAM trajectory before it)
+            row, t_prev, p_prev = repo.trajectory_version(s, recording_id, below=traj.version)
+            previous = (row.version, t_prev, p_prev)
+        except NotFound:
+            previous = None
         nodes = repo.load_nodes(s, recording_id)
         node_pose = {n.index: n.pose for n in nodes}
         subs = []
@@ -109,12 +117,19 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
                      base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
                      np.full(len(base), T[2, 3])]
     scene = SceneData(recording_id, traj.version, subs, t, poses, np.stack([n.pose for n in nodes]) if nodes
-                      else np.zeros((0, 3)), seg, lms, tgs, cams)
+                      else np.zeros((0, 3)), seg, lms, tgs, cams, previous)
     if cloud_path is not None and cloud_path.is_file():
-        cloud = Cloud.load(cloud_path)
+        cloud, scene.cloud_tiles = _cloud_and_tiles(str(cloud_path), cloud_path.stat().st_mtime_ns, seed)
         scene.cloud_full, scene.cloud_total = cloud, len(cloud)
-        scene.cloud_tiles = tile_cloud(cloud, seed=seed)
     return scene
+
+
+@functools.lru_cache(maxsize=1)
+def _cloud_and_tiles(path: str, mtime_ns: int, seed: int) -> tuple[Cloud, "CloudTiles"]:
+    """The cloud file read and tiled once: a landmark edit or a decision rebuilds the scene but
+    leaves the cloud as it was (each optimisation writes a new file)."""
+    cloud = Cloud.load(path)
+    return cloud, tile_cloud(cloud, seed=seed)
 
 
 # -- level of detail ----------------------------------------------------------------------------------
