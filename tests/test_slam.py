@@ -139,3 +139,52 @@ def test_same_seed_same_map(intel):
     c, _ = run_filter(*args, seed=8)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_incidence_of_a_wall_and_the_edges_of_a_post_in_front_of_it():
+    # a wall along y = 3 seen from the origin: a beam at angle a meets it at incidence a
+    a = np.radians(np.linspace(5, 175, 681))
+    r = 3.0 / np.sin(a)
+    # a post of radius 0.2 at (0, 2): its beams end on it, not on the wall
+    dx, dy = np.cos(a), np.sin(a)
+    b = -2.0 * dy
+    disc = b * b - (4.0 - 0.04)
+    hit = disc >= 0
+    t = (-b - np.sqrt(np.where(hit, disc, 0))) / 1.0
+    on_post = hit & (t > 0) & (t < r)
+    r = np.where(on_post, t, r)
+    s = kernels.incidence_sines(r, np.cos(a), np.sin(a), 0.2, 12)
+    wall = ~on_post
+    # the wall, away from the post's shadow edges: the chord's direction is the wall's
+    far = wall & (np.abs(np.degrees(a) - 90) > 12)
+    assert np.abs(s[far] - np.sin(a[far])).max() < 0.02
+    # the post's beams, its edges included (each keeps its own side), are not taken for grazing
+    assert on_post.sum() > 5 and s[on_post].min() > 0.25
+    # beams grazing the wall (less than 15 degrees) are found, and only those among the wall's
+    grazing = s < math.sin(math.radians(15))
+    inc = np.degrees(np.minimum(a, np.pi - a))
+    clear = far & (np.abs(inc - 15) > 0.5)
+    assert grazing[clear].tolist() == (inc[clear] < 15).tolist() and grazing[clear].sum() > 50
+
+
+def test_slam_along_one_wall_with_posts_keeps_its_pace():
+    """A long wall on one side, posts 10 m apart, open on the other, no odometry: the alley of
+    walking-street. Scored point to point, the matches were pulled back towards the earlier
+    scans' hits (3.9% short here, 5 m short over 10 m there); the distance walked must now
+    be right within 1%."""
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.recording.simulator.world import Cylinder, Rig, RigPath, Wall, World
+    from slamdesk.slam.mapper import run_slam
+
+    world = World(name="alley", ceiling_height=None, walls=[Wall(points=[(-5, -3), (75, -3)], height=3.0)],
+                  cylinders=[Cylinder(center=(float(x), -2.2), radius=0.2, height=1.2) for x in range(0, 75, 10)],
+                  path=RigPath(waypoints=[(0, 0), (50, 0)], speed=1.4),
+                  rig=Rig(vertical=None, camera=None))
+    rec = simulate(world, seed=3)
+    res = run_slam(rec, CFG)
+    assert res.stats["motion"] == "lidar-odometry"
+    walked = se2.between(res.poses[0], res.poses[-1])
+    truth = se2.between(rec.ground_truth.poses[0], rec.ground_truth.poses[-1])
+    assert truth[0] == pytest.approx(50.0, abs=0.5)
+    assert walked[0] == pytest.approx(truth[0], rel=0.01)
+    assert abs(walked[1]) < 0.2

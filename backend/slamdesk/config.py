@@ -58,6 +58,8 @@ class SlamConfig(_Section):
     lo_search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
     lo_max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
     lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
+    match_min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "
+                                           "meeting their surface at less than this angle (0: none)")
     # scan-to-map refinement of every scan after the graph optimisation (slam/refine.py)
     refine_scans: bool = True
     refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")

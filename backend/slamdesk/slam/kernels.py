@@ -45,8 +45,8 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
     """Score and log-likelihood of a scan at a sensor pose against one particle's map (its
     table T). Tiles are 2**shift cells wide.
 
-    For each beam: the nearest mean hit point among the occupied cells of a (2k+1)^2 window
-    around the endpoint. Returns (score, loglik, matched).
+    For each beam: its distance to the surface that the hits in the (2k+1)^2 window around
+    its endpoint make (below). Returns (score, loglik, matched).
     """
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
@@ -68,7 +68,14 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
         hy = py + r * dy
         hi = int(math.floor(hx * inv_res)) + half
         hj = int(math.floor(hy * inv_res)) + half
-        best = 1e30
+        sw = 0.0
+        sm = 0.0
+        sx = 0.0
+        sy = 0.0
+        sxx = 0.0
+        sxy = 0.0
+        syy = 0.0
+        cells = 0
         for xx in range(-kernel, kernel + 1):
             ci = hi + xx
             ti = ci >> shift
@@ -86,13 +93,53 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
                 h = C[lsl, a, b, 0]
                 if h == 0:
                     continue
-                if h <= occ_thr * (h + C[lsl, a, b, 1]):
-                    continue
-                mx = (ci - half) * res + C[lsl, a, b, 2] / h
-                my = (cj - half) * res + C[lsl, a, b, 3] / h
-                d2 = (hx - mx) * (hx - mx) + (hy - my) * (hy - my)
-                if d2 < best:
-                    best = d2
+                # the cell's mean hit point, relative to the endpoint's cell corner
+                mx = (ci - hi) * res + C[lsl, a, b, 2] / h
+                my = (cj - hj) * res + C[lsl, a, b, 3] / h
+                sw += h
+                sm += C[lsl, a, b, 1]
+                sx += h * mx
+                sy += h * my
+                sxx += h * mx * mx
+                sxy += h * mx * my
+                syy += h * my * my
+                cells += 1
+        best = 1e30
+        if cells > 0 and sw > occ_thr * (sw + sm):
+            # The surface near the endpoint: the mean and the spread of all the hits in the
+            # window, weighed by their counts (an NDT cell centred on the endpoint). All of
+            # them: the cells in front of a wall fail an occupancy test (the beams that pass
+            # them), so the occupied cells' hits alone lie behind it, and matches come out
+            # ahead of the truth. Where the hits lie along a line, the distance is to that
+            # line (point to plane): to the nearest hit point the score would peak where a
+            # beam repeats an earlier scan's beam, i.e. at the earlier pose, and matches along
+            # a wall would be pulled back.
+            cx = sx / sw
+            cy = sy / sw
+            ex = hx - ((hi - half) * res + cx)
+            ey = hy - ((hj - half) * res + cy)
+            best = ex * ex + ey * ey
+            if cells > 1:
+                vxx = sxx / sw - cx * cx
+                vxy = sxy / sw - cx * cy
+                vyy = syy / sw - cy * cy
+                tr = 0.5 * (vxx + vyy)
+                dt = math.sqrt(max(0.25 * (vxx - vyy) ** 2 + vxy * vxy, 0.0))
+                l1 = tr + dt
+                l2 = tr - dt
+                if l1 > 4.0 * max(l2, 0.0) and l1 > 0.04 * res * res:
+                    # the minor axis: perpendicular to the major eigenvector
+                    if abs(vxy) > 1e-12:
+                        ux = l1 - vyy
+                        uy = vxy
+                    elif vxx >= vyy:
+                        ux = 1.0
+                        uy = 0.0
+                    else:
+                        ux = 0.0
+                        uy = 1.0
+                    cr = ex * uy - ey * ux
+                    best = cr * cr / (ux * ux + uy * uy)
         if best < 1e29:
             score += math.exp(-best / sigma2_score)
             loglik += -best / sigma2_lik
@@ -560,3 +607,43 @@ def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, r
                 if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid and stamp_m[i, j] != sid:
                     stamp_m[i, j] = sid
                     M[i, j] += 1
+
+
+@njit(cache=True)
+def incidence_sines(ranges, cosa, sina, min_chord, max_step):
+    """|sin| of the angle at which each beam meets its surface (NaN where no return).
+
+    The surface's direction on either side of a hit is the chord to the nearest hit on that
+    side at least `min_chord` away (at most `max_step` beams off: range noise swamps shorter
+    chords); of the two sides the steeper counts, so the edge of an object in front of a
+    wall keeps its own side. Without a usable chord on either side the beam counts as seen
+    head on (1)."""
+    n = ranges.shape[0]
+    out = np.full(n, np.nan)
+    mc2 = min_chord * min_chord
+    for k in range(n):
+        r = ranges[k]
+        if not (r == r):
+            continue
+        px = r * cosa[k]
+        py = r * sina[k]
+        best = -1.0
+        for side in (-1, 1):
+            for j in range(1, max_step + 1):
+                q = k + side * j
+                if q < 0 or q >= n:
+                    break
+                rq = ranges[q]
+                if not (rq == rq):
+                    continue
+                tx = rq * cosa[q] - px
+                ty = rq * sina[q] - py
+                L2 = tx * tx + ty * ty
+                if L2 >= mc2 or j == max_step:
+                    if L2 > 0:
+                        v = abs(cosa[k] * ty - sina[k] * tx) / math.sqrt(L2)
+                        if v > best:
+                            best = v
+                    break
+        out[k] = best if best >= 0 else 1.0
+    return out

@@ -16,6 +16,25 @@ from . import kernels, se2
 from .grid import GridSpec
 from .rbpf import TileMaps
 
+# a surface's direction at a hit: the chord to a neighbouring hit this far away (3 cm range
+# noise tilts it by ~10 degrees), at most this many beams off
+GRAZING_CHORD_M = 0.2
+GRAZING_MAX_STEP = 12
+
+
+def grazing_removed(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, min_incidence_deg: float) -> np.ndarray:
+    """The scan with the beams that meet their surface at a grazing angle set to NaN (no return).
+
+    A wall seen at a grazing angle is hit at points far apart; matched against a map made of
+    earlier scans' hits, such beams score best where they repeat an earlier scan's beams, i.e.
+    at the earlier pose: along a long wall that pulls the match back and stalls the odometry."""
+    if min_incidence_deg <= 0:
+        return ranges
+    sin_inc = kernels.incidence_sines(ranges, cos_a, sin_a, GRAZING_CHORD_M, GRAZING_MAX_STEP)
+    out = ranges.copy()
+    out[sin_inc < math.sin(math.radians(min_incidence_deg))] = np.nan
+    return out
+
 
 def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
                    range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
@@ -82,7 +101,7 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
         if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
             velocity = np.zeros(3)
         pred = se2.compose(prev, velocity)
-        r = ranges[k, idx]
+        r = grazing_removed(ranges[k], cos_all, sin_all, cfg.match_min_incidence_deg)[idx]
         valid = int(np.isfinite(r).sum())
         if valid < 3:
             poses[k] = pred
