@@ -195,9 +195,24 @@ def test_the_cloud_stage_on_the_office_loop(office, office_map):
     cloud = Cloud.load(path)
     assert len(cloud) == summary["points"] > 1_000_000
     assert summary["coloured_points"] / summary["points"] > 0.95
+    from slamdesk.recording.model import interpolate_poses
+    from slamdesk.recording.tum import read_tum
+    from slamdesk.slam import se2
+
     world = World.model_validate_json((office / "ground_truth" / "world.json").read_text())
     gt = read_recording(office).ground_truth
-    T = world_from_base(gt.poses[:1])[0]  # the map frame is the start pose
+    T = world_from_base(gt.poses[:1])[0]  # the map frame is the start pose ...
+    # ... up to the error of the first metres' heading, which turns the whole map (0.2 degrees is
+    # 8 cm at 25 m): the map laid on the truth as a survey would (a rigid fit of the trajectory)
+    t, est = read_tum(office_map / "trajectory.tum")
+    true = se2.compose(se2.inverse(gt.poses[0]), interpolate_poses(gt.timestamps, gt.poses, t))
+    A, B = est[:, :2], true[:, :2]
+    ma, mb = A.mean(0), B.mean(0)
+    U, _, Vt = np.linalg.svd((B - mb).T @ (A - ma))
+    R = U @ np.diag([1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    fit = np.eye(4)
+    fit[:2, :2], fit[:2, 3] = R, mb - R @ ma
+    T = T @ fit
     pts = cloud.xyz[::20] @ T[:3, :3].T + T[:3, 3]
     d = surface_distance(compile_world(world), pts)
     assert np.median(d) < 0.015 and (d < 0.05).mean() > 0.95, (np.median(d), (d < 0.05).mean())  # the issue's bar

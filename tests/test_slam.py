@@ -146,8 +146,7 @@ def test_incidence_of_a_wall_and_the_edges_of_a_post_in_front_of_it():
     a = np.radians(np.linspace(5, 175, 681))
     r = 3.0 / np.sin(a)
     # a post of radius 0.2 at (0, 2): its beams end on it, not on the wall
-    dx, dy = np.cos(a), np.sin(a)
-    b = -2.0 * dy
+    b = -2.0 * np.sin(a)
     disc = b * b - (4.0 - 0.04)
     hit = disc >= 0
     t = (-b - np.sqrt(np.where(hit, disc, 0))) / 1.0
@@ -188,3 +187,28 @@ def test_slam_along_one_wall_with_posts_keeps_its_pace():
     assert truth[0] == pytest.approx(50.0, abs=0.5)
     assert walked[0] == pytest.approx(truth[0], rel=0.01)
     assert abs(walked[1]) < 0.2
+
+
+def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
+    from slamdesk.slam.keyframes import motion_agrees, odometry_edges
+    from slamdesk.slam.result import Node
+
+    # 40 nodes 0.25 m apart along x; the motion source in another frame, 0.5% long
+    filt = np.c_[np.arange(40) * 0.25, np.zeros(40), np.zeros(40)]
+    frame = np.array([5.0, 5.0, 1.0])
+    motion = se2.compose(np.repeat(frame[None], 40, 0), np.c_[filt[:, 0] * 1.005, filt[:, 1:]])
+    nodes = [Node(i, i, float(i), p) for i, p in enumerate(filt)]
+    f = odometry_edges(nodes, CFG.slam)
+    m = odometry_edges(nodes, CFG.slam, motion)
+    avg = odometry_edges(nodes, CFG.slam, motion, mean=True)
+    assert f[0].delta == pytest.approx([0.25, 0, 0])
+    assert m[0].delta == pytest.approx([0.25 * 1.005, 0, 0])  # in the first node's frame
+    assert all(e.delta == pytest.approx((a.delta + b.delta) / 2) for e, a, b in zip(avg, f, m))
+    assert motion_agrees(nodes, motion, CFG.slam).all()
+    # the motion source slides 30 cm over the last metres: there the edges are the filter's
+    slid = motion.copy()
+    slid[30:] = se2.compose(slid[30:], np.array([0.3, 0.0, 0.0]))
+    agree = motion_agrees(nodes, slid, CFG.slam)
+    assert agree[:15].all() and not agree[25:35].any()
+    avg = odometry_edges(nodes, CFG.slam, slid, mean=True)
+    assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)

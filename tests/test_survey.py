@@ -87,8 +87,7 @@ def test_the_office_loop_spans_are_within_the_tolerance(client, office):
     """The ground-truth targets imported as check points, clicked where the map puts them, every
     pair a span measured against the surveyed distances; the report counts them against the 5 cm
     bar (the paper's), and its CSV and HTML carry the same numbers. Measured on this map: RMSE
-    2.6 cm, 42 of 45 within 5 cm, the worst 6.1 cm (the bar is not met everywhere yet: the
-    filter's along-corridor error, see docs/benchmarks.md)."""
+    1.5 cm, the worst 3.7 cm, every span within 5 cm (docs/benchmarks.md)."""
     rid = client.rid
     targets_csv = (office / "ground_truth" / "targets.csv").read_text()
     got = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": targets_csv, "name": "targets.csv"})
@@ -105,9 +104,9 @@ def test_the_office_loop_spans_are_within_the_tolerance(client, office):
     spans = client.get(f"/api/recordings/{rid}/spans").json()
     assert len(spans) == 45 and all(s["reference_source"] == "surveyed" for s in spans)
     errors = np.array([s["error_m"] for s in spans])
-    assert np.abs(errors).max() < 0.08 and np.sqrt(np.mean(errors ** 2)) < 0.035, errors
+    assert np.abs(errors).max() < 0.05 and np.sqrt(np.mean(errors ** 2)) < 0.025, errors
     within = int((np.abs(errors) <= 0.05).sum())
-    assert within >= 40
+    assert within == 45
     report = client.get(f"/api/recordings/{rid}/report").json()
     assert report["summary"]["passed"] == within and report["summary"]["failed"] == 45 - within
     assert report["summary"]["all_within_tolerance"] == (within == 45)

@@ -48,7 +48,7 @@ class SlamConfig(_Section):
     proposal_step_xy: float = 0.01
     proposal_step_theta_deg: float = 0.3
     # LiDAR odometry (the motion source when a recording has no odometry)
-    lo_local_map_scans: int = Field(30, gt=1, description="scans in a local map before it restarts")
+    lo_local_map_scans: int = Field(60, gt=1, description="scans in a local map before it restarts")
     lo_integrate_translation: float = 0.1
     lo_integrate_rotation_deg: float = 2.0
     lo_good_match_fraction: float = Field(0.6, description="below: search a window instead of hill climbing")
@@ -68,6 +68,13 @@ class SlamConfig(_Section):
     # -- keyframe nodes and their edges ----------------------------------------------------------
     node_min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
     node_min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")
+    edge_source: Literal["auto", "filter", "motion", "mean"] = Field(
+        "auto", description="the relative poses of the edges between consecutive nodes: the filter's, the motion "
+        "source's (odometry or LiDAR odometry), or their mean where they agree; auto = the mean where LiDAR "
+        "odometry is the motion source, else the filter's")
+    edge_window_m: float = Field(5.0, gt=0, description="mean edges: the stretch over which the two must agree")
+    edge_max_disagreement: float = Field(0.01, ge=0, description="mean edges: more disagreement than this "
+                                         "fraction of the stretch's length, and the edge is the filter's")
     # Odometry edge covariance: sigma = base + factor * |motion|, per axis.
     odom_sigma_xy_base: float = 0.02
     odom_sigma_xy_per_m: float = 0.05

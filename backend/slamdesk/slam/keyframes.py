@@ -27,11 +27,43 @@ def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: SlamConfig) -> 
     return nodes
 
 
-def odometry_edges(nodes: list[Node], cfg: SlamConfig) -> list[OdometryEdge]:
-    """Consecutive nodes joined by their relative pose; covariance grows with the motion."""
+def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.ndarray:
+    """For each edge between consecutive nodes [len(nodes) - 1]: whether the nodes' poses and
+    `motion` agree on the stretch around it (`edge_window_m`) within `edge_max_disagreement`
+    of its length."""
+    P = np.array([n.pose for n in nodes])
+    M = motion[[n.scan_index for n in nodes]]
+    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P[:, :2], axis=0).T))]
+    half = cfg.edge_window_m / 2
+    out = np.zeros(max(len(nodes) - 1, 0), bool)
+    for i in range(len(out)):
+        j0 = int(np.searchsorted(s, s[i] - half))
+        j1 = max(int(np.searchsorted(s, s[i + 1] + half, side="right")) - 1, i + 1)
+        f, g = se2.between(P[j0], P[j1]), se2.between(M[j0], M[j1])
+        length = max(s[j1] - s[j0], cfg.edge_window_m)
+        out[i] = math.hypot(f[0] - g[0], f[1] - g[1]) <= cfg.edge_max_disagreement * length
+    return out
+
+
+def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None = None,
+                   mean: bool = False) -> list[OdometryEdge]:
+    """Consecutive nodes joined by their relative pose: the nodes' own, that of `motion` [N, 3]
+    (a pose at every scan) between their scans, or (mean) the mean of the two where they agree;
+    covariance grows with the motion.
+
+    The mean: where the two disagree over a stretch by more than `edge_max_disagreement` of
+    its length (motion_agrees), one of them has failed and the edge is the nodes' own (the
+    filter's, which holds the whole map; LiDAR odometry's local map can slide)."""
+    agree = motion_agrees(nodes, motion, cfg) if motion is not None and mean else None
     edges = []
-    for a, b in zip(nodes[:-1], nodes[1:]):
+    for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
+        if motion is not None:
+            m = se2.between(motion[a.scan_index], motion[b.scan_index])
+            if not mean:
+                d = m
+            elif agree[i]:
+                d = np.array([(d[0] + m[0]) / 2, (d[1] + m[1]) / 2, d[2] + se2.wrap(m[2] - d[2]) / 2])
         dist = math.hypot(d[0], d[1])
         s_xy = cfg.odom_sigma_xy_base + cfg.odom_sigma_xy_per_m * dist
         s_th = math.radians(cfg.odom_sigma_theta_base_deg) + cfg.odom_sigma_theta_per_rad * abs(d[2])

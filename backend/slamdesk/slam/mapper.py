@@ -8,7 +8,7 @@ from ..config import PipelineConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from . import se2
-from .keyframes import odometry_edges, select_nodes
+from .keyframes import motion_agrees, odometry_edges, select_nodes
 from .lidar_odometry import lidar_odometry
 from .passthrough import odometry_passthrough
 from .rbpf import run_filter
@@ -44,7 +44,21 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
                            lambda f, m: report(span[0] + (span[1] - span[0]) * f, m))
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
-    res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, odometry_edges(nodes, cfg.slam))
+    # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
+    # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
+    # and is locally about twice as accurate as the filter, whose maps hold every earlier pass
+    # and whose poses are samples (office-loop: 1.5 vs 4.0 cm per 10 m), but its local map can
+    # slide where little constrains it (walking-street's south alley, +8 cm per 10 m); where
+    # the two disagree, the filter's. Wheel odometry is locally worse than the filter (Intel):
+    # there the filter's own.
+    source = cfg.slam.edge_source
+    if source == "auto":
+        source = "mean" if motion == "lidar-odometry" else "filter"
+    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, source == "mean")
+    edge_stats = {"edge_source": source}
+    if source == "mean" and len(nodes) > 1:
+        edge_stats["edges_from_the_filter"] = int((~motion_agrees(nodes, odo, cfg.slam)).sum())
+    res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.85 + 0.15 * f, m))
-    res.stats = {"particles": cfg.slam.particles, "motion": motion, **pf.stats.__dict__}
+    res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__}
     return res
