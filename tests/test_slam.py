@@ -170,7 +170,9 @@ def test_slam_along_one_wall_with_posts_keeps_its_pace():
     """A long wall on one side, posts 10 m apart, open on the other, no odometry: the alley of
     walking-street. Scored point to point, the matches were pulled back towards the earlier
     scans' hits (3.9% short here, 5 m short over 10 m there); the distance walked must now
-    be right within 1%."""
+    be right within 1% (0.6% with the defaults), and the heading hold within 1% sideways (35 cm:
+    the 60-scan local map bends it more than a 30-scan one, 12 cm, but gains elsewhere, see
+    docs/benchmarks.md)."""
     from slamdesk.recording.simulator.sim import simulate
     from slamdesk.recording.simulator.world import Cylinder, Rig, RigPath, Wall, World
     from slamdesk.slam.mapper import run_slam
@@ -186,7 +188,7 @@ def test_slam_along_one_wall_with_posts_keeps_its_pace():
     truth = se2.between(rec.ground_truth.poses[0], rec.ground_truth.poses[-1])
     assert truth[0] == pytest.approx(50.0, abs=0.5)
     assert walked[0] == pytest.approx(truth[0], rel=0.01)
-    assert abs(walked[1]) < 0.2
+    assert abs(walked[1]) < 0.01 * truth[0]
 
 
 def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():

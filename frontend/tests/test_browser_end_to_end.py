@@ -38,8 +38,10 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     page.screenshot(path=str(SHOTS / "e2e-1-imported.png"), full_page=True)
     # 2. open the viewer (from the dashboard's link), approve one pending candidate, reject the other
     pending = [r[0] for r in db.execute("select id from loop_candidate where status = 'pending' order by id")]
-    assert len(pending) >= 2
-    first, second = pending[:2]
+    accepted = [r[0] for r in db.execute("select id from loop_candidate where status = 'accepted' order by id")]
+    assert pending and accepted
+    # the other: a second pending one, or else one accepted automatically (QA may reject those too)
+    first, second = pending[0], pending[1] if len(pending) > 1 else accepted[0]
     viewer = page  # the same tab: the viewer, then back to the dashboard
     viewer.set_viewport_size({"width": 1280, "height": 800})
     viewer.goto(page.locator("#viewer-link").get_attribute("href"))
@@ -47,6 +49,11 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     viewer.get_by_role("button", name="Refresh (after a re-optimisation)").click()  # imported after it started
     expect(viewer.get_by_text("graph version 1", exact=False)).to_be_visible(timeout=60_000)
     decide_in_viewer(viewer, db, first, "qa-lee", "approve")
+    if second not in pending:  # brought up as the dashboard's "View in 3D" does
+        rid = db.execute("select id from recording").fetchone()[0]
+        got = viewer.request.post(f"{viewer_server['url']}/api/viewer/focus",
+                                  data={"recording_id": rid, "candidate_id": second})
+        assert got.ok, got.text()
     decide_in_viewer(viewer, db, second, "qa-lee", "reject", "the two images show different doors")
     assert db.execute("select reason from loop_candidate where id = ?", (second,)).fetchone() == \
         ("the two images show different doors",)
