@@ -46,7 +46,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
-    # and is locally about twice as accurate as the filter, whose maps hold every earlier pass
+    # and is locally more accurate than the filter, whose maps hold every earlier pass
     # and whose poses are samples (office-loop: 1.5 vs 2.6 cm per 10 m), but its local map can
     # slide where little constrains it (walking-street's south alley, +8 cm per 10 m); where
     # the two disagree, the filter's. Wheel odometry is locally worse than the filter (Intel):
