@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from slamdesk.config import load_config
+from slamdesk.metrics.alignment import rigid_fit_2d
 from slamdesk.recording import read_recording
 from slamdesk.recording.model import interpolate_poses
 from slamdesk.slam import se2
@@ -24,12 +25,9 @@ from slamdesk.slam.rbpf import run_filter
 
 def errors(poses: np.ndarray, truth: np.ndarray, step_m: float = 10.0) -> dict:
     """Rigid-fit position error, and the relative pose error over every `step_m` of travel."""
-    A, B = poses[:, :2], truth[:, :2]
-    ma, mb = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((B - mb).T @ (A - ma))
-    R = U @ np.diag([1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    e = np.hypot(*((A - ma) @ R.T + mb - B).T)
-    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(B, axis=0).T))]
+    R, t = rigid_fit_2d(poses[:, :2], truth[:, :2])
+    e = np.hypot(*(poses[:, :2] @ R.T + t - truth[:, :2]).T)
+    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))]
     segments, k = [], 0
     while True:
         j = int(np.searchsorted(s, s[k] + step_m))

@@ -195,6 +195,7 @@ def test_the_cloud_stage_on_the_office_loop(office, office_map):
     cloud = Cloud.load(path)
     assert len(cloud) == summary["points"] > 1_000_000
     assert summary["coloured_points"] / summary["points"] > 0.95
+    from slamdesk.metrics.alignment import rigid_fit_2d
     from slamdesk.recording.model import interpolate_poses
     from slamdesk.recording.tum import read_tum
     from slamdesk.slam import se2
@@ -206,12 +207,8 @@ def test_the_cloud_stage_on_the_office_loop(office, office_map):
     # 8 cm at 25 m): the map laid on the truth as a survey would (a rigid fit of the trajectory)
     t, est = read_tum(office_map / "trajectory.tum")
     true = se2.compose(se2.inverse(gt.poses[0]), interpolate_poses(gt.timestamps, gt.poses, t))
-    A, B = est[:, :2], true[:, :2]
-    ma, mb = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((B - mb).T @ (A - ma))
-    R = U @ np.diag([1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
     fit = np.eye(4)
-    fit[:2, :2], fit[:2, 3] = R, mb - R @ ma
+    fit[:2, :2], fit[:2, 3] = rigid_fit_2d(est[:, :2], true[:, :2])
     T = T @ fit
     pts = cloud.xyz[::20] @ T[:3, :3].T + T[:3, 3]
     d = surface_distance(compile_world(world), pts)

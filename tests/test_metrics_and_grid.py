@@ -69,3 +69,16 @@ def test_compiled_counts_equal_the_numpy_reference(office):
     assert set(a.tiles) == set(b.tiles) and len(a.tiles) > 10
     for k in b.tiles:
         assert np.array_equal(a.tiles[k][0], b.tiles[k][0]) and np.array_equal(a.tiles[k][1], b.tiles[k][1]), k
+
+
+def test_rigid_fit_recovers_a_rotation_and_a_shift():
+    from slamdesk.metrics.alignment import rigid_fit_2d
+
+    rng = np.random.default_rng(4)
+    est = rng.uniform(-20, 20, (200, 2))
+    a = np.radians(0.3)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    truth = est @ R.T + [1.5, -0.7] + rng.normal(0, 0.01, (200, 2))
+    R_fit, t_fit = rigid_fit_2d(est, truth)
+    assert np.degrees(np.arctan2(R_fit[1, 0], R_fit[0, 0])) == pytest.approx(0.3, abs=0.01)
+    assert t_fit == pytest.approx([1.5, -0.7], abs=0.01) and np.linalg.det(R_fit) == pytest.approx(1.0)

@@ -149,7 +149,7 @@ def test_incidence_of_a_wall_and_the_edges_of_a_post_in_front_of_it():
     b = -2.0 * np.sin(a)
     disc = b * b - (4.0 - 0.04)
     hit = disc >= 0
-    t = (-b - np.sqrt(np.where(hit, disc, 0))) / 1.0
+    t = -b - np.sqrt(np.where(hit, disc, 0))
     on_post = hit & (t > 0) & (t < r)
     r = np.where(on_post, t, r)
     s = kernels.incidence_sines(r, np.cos(a), np.sin(a), 0.2, 12)
@@ -202,7 +202,7 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     nodes = [Node(i, i, float(i), p) for i, p in enumerate(filt)]
     f = odometry_edges(nodes, CFG.slam)
     m = odometry_edges(nodes, CFG.slam, motion)
-    avg = odometry_edges(nodes, CFG.slam, motion, mean=True)
+    avg = odometry_edges(nodes, CFG.slam, motion, motion_agrees(nodes, motion, CFG.slam))
     assert f[0].delta == pytest.approx([0.25, 0, 0])
     assert m[0].delta == pytest.approx([0.25 * 1.005, 0, 0])  # in the first node's frame
     assert all(e.delta == pytest.approx((a.delta + b.delta) / 2) for e, a, b in zip(avg, f, m))
@@ -212,5 +212,5 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     slid[30:] = se2.compose(slid[30:], np.array([0.3, 0.0, 0.0]))
     agree = motion_agrees(nodes, slid, CFG.slam)
     assert agree[:15].all() and not agree[25:35].any()
-    avg = odometry_edges(nodes, CFG.slam, slid, mean=True)
+    avg = odometry_edges(nodes, CFG.slam, slid, agree)
     assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)

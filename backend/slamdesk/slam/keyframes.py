@@ -46,23 +46,20 @@ def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.
 
 
 def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None = None,
-                   mean: bool = False) -> list[OdometryEdge]:
-    """Consecutive nodes joined by their relative pose: the nodes' own, that of `motion` [N, 3]
-    (a pose at every scan) between their scans, or (mean) the mean of the two where they agree;
-    covariance grows with the motion.
-
-    The mean: where the two disagree over a stretch by more than `edge_max_disagreement` of
-    its length (motion_agrees), one of them has failed and the edge is the nodes' own (the
-    filter's, which holds the whole map; LiDAR odometry's local map can slide)."""
-    agree = motion_agrees(nodes, motion, cfg) if motion is not None and mean else None
+                   mean_where: np.ndarray | None = None) -> list[OdometryEdge]:
+    """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
+    [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
+    (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
+    elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
+    local map can slide). Covariance grows with the motion."""
     edges = []
     for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
         if motion is not None:
             m = se2.between(motion[a.scan_index], motion[b.scan_index])
-            if not mean:
+            if mean_where is None:
                 d = m
-            elif agree[i]:
+            elif mean_where[i]:
                 d = np.array([(d[0] + m[0]) / 2, (d[1] + m[1]) / 2, d[2] + se2.wrap(m[2] - d[2]) / 2])
         dist = math.hypot(d[0], d[1])
         s_xy = cfg.odom_sigma_xy_base + cfg.odom_sigma_xy_per_m * dist

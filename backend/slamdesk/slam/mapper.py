@@ -54,10 +54,12 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     source = cfg.slam.edge_source
     if source == "auto":
         source = "mean" if motion == "lidar-odometry" else "filter"
-    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, source == "mean")
     edge_stats = {"edge_source": source}
-    if source == "mean" and len(nodes) > 1:
-        edge_stats["edges_from_the_filter"] = int((~motion_agrees(nodes, odo, cfg.slam)).sum())
+    agree = None
+    if source == "mean":
+        agree = motion_agrees(nodes, odo, cfg.slam)
+        edge_stats["edges_from_the_filter"] = int((~agree).sum())
+    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.85 + 0.15 * f, m))
     res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__}
