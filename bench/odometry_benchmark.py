@@ -3,6 +3,7 @@ loop closure: how far each drifts (after a rigid fit to the truth, what spans be
 see) and how good each is locally (the error of the relative pose over every 10 m of travel).
 
     .venv/bin/python bench/odometry_benchmark.py --recording DIR [--config FILE] [--seed N] [--segments]
+                                                [--lidar-only]
 
 DIR is a `slamdesk simulate` output folder (e.g. `slamdesk simulate builtin:walking-street --seed 1
 --out DIR`). --segments prints every 10 m stretch, to find where one of them slides."""
@@ -50,6 +51,7 @@ def main() -> None:
     ap.add_argument("--config")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--segments", action="store_true")
+    ap.add_argument("--lidar-only", action="store_true", help="LiDAR odometry alone, not the filter")
     args = ap.parse_args()
     cfg = load_config(args.config)
     rec = read_recording(args.recording)
@@ -62,11 +64,13 @@ def main() -> None:
     t0 = time.perf_counter()
     lo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map)
     t1 = time.perf_counter()
-    filt, _ = run_filter(h.ranges, angles, mount, h.range_max, lo, cfg.slam, cfg.map, args.seed)
-    t2 = time.perf_counter()
+    runs = [("LiDAR odometry", lo, t1 - t0)]
+    if not args.lidar_only:
+        filt, _ = run_filter(h.ranges, angles, mount, h.range_max, lo, cfg.slam, cfg.map, args.seed)
+        runs.append(("particle filter", filt, time.perf_counter() - t1))
     duration = float(h.timestamps[-1] - h.timestamps[0])
     print(f"{rec.name}: {len(h.timestamps)} scans of {h.num_beams} beams, {duration:.0f} s of recording")
-    for name, poses, secs in (("LiDAR odometry", lo, t1 - t0), ("particle filter", filt, t2 - t1)):
+    for name, poses, secs in runs:
         r = errors(poses, truth)
         print(f"{name:16s} {secs:6.1f} s: after a rigid fit mean {r['rigid_mean'] * 100:.2f} cm, p95 "
               f"{r['rigid_p95'] * 100:.2f}, max {r['rigid_max'] * 100:.2f}; per 10 m median {r['seg_median'] * 100:.1f} cm, "

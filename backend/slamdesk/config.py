@@ -60,6 +60,9 @@ class SlamConfig(_Section):
     lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
     match_min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "
                                            "meeting their surface at less than this angle (0: none)")
+    lo_weak_direction_ratio: float = Field(
+        0.15, ge=0, le=1, description="LiDAR odometry adds the beams that hold a direction of motion the evenly "
+        "spaced ones leave weaker than this fraction of the strongest (a wall's few posts); 0: never")
     # scan-to-map refinement of every scan after the graph optimisation (slam/refine.py)
     refine_scans: bool = True
     refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")

@@ -27,6 +27,9 @@ _numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 # matches only the front cell, whose mean hit point lies ~2 cm in front of the wall, and each
 # scan inserted at the pose it gave pushed the walls further: the simulated office loop came
 # out 0.28% short. Without it Intel improves too (0.0217 -> 0.0211 m).
+# the surface near an endpoint is fitted to the hits around it weighed by a Gaussian of this
+# many cells (score_pose)
+SURFACE_SIGMA_CELLS = 0.5
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
 
 
@@ -50,6 +53,7 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
     """
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
+    inv_w2 = 1.0 / (2.0 * (SURFACE_SIGMA_CELLS * res) ** 2)
     c = math.cos(pth)
     s = math.sin(pth)
     score = 0.0
@@ -76,6 +80,9 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
         sxy = 0.0
         syy = 0.0
         cells = 0
+        ox = hx - (hi - half) * res
+        oy = hy - (hj - half) * res
+        sv = 0.0
         for xx in range(-kernel, kernel + 1):
             ci = hi + xx
             ti = ci >> shift
@@ -98,11 +105,14 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
                 my = (cj - hj) * res + C[lsl, a, b, 3] / h
                 sw += h
                 sm += C[lsl, a, b, 1]
-                sx += h * mx
-                sy += h * my
-                sxx += h * mx * mx
-                sxy += h * mx * my
-                syy += h * my * my
+                dd = (mx - ox) * (mx - ox) + (my - oy) * (my - oy)
+                wv = h * math.exp(-dd * inv_w2)
+                sv += wv
+                sx += wv * mx
+                sy += wv * my
+                sxx += wv * mx * mx
+                sxy += wv * mx * my
+                syy += wv * my * my
                 cells += 1
         best = 1e30
         if cells > 0 and sw > occ_thr * (sw + sm):
@@ -113,16 +123,21 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
             # ahead of the truth. Where the hits lie along a line, the distance is to that
             # line (point to plane): to the nearest hit point the score would peak where a
             # beam repeats an earlier scan's beam, i.e. at the earlier pose, and matches along
-            # a wall would be pulled back.
-            cx = sx / sw
-            cy = sy / sw
+            # a wall would be pulled back. The hits are also weighed by their closeness to the
+            # endpoint (SURFACE_SIGMA_CELLS): on a curved surface the mean of a window's hits
+            # lies inside it (by the window's half-width squared over six radii: 5 mm on a
+            # post of 20 cm), which pulled every match towards the posts and pillars in view,
+            # most of them ahead of the rig (a scan matched against the scans behind it along
+            # a wall with posts: 7.0 mm ahead; weighed: 0.4 mm).
+            cx = sx / sv
+            cy = sy / sv
             ex = hx - ((hi - half) * res + cx)
             ey = hy - ((hj - half) * res + cy)
             best = ex * ex + ey * ey
             if cells > 1:
-                vxx = sxx / sw - cx * cx
-                vxy = sxy / sw - cx * cy
-                vyy = syy / sw - cy * cy
+                vxx = sxx / sv - cx * cx
+                vxy = sxy / sv - cx * cy
+                vyy = syy / sv - cy * cy
                 tr = 0.5 * (vxx + vyy)
                 dt = math.sqrt(max(0.25 * (vxx - vyy) ** 2 + vxy * vxy, 0.0))
                 l1 = tr + dt
@@ -609,17 +624,25 @@ def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, r
                     M[i, j] += 1
 
 
-@njit(cache=True)
 def incidence_sines(ranges, cosa, sina, min_chord, max_step):
-    """|sin| of the angle at which each beam meets its surface (NaN where no return).
+    """|sin| of the angle at which each beam meets its surface (NaN where no return); see
+    surface_at_hits."""
+    return surface_at_hits(ranges, cosa, sina, min_chord, max_step)[0]
+
+
+@njit(cache=True)
+def surface_at_hits(ranges, cosa, sina, min_chord, max_step):
+    """The surface at each hit: |sin| of the angle at which the beam meets it, and its direction
+    in the sensor frame (radians in [0, pi)); NaN where no return.
 
     The surface's direction on either side of a hit is the chord to the nearest hit on that
     side at least `min_chord` away (at most `max_step` beams off: range noise swamps shorter
     chords); of the two sides the steeper counts, so the edge of an object in front of a
     wall keeps its own side. Without a usable chord on either side the beam counts as seen
-    head on (1)."""
+    head on (1, the surface across the beam)."""
     n = ranges.shape[0]
     out = np.full(n, np.nan)
+    direction = np.full(n, np.nan)
     mc2 = min_chord * min_chord
     for k in range(n):
         r = ranges[k]
@@ -628,6 +651,8 @@ def incidence_sines(ranges, cosa, sina, min_chord, max_step):
         px = r * cosa[k]
         py = r * sina[k]
         best = -1.0
+        bx = -sina[k]
+        by = cosa[k]
         for side in (-1, 1):
             for j in range(1, max_step + 1):
                 q = k + side * j
@@ -644,6 +669,14 @@ def incidence_sines(ranges, cosa, sina, min_chord, max_step):
                         v = abs(cosa[k] * ty - sina[k] * tx) / math.sqrt(L2)
                         if v > best:
                             best = v
+                            bx = tx
+                            by = ty
                     break
         out[k] = best if best >= 0 else 1.0
-    return out
+        a = math.atan2(by, bx)
+        if a < 0:
+            a += math.pi
+        if a >= math.pi:
+            a -= math.pi
+        direction[k] = a
+    return out, direction

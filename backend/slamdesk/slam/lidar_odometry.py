@@ -36,6 +36,32 @@ def grazing_removed(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, mi
     return out
 
 
+def with_weak_direction_held(even: np.ndarray, direction: np.ndarray, min_ratio: float, extra: int) -> np.ndarray:
+    """The evenly spaced beams `even` [ascending], and, where the surfaces they hit leave one
+    direction of motion weak (the smaller eigenvalue of the sum of their normals' n n^T under
+    `min_ratio` of the larger: a wall with a few posts, a corridor), up to `extra` more beams
+    that hold it: those whose surface normal lies within 45 degrees of that direction.
+
+    Along a wall evenly spaced beams are nearly all on the wall, the few posts, the only hold
+    along it, are lost to the subsampling, and the match slides (LiDAR odometry ran 1% long
+    along a 60 m alley). Only the weak scans change, so a room's match stays as it was.
+    `direction`: the surface's direction at each hit (radians, NaN: unusable)."""
+    sel = even[np.isfinite(direction[even])]
+    if len(sel) < 3:
+        return sel
+    n = np.stack([-np.sin(direction[sel]), np.cos(direction[sel])], axis=1)
+    w, v = np.linalg.eigh(n.T @ n)
+    if w[0] >= min_ratio * w[1]:
+        return sel
+    rest = np.flatnonzero(np.isfinite(direction))
+    rest = rest[~np.isin(rest, sel)]
+    along = np.abs(-np.sin(direction[rest]) * v[0, 0] + np.cos(direction[rest]) * v[1, 0])
+    hold = rest[along >= math.cos(math.pi / 4)]
+    if len(hold) > extra:
+        hold = hold[np.linspace(0, len(hold) - 1, extra).round().astype(np.int64)]
+    return np.sort(np.concatenate([sel, hold]))
+
+
 def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
                    range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
                    progress: Callable[[float, str], None] | None = None) -> np.ndarray:
@@ -65,6 +91,7 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
     last_integrated = np.zeros(3)
     velocity = np.zeros(3)  # per scan, in the previous pose's frame
     min_rot = math.radians(cfg.lo_integrate_rotation_deg)
+    min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
 
     def integrate(k: int, pose: np.ndarray) -> None:
         nonlocal active
@@ -101,7 +128,15 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
         if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
             velocity = np.zeros(3)
         pred = se2.compose(prev, velocity)
-        r = grazing_removed(ranges[k], cos_all, sin_all, cfg.match_min_incidence_deg)[idx]
+        if cfg.lo_weak_direction_ratio > 0:
+            sin_inc, direction = kernels.surface_at_hits(ranges[k], cos_all, sin_all, GRAZING_CHORD_M,
+                                                         GRAZING_MAX_STEP)
+            direction[(sin_inc < min_sin_inc)] = np.nan
+            use = with_weak_direction_held(idx, direction, cfg.lo_weak_direction_ratio, len(idx))
+            r, cos_m, sin_m = ranges[k][use], cos_all[use], sin_all[use]
+        else:
+            r = grazing_removed(ranges[k], cos_all, sin_all, cfg.match_min_incidence_deg)[idx]
+            cos_m, sin_m = cos_all[idx], sin_all[idx]
         valid = int(np.isfinite(r).sum())
         if valid < 3:
             poses[k] = pred
