@@ -166,6 +166,63 @@ def test_incidence_of_a_wall_and_the_edges_of_a_post_in_front_of_it():
     assert grazing[clear].tolist() == (inc[clear] < 15).tolist() and grazing[clear].sum() > 50
 
 
+def test_surface_directions_at_hits():
+    # a wall along y = 3 seen from the origin: its direction is the x axis (0 or pi) everywhere
+    a = np.radians(np.linspace(20, 160, 561))
+    r = 3.0 / np.sin(a)
+    r[100] = np.nan
+    s, d = kernels.surface_at_hits(r, np.cos(a), np.sin(a), 0.2, 12)
+    assert np.isnan(d[100]) and np.isnan(s[100])
+    ok = np.isfinite(d)
+    assert np.all((d[ok] >= 0) & (d[ok] < np.pi))
+    assert np.minimum(d[ok], np.pi - d[ok]).max() < 1e-6
+    assert np.allclose(s[ok], np.sin(a[ok]), atol=0.02)
+
+
+def test_weak_direction_held_by_the_few_beams_across_it():
+    from slamdesk.slam.lidar_odometry import with_weak_direction_held
+
+    # 1000 beams on walls along x (direction 0), 12 on posts (surfaces facing every way)
+    direction = np.zeros(1012)
+    direction[500:512] = np.linspace(0.1, 3.0, 12)
+    direction[::97] = np.nan
+    even = np.arange(0, 1012, 6)
+    use = with_weak_direction_held(even, direction, 0.15, len(even))
+    # the weak direction is x: all the posts' beams whose surface faces it within 45 degrees are added
+    holds_x = np.flatnonzero(np.isfinite(direction) & (np.abs(np.cos(direction)) <= math.cos(math.pi / 4)))
+    assert set(holds_x) <= set(use.tolist()) and len(holds_x) >= 4
+    assert np.all(np.isfinite(direction[use])) and np.all(np.diff(use) > 0)
+    # a room: surfaces every way already among the evenly spaced ones, nothing added
+    room = np.linspace(0, np.pi, 1012, endpoint=False)
+    assert with_weak_direction_held(even, room, 0.15, len(even)).tolist() == even.tolist()
+
+
+def test_a_match_is_not_pulled_towards_a_post():
+    """A post of 20 cm radius mapped from all round its near side, and scans of it matched from
+    their true poses. The mean of a window's hits on a curved surface lies inside it (here 5 mm:
+    the matches came out 6.1 mm towards the post on average); weighed by their closeness to the
+    endpoint, 2.6 mm."""
+
+    def post_ranges(sensor, angles, radius=0.2):
+        d = np.stack([np.cos(angles + sensor[2]), np.sin(angles + sensor[2])], 1)
+        b = d @ sensor[:2]
+        disc = b * b - (sensor[:2] @ sensor[:2] - radius ** 2)
+        t = -b - np.sqrt(np.where(disc >= 0, disc, 0))
+        return np.where((disc >= 0) & (t > 0), t, np.nan)
+
+    angles = np.radians(np.linspace(-135, 135, 1081))
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    rng = np.random.default_rng(0)
+    for b in np.radians(np.linspace(120, 240, 41)):
+        p = np.array([2.5 * math.cos(b), 2.5 * math.sin(b), b + math.pi])
+        sm.add_scan(p, post_ranges(p, angles) + rng.normal(0, 0.01, len(angles)))
+    towards = []
+    for b in np.radians(np.linspace(125, 235, 23)):
+        p = np.array([2.0 * math.cos(b), 2.0 * math.sin(b), b + math.pi])
+        towards.append(se2.between(p, sm.match(post_ranges(p, angles), p).pose)[0])
+    assert abs(np.mean(towards)) < 0.004
+
+
 def test_slam_along_one_wall_with_posts_keeps_its_pace():
     """A long wall on one side, posts 10 m apart, open on the other, no odometry: the alley of
     walking-street. Scored point to point, the matches were pulled back towards the earlier
