@@ -1,7 +1,8 @@
 """The whole pipeline (slam, loops, optimise) on the real logs: relation error on Intel (with its
-odometry, and without), wall clock of the stages and peak memory, and the map images for docs/.
+odometry, and without), wall clock of the stages and peak memory, and the map images (in
+out/bench/, or in docs/ with --docs-figures, to refresh the figures docs/benchmarks.md shows).
 
-    .venv/bin/python bench/slam_benchmark.py [--quick]
+    .venv/bin/python bench/slam_benchmark.py [--quick] [--docs-figures]
 
 Each run is `slamdesk map` in a subprocess, so the numbers are those of the product."""
 
@@ -55,6 +56,8 @@ def docs_image(pgm: Path, png: Path, scale: int = 2) -> None:
 
 def main() -> None:
     quick = "--quick" in sys.argv
+    figures = ROOT / "docs" if "--docs-figures" in sys.argv else ROOT / "out" / "bench"
+    figures.mkdir(parents=True, exist_ok=True)
     print(f"machine: {platform.machine()}, {platform.platform()}, python {platform.python_version()}, "
           f"{len(__import__('os').sched_getaffinity(0))} cores")
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,11 +83,11 @@ def main() -> None:
             if rel:
                 print("   relations:", relations(out))
             if log.name.startswith("mit"):
-                docs_image(out / "map.pgm", ROOT / "docs" / "mit-csail-map.png")
-                print("   wrote docs/mit-csail-map.png")
+                docs_image(out / "map.pgm", figures / "mit-csail-map.png")
+                print(f"   wrote {figures / 'mit-csail-map.png'}")
             if log.name.startswith("intel") and not config:
-                docs_image(out / "map.pgm", ROOT / "docs" / "intel-map.png")
-                print("   wrote docs/intel-map.png")
+                docs_image(out / "map.pgm", figures / "intel-map.png")
+                print(f"   wrote {figures / 'intel-map.png'}")
 
 
 if __name__ == "__main__":

@@ -152,7 +152,7 @@ def test_incidence_of_a_wall_and_the_edges_of_a_post_in_front_of_it():
     t = -b - np.sqrt(np.where(hit, disc, 0))
     on_post = hit & (t > 0) & (t < r)
     r = np.where(on_post, t, r)
-    s = kernels.incidence_sines(r, np.cos(a), np.sin(a), 0.2, 12)
+    s, _ = kernels.surface_at_hits(r, np.cos(a), np.sin(a), 0.2, 12)
     wall = ~on_post
     # the wall, away from the post's shadow edges: the chord's direction is the wall's
     far = wall & (np.abs(np.degrees(a) - 90) > 12)
@@ -190,11 +190,14 @@ def test_weak_direction_held_by_the_few_beams_across_it():
     use = with_weak_direction_held(even, direction, 0.15, len(even))
     # the weak direction is x: all the posts' beams whose surface faces it within 45 degrees are added
     holds_x = np.flatnonzero(np.isfinite(direction) & (np.abs(np.cos(direction)) <= math.cos(math.pi / 4)))
-    assert set(holds_x) <= set(use.tolist()) and len(holds_x) >= 4
+    usable_even = even[np.isfinite(direction[even])]
+    assert len(holds_x) >= 4 and use.tolist() == sorted(set(usable_even.tolist()) | set(holds_x.tolist()))
     assert np.all(np.isfinite(direction[use])) and np.all(np.diff(use) > 0)
     # a room: surfaces every way already among the evenly spaced ones, nothing added
     room = np.linspace(0, np.pi, 1012, endpoint=False)
     assert with_weak_direction_held(even, room, 0.15, len(even)).tolist() == even.tolist()
+    # ratio 0: never added to, only the unusable beams left out
+    assert with_weak_direction_held(even, direction, 0.0, len(even)).tolist() == usable_even.tolist()
 
 
 def test_a_match_is_not_pulled_towards_a_post():

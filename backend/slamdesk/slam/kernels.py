@@ -80,9 +80,9 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
         sxy = 0.0
         syy = 0.0
         cells = 0
-        ox = hx - (hi - half) * res
+        ox = hx - (hi - half) * res  # the endpoint from its cell's corner, as the hit means
         oy = hy - (hj - half) * res
-        sv = 0.0
+        sv = 0.0  # the hits' counts weighed by closeness to the endpoint
         for xx in range(-kernel, kernel + 1):
             ci = hi + xx
             ti = ci >> shift
@@ -622,12 +622,6 @@ def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, r
                 if 0 <= i < I and 0 <= j < J and stamp_h[i, j] != sid and stamp_m[i, j] != sid:
                     stamp_m[i, j] = sid
                     M[i, j] += 1
-
-
-def incidence_sines(ranges, cosa, sina, min_chord, max_step):
-    """|sin| of the angle at which each beam meets its surface (NaN where no return); see
-    surface_at_hits."""
-    return surface_at_hits(ranges, cosa, sina, min_chord, max_step)[0]
 
 
 @njit(cache=True)

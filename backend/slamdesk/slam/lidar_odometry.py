@@ -22,32 +22,19 @@ GRAZING_CHORD_M = 0.2
 GRAZING_MAX_STEP = 12
 
 
-def grazing_removed(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, min_incidence_deg: float) -> np.ndarray:
-    """The scan with the beams that meet their surface at a grazing angle set to NaN (no return).
-
-    A wall seen at a grazing angle is hit at points far apart; matched against a map made of
-    earlier scans' hits, such beams score best where they repeat an earlier scan's beams, i.e.
-    at the earlier pose: along a long wall that pulls the match back and stalls the odometry."""
-    if min_incidence_deg <= 0:
-        return ranges
-    sin_inc = kernels.incidence_sines(ranges, cos_a, sin_a, GRAZING_CHORD_M, GRAZING_MAX_STEP)
-    out = ranges.copy()
-    out[sin_inc < math.sin(math.radians(min_incidence_deg))] = np.nan
-    return out
-
-
 def with_weak_direction_held(even: np.ndarray, direction: np.ndarray, min_ratio: float, extra: int) -> np.ndarray:
     """The evenly spaced beams `even` [ascending], and, where the surfaces they hit leave one
     direction of motion weak (the smaller eigenvalue of the sum of their normals' n n^T under
     `min_ratio` of the larger: a wall with a few posts, a corridor), up to `extra` more beams
-    that hold it: those whose surface normal lies within 45 degrees of that direction.
+    that hold it: those whose surface normal lies within 45 degrees of that direction
+    (`min_ratio` 0: never). Beams with no usable `direction` are left out.
 
     Along a wall evenly spaced beams are nearly all on the wall, the few posts, the only hold
     along it, are lost to the subsampling, and the match slides (LiDAR odometry ran 1% long
     along a 60 m alley). Only the weak scans change, so a room's match stays as it was.
     `direction`: the surface's direction at each hit (radians, NaN: unusable)."""
     sel = even[np.isfinite(direction[even])]
-    if len(sel) < 3:
+    if min_ratio <= 0 or len(sel) < 3:
         return sel
     n = np.stack([-np.sin(direction[sel]), np.cos(direction[sel])], axis=1)
     w, v = np.linalg.eigh(n.T @ n)
@@ -79,7 +66,6 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
     cos_all, sin_all = np.cos(angles), np.sin(angles)
     stride = max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))
     idx = np.arange(0, len(angles), stride)
-    cos_m, sin_m = cos_all[idx], sin_all[idx]
     sig2_score = (cfg.score_sigma_cells * res) ** 2
     sig2_lik = 2 * cfg.likelihood_sigma ** 2
     null_lik = -cfg.null_distance ** 2 / sig2_lik
@@ -128,15 +114,14 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
         if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
             velocity = np.zeros(3)
         pred = se2.compose(prev, velocity)
-        if cfg.lo_weak_direction_ratio > 0:
-            sin_inc, direction = kernels.surface_at_hits(ranges[k], cos_all, sin_all, GRAZING_CHORD_M,
-                                                         GRAZING_MAX_STEP)
-            direction[(sin_inc < min_sin_inc)] = np.nan
-            use = with_weak_direction_held(idx, direction, cfg.lo_weak_direction_ratio, len(idx))
-            r, cos_m, sin_m = ranges[k][use], cos_all[use], sin_all[use]
-        else:
-            r = grazing_removed(ranges[k], cos_all, sin_all, cfg.match_min_incidence_deg)[idx]
-            cos_m, sin_m = cos_all[idx], sin_all[idx]
+        # beams grazing their surface are left out: a wall seen at a grazing angle is hit at
+        # points far apart, and matched against a map of earlier scans' hits such beams score
+        # best where they repeat an earlier scan's beams, i.e. at the earlier pose: along a long
+        # wall that pulls the match back and stalls the odometry
+        sin_inc, direction = kernels.surface_at_hits(ranges[k], cos_all, sin_all, GRAZING_CHORD_M, GRAZING_MAX_STEP)
+        direction[sin_inc < min_sin_inc] = np.nan
+        use = with_weak_direction_held(idx, direction, cfg.lo_weak_direction_ratio, len(idx))
+        r, cos_m, sin_m = ranges[k][use], cos_all[use], sin_all[use]
         valid = int(np.isfinite(r).sum())
         if valid < 3:
             poses[k] = pred
