@@ -184,6 +184,14 @@ def test_candidate_images_for_the_reviewer(client):
         assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
         img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
         assert img.shape == (512, 1024, 3)
+    # a thumbnail asked for again with its tag: 304, nothing re-encoded; another width is another image
+    url = f"/api/loops/{cand['id']}/image/a?width=96"
+    thumb = client.get(url)
+    assert cv2.imdecode(np.frombuffer(thumb.content, np.uint8), cv2.IMREAD_COLOR).shape == (48, 96, 3)
+    again = client.get(url, headers={"If-None-Match": thumb.headers["etag"]})
+    assert again.status_code == 304 and not again.content
+    wider = client.get(f"/api/loops/{cand['id']}/image/a?width=128", headers={"If-None-Match": thumb.headers["etag"]})
+    assert wider.status_code == 200 and wider.headers["etag"] != thumb.headers["etag"]
     assert client.get(f"/api/loops/{cand['id']}/image/c").status_code == 404
 
 

@@ -359,9 +359,23 @@ async function showGraphVersion() {
   $("#graph-version").dataset.version = String(g.version);
 }
 
-async function loadLoops() {
+/** The ids of the ticked candidates: a reload of the table (a decision, a finished job) keeps them. */
+function tickedLoops(): Set<number> {
+  return new Set([...$<HTMLTableElement>("#loops").tBodies[0].rows]
+    .filter((r) => (r.querySelector("input.pick") as HTMLInputElement | null)?.checked)
+    .map((r) => Number(r.dataset.candidateId)));
+}
+
+let loopsLoad = 0;  // only the latest of overlapping loads draws the table
+
+async function loadLoops(untick: Iterable<number> = []) {
   if (!reviewing) return;
-  loops = await api.loops(reviewing.id, $<HTMLSelectElement>("#loop-filter").value || undefined);
+  const mine = ++loopsLoad;
+  const fresh = await api.loops(reviewing.id, $<HTMLSelectElement>("#loop-filter").value || undefined);
+  if (mine !== loopsLoad) return;
+  loops = fresh;
+  const ticked = tickedLoops();
+  for (const id of untick) ticked.delete(id);
   const body = $<HTMLTableElement>("#loops").tBodies[0];
   body.replaceChildren();
   loops.forEach((c, k) => {
@@ -372,6 +386,7 @@ async function loadLoops() {
     const tick = document.createElement("input");
     tick.type = "checkbox";
     tick.className = "pick";
+    tick.checked = ticked.has(c.id);
     tick.onclick = (ev) => ev.stopPropagation();
     cell(row, tick);
     cell(row, String(c.id));
@@ -430,7 +445,7 @@ async function decide(k: number, decision: "approve" | "reject") {
     await api.decide(c.id, decision, c.status, reason);
     selected = Math.min(k + 1, loops.length - 1);
   } catch (e) { showError(e); }
-  await loadLoops();
+  await loadLoops([c.id]);
 }
 
 async function decideSelected(decision: "approve" | "reject") {
@@ -439,13 +454,16 @@ async function decideSelected(decision: "approve" | "reject") {
   if (!picked.length) return showError("tick the candidates to decide first (x selects the current one)");
   const reason = $<HTMLInputElement>("#reason").value.trim();
   const failed: string[] = [];
+  const decided: number[] = [];
   for (const [, k] of picked) {  // one by one: each is its own conditional update
-    try { await api.decide(loops[k].id, decision, loops[k].status, reason); }
-    catch (e) { failed.push(`${loops[k].id}: ${e instanceof Error ? e.message : e}`); }
+    try {
+      await api.decide(loops[k].id, decision, loops[k].status, reason);
+      decided.push(loops[k].id);
+    } catch (e) { failed.push(`${loops[k].id}: ${e instanceof Error ? e.message : e}`); }
   }
-  if (failed.length) showError(`not decided: ${failed.join("; ")}`);
+  if (failed.length) showError(`not decided (still ticked): ${failed.join("; ")}`);
   $<HTMLInputElement>("#select-all-loops").checked = false;
-  await loadLoops();
+  await loadLoops(decided);
 }
 $<HTMLButtonElement>("#approve-selected").onclick = () => decideSelected("approve");
 $<HTMLButtonElement>("#reject-selected").onclick = () => decideSelected("reject");
@@ -462,8 +480,15 @@ $<HTMLButtonElement>("#reoptimise").onclick = async () => {
     follow(job);
   } catch (e) { showError(e); }
 };
+/** Where a key types text, it is not a shortcut (a ticked checkbox keeps the focus, and j/k/x still work). */
+function typesText(el: EventTarget | null): boolean {
+  if (!(el instanceof HTMLElement)) return false;
+  if (el instanceof HTMLInputElement) return !["checkbox", "radio", "button", "submit", "reset"].includes(el.type);
+  return el instanceof HTMLTextAreaElement || el instanceof HTMLSelectElement || el.isContentEditable;
+}
+
 document.addEventListener("keydown", (ev) => {
-  if ($("#review-panel").hidden || (ev.target as HTMLElement).tagName === "INPUT") return;
+  if ($("#review-panel").hidden || typesText(ev.target)) return;
   if (ev.key === "z" && (ev.ctrlKey || ev.metaKey)) { ev.preventDefault(); undoLandmark().catch(showError); return; }
   if (ev.key === "j") select(selected + 1);
   else if (ev.key === "k") select(selected - 1);

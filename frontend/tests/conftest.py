@@ -47,30 +47,41 @@ def _serve(tmp_path, data: Path, viewer: bool = False):
 
 
 @pytest.fixture
-def server(tmp_path):
+def server(tmp_path, request):
     data = tmp_path / "data"
     data.mkdir()
-    yield from _serving(tmp_path, data)
+    yield from _serving(tmp_path, data, request)
 
 
 @pytest.fixture
-def office_server(tmp_path, office_data):
+def office_server(tmp_path, office_data, request):
     """A server on a copy of the processed office loop."""
-    yield from _serving(tmp_path, office_data)
+    yield from _serving(tmp_path, office_data, request)
 
 
 @pytest.fixture
-def office_viewer_server(tmp_path, office_data):
+def office_viewer_server(tmp_path, office_data, request):
     """A server with the 3D viewer on a copy of the processed office loop."""
-    yield from _serving(tmp_path, office_data, viewer=True)
+    yield from _serving(tmp_path, office_data, request, viewer=True)
 
 
-def _serving(tmp_path, data: Path, viewer: bool = False):
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    report = yield
+    setattr(item, f"report_{report.when}", report)
+    return report
+
+
+def _serving(tmp_path, data: Path, request, viewer: bool = False):
     proc, log, url = _serve(tmp_path, data, viewer)
     yield {"url": url, "data": data}
     proc.terminate()
     proc.wait(10)
     log.close()
+    failed = getattr(request.node, "report_call", None)
+    if failed is not None and failed.failed:  # what the server did, for a failure on a machine we cannot see
+        print("--- the server's log, last 80 lines ---")
+        print("\n".join((tmp_path / "server.log").read_text().splitlines()[-80:]))
 
 
 @pytest.fixture
@@ -99,8 +110,8 @@ def intel_head_in(server):
 
 
 @pytest.fixture
-def viewer_server(tmp_path):
+def viewer_server(tmp_path, request):
     """An empty data folder served with the 3D viewer."""
     data = tmp_path / "data"
     data.mkdir()
-    yield from _serving(tmp_path, data, viewer=True)
+    yield from _serving(tmp_path, data, request, viewer=True)

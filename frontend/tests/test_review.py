@@ -44,11 +44,17 @@ def test_review_loops_and_reoptimise(office_server, page):
     # bulk: tick the next two (one with the keyboard) and approve them at once
     third, fourth = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (2, 3))
     rows.nth(2).locator("input.pick").check()
-    rows.nth(3).click()
-    page.locator("body").press("x")
+    rows.nth(3).locator("td").nth(1).click()  # the id cell: a click on the row selects it
+    expect(rows.nth(3)).to_have_class("selected")
+    page.keyboard.press("x")  # the focus still on the ticked box: shortcuts work there too
+    expect(rows.nth(3).locator("input.pick")).to_be_checked()
     page.fill("#reason", "")
+    # a table redrawn meanwhile (the reason's change, a job's end) keeps the ticks
+    expect(page.locator(f"#loops tr[data-candidate-id='{third}'] input.pick")).to_be_checked()
     page.click("#approve-selected")
-    expect(page.locator(f"#loops tr[data-candidate-id='{fourth}'] td").nth(11)).to_have_text("ana")
+    for cid in (third, fourth):
+        expect(page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(11)).to_have_text("ana", timeout=20_000)
+        expect(page.locator(f"#loops tr[data-candidate-id='{cid}'] input.pick")).not_to_be_checked()
     assert {r[0] for r in db.execute("select decided_by from loop_candidate where id in (?, ?)",
                                      (third, fourth))} == {"ana"}
     # keyboard: j moves the selection down

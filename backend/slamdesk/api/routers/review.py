@@ -52,10 +52,12 @@ def get_loop(candidate_id: int, s: Session = Depends(get_session)):
 
 
 @router.get("/api/loops/{candidate_id}/image/{side}")
-def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store),
+def loop_image(candidate_id: int, side: str, request: Request, store: Store = Depends(get_store),
                width: int | None = Query(None, ge=16, le=4096, description="a thumbnail this wide")):
     """The camera image of either end of a candidate (side a or b), for the reviewer: the matched
-    image of a visual candidate, else the one nearest in time to the node."""
+    image of a visual candidate, else the one nearest in time to the node. Tagged with the image
+    file it came from, so a browser redrawing the review table asks again but gets 304, not a new
+    thumbnail."""
     if side not in ("a", "b"):
         raise NotFound(f"no side {side!r}: a or b")
     with store.session() as s:
@@ -73,6 +75,11 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store),
         raise NotFound(f"node {node_index} of loop candidate {candidate_id} no longer exists")
     image = end_image(cam, evidence, side, node.timestamp if node is not None else 0.0)
     path = cam.image_paths[int(image)]
+    st = path.stat()
+    etag = f'"{int(image)}-{st.st_size}-{st.st_mtime_ns}-{width or 0}"'
+    cache = {"ETag": etag, "Cache-Control": "private, no-cache"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers=cache)
     if width is not None:
         import cv2
 
@@ -80,8 +87,10 @@ def loop_image(candidate_id: int, side: str, store: Store = Depends(get_store),
         if img is None:
             raise NotFound(f"{path.name} cannot be read as an image")
         img = cv2.resize(img, (width, max(1, round(width * img.shape[0] / img.shape[1]))), interpolation=cv2.INTER_AREA)
-        return Response(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes(), media_type="image/jpeg")
-    return FileResponse(path, media_type="image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png")
+        return Response(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes(), media_type="image/jpeg",
+                        headers=cache)
+    return FileResponse(path, media_type="image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png",
+                        headers=cache)
 
 
 @router.get("/api/loops/{candidate_id}/overlay.png")
