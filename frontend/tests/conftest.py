@@ -11,6 +11,10 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import expect
+
+# CI's machine is a shared 2-core one: a state the page reaches in 0.2 s here can take seconds there
+expect.set_options(timeout=15_000)
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = os.environ.get("SLAMDESK_CHROMIUM", "/usr/bin/chromium")
