@@ -2,6 +2,7 @@
 candidate, reject another (with a reason), re-optimise; each effect checked in the database."""
 
 import sqlite3
+import time
 from pathlib import Path
 
 from playwright.sync_api import expect
@@ -76,8 +77,16 @@ def test_review_loops_and_reoptimise(office_server, page):
 
 def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server, page):
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    # the candidate's overlay slow to come: the sub-maps below must not jump when it does (they
+    # moved 400 px, under the reviewer's pointer, and a click landed elsewhere)
+    page.route("**/overlay.png", lambda route: (time.sleep(1.0), route.continue_()))
     page.goto(office_server["url"])
     page.click("#recordings button.review-loops")
+    expect(page.locator("#loops tbody tr").first).to_be_visible()
+    before = page.locator("#submap-img-a").bounding_box()["y"]
+    page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
+    page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100", timeout=30_000)
+    assert page.locator("#submap-img-a").bounding_box()["y"] == before
     # let the loop table's thumbnails load first (the first one reads the recording)
     page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
                            ".every(i => i.naturalWidth === 96)", timeout=60_000)
