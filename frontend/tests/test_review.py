@@ -86,7 +86,8 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
     before = page.locator("#submap-img-a").bounding_box()["y"]
     page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
     page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100", timeout=30_000)
-    assert page.locator("#submap-img-a").bounding_box()["y"] == before
+    # (a line of text above may still wrap as the graph's summary arrives: a few px, not 400)
+    assert abs(page.locator("#submap-img-a").bounding_box()["y"] - before) < 30
     # let the loop table's thumbnails load first (the first one reads the recording)
     page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
                            ".every(i => i.naturalWidth === 96)", timeout=60_000)
