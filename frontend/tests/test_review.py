@@ -50,8 +50,12 @@ def test_review_loops_and_reoptimise(office_server, page):
     page.keyboard.press("x")  # the focus still on the ticked box: shortcuts work there too
     expect(rows.nth(3).locator("input.pick")).to_be_checked()
     page.fill("#reason", "")
-    # a table redrawn meanwhile (the reason's change, a job's end) keeps the ticks
-    expect(page.locator(f"#loops tr[data-candidate-id='{third}'] input.pick")).to_be_checked()
+    # the table redrawn meanwhile (here by the filter; also by a decision or a job's end) keeps the ticks
+    page.evaluate("document.querySelectorAll('#loops tbody tr').forEach(r => r.dataset.drawn = 'before')")
+    page.select_option("#loop-filter", "")
+    expect(page.locator("#loops tbody tr[data-drawn]")).to_have_count(0)
+    for cid in (third, fourth):
+        expect(page.locator(f"#loops tr[data-candidate-id='{cid}'] input.pick")).to_be_checked()
     page.click("#approve-selected")
     for cid in (third, fourth):
         expect(page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(11)).to_have_text("ana", timeout=20_000)

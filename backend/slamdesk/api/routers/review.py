@@ -56,8 +56,8 @@ def loop_image(candidate_id: int, side: str, request: Request, store: Store = De
                width: int | None = Query(None, ge=16, le=4096, description="a thumbnail this wide")):
     """The camera image of either end of a candidate (side a or b), for the reviewer: the matched
     image of a visual candidate, else the one nearest in time to the node. Tagged with the image
-    file it came from, so a browser redrawing the review table asks again but gets 304, not a new
-    thumbnail."""
+    file it came from (name, size, time) and the width: a reloaded page revalidates and gets 304,
+    not a new thumbnail."""
     if side not in ("a", "b"):
         raise NotFound(f"no side {side!r}: a or b")
     with store.session() as s:
@@ -76,7 +76,7 @@ def loop_image(candidate_id: int, side: str, request: Request, store: Store = De
     image = end_image(cam, evidence, side, node.timestamp if node is not None else 0.0)
     path = cam.image_paths[int(image)]
     st = path.stat()
-    etag = f'"{int(image)}-{st.st_size}-{st.st_mtime_ns}-{width or 0}"'
+    etag = f'"{path.name}-{st.st_size}-{st.st_mtime_ns}-{width or 0}"'
     cache = {"ETag": etag, "Cache-Control": "private, no-cache"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers=cache)
