@@ -5,7 +5,7 @@ import zipfile
 import pytest
 from fastapi.testclient import TestClient
 
-from apitools import wait_job
+from apitools import api_client, wait_job
 from slamdesk.api.app import create_app
 from slamdesk.store import Store
 
@@ -13,7 +13,7 @@ from slamdesk.store import Store
 @pytest.fixture
 def client(tmp_path):
     store = Store(tmp_path / "data")
-    with TestClient(create_app(store, worker=True)) as c:
+    with api_client(store, worker=True) as c:
         c.store = store
         yield c
 
@@ -47,7 +47,7 @@ def test_projects_round_trip(client):
 def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
     pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
     inside = client.store.data_dir / "incoming" / "intel-head.clf"
-    inside.parent.mkdir(parents=True)
+    inside.parent.mkdir(parents=True, exist_ok=True)
     shutil.copy(intel_head, inside)
     r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/intel-head.clf"},
                     headers={"X-Slamdesk-User": "ana"})
@@ -76,7 +76,7 @@ def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
 def test_import_path_outside_data_folder_is_refused(client, intel_head):
     pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
     r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": str(intel_head)})
-    assert r.status_code == 422 and "outside the data folder" in r.json()["detail"]
+    assert r.status_code == 422 and "outside incoming/ of the data folder" in r.json()["detail"]
     r = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "../../etc/passwd"})
     assert r.status_code == 422
     assert client.get("/api/jobs").json() == []

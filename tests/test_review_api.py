@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from apitools import wait_job
+from apitools import api_client, wait_job
 from slamdesk.api.app import create_app
 from slamdesk.jobs import create_job, request_cancel
 from slamdesk.store import Store
@@ -23,7 +23,7 @@ def store(office_data):
 
 @pytest.fixture
 def client(store):
-    with TestClient(create_app(store, worker=True)) as c:
+    with api_client(store, worker=True) as c:
         c.store = store
         c.rid = _recording_id(store)
         yield c
@@ -165,7 +165,7 @@ def test_reoptimise_refused_while_a_job_runs(store):
     with store.session() as s:
         pid = s.scalars(select(m.Project.id)).one()
     job_id = create_job(store, pid, recording_id=rid, stages_=["render"])
-    with TestClient(create_app(store, worker=False)) as idle:  # nobody runs the queued job
+    with api_client(store, worker=False) as idle:  # nobody runs the queued job
         r = idle.post(f"/api/recordings/{rid}/optimise")
         assert r.status_code == 409 and f"job {job_id} is still processing" in r.json()["detail"]
         request_cancel(store, job_id)

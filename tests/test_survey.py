@@ -14,7 +14,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from apitools import wait_job
+from apitools import api_client, wait_job
 from slamdesk.api.app import create_app
 from slamdesk.errors import InputError
 from slamdesk.recording import read_recording
@@ -66,7 +66,7 @@ def test_an_anchored_target_follows_its_node():
 @pytest.fixture
 def client(office_data):
     store = Store(office_data)
-    with TestClient(create_app(store, worker=True)) as c:
+    with api_client(store, worker=True) as c:
         c.store = store
         with store.session() as s:
             c.rid = s.scalars(select(m.Recording.id)).one()

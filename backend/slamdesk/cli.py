@@ -153,7 +153,58 @@ def cmd_serve(args) -> int:
 
     serve(args.data, args.host, args.port, worker=not args.no_worker,
           viewer_port=None if getattr(args, "no_viewer", False) else getattr(args, "viewer_port", 8080),
-          viewer_points=getattr(args, "viewer_points", 200_000))
+          viewer_points=getattr(args, "viewer_points", 200_000), allowed_hosts=getattr(args, "allowed_host", None))
+    return 0
+
+
+def _read_password(args) -> str | None:
+    """--password-stdin: the first line of stdin; on a terminal: asked twice; else none."""
+    import getpass
+
+    if args.password_stdin:
+        return sys.stdin.readline().rstrip("\n") or None
+    if not sys.stdin.isatty():
+        return None
+    first = getpass.getpass(f"password for {args.name} (empty: API token only): ")
+    if first and getpass.getpass("again: ") != first:
+        raise SlamdeskError("the two passwords differ")
+    return first or None
+
+
+def cmd_users(args) -> int:
+    """Users and roles: add one (prints its API token once), list, remove, set a password, a new token."""
+    from .store import repo, users
+
+    store = _store(args.data)
+    with store.session() as s:
+        if args.action == "list":
+            for u in users.list_users(s):
+                print(f"{u.name}\t{u.role}\t{'password' if u.password_hash else 'token only'}")
+            return 0
+        if args.action == "add":
+            user, token = users.create_user(s, args.name, args.role, _read_password(args))
+            repo.log_event(s, "cli", "create", "user", user.id, name=user.name, role=user.role)
+            print(f"added {user.name} ({user.role}). API token, shown only now:\n{token}")
+            return 0
+        user = users.get_user(s, args.name)
+        if args.action == "remove":
+            repo.log_event(s, "cli", "delete", "user", user.id, name=user.name)
+            users.delete_user(s, user)
+            print(f"removed {args.name}")
+        elif args.action == "passwd":
+            password = _read_password(args)
+            if not password:
+                raise SlamdeskError("no password given (type it at the prompt, or pipe it with --password-stdin)")
+            users.set_password(s, user, password)
+            print(f"password of {args.name} set; their browser sessions are signed out")
+        elif args.action == "token":
+            if args.revoke:
+                print(f"revoked {users.revoke_tokens(s, user)} token(s) of {args.name}")
+            token = users.new_token(s, user, "cli")
+            print(f"new API token of {args.name}, shown only now:\n{token}")
+        elif args.action == "role":
+            users.set_role(s, user, args.role)
+            print(f"{args.name} is now a {args.role}")
     return 0
 
 
@@ -381,7 +432,26 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     sp.add_argument("--viewer-points", type=int, default=200_000, help="cloud points sent to the browser (an "
                     "even sample; picking and exports use all)")
+    sp.add_argument("--allowed-host", action="append", default=[], metavar="NAME", help="a host name clients reach "
+                    "this server by (besides loopback, --host and this machine's names); repeatable")
     sp.set_defaults(func=cmd_serve)
+
+    sp = sub.add_parser("users", help="users and roles (viewer, reviewer, admin) and their API tokens")
+    usub = sp.add_subparsers(dest="action", required=True, metavar="ACTION")
+    for action, text in (("add", "add a user; prints their API token once"), ("list", "list the users"),
+                         ("remove", "remove a user"), ("passwd", "set a user's password (the dashboard's login)"),
+                         ("token", "a new API token for a user"), ("role", "change a user's role")):
+        up = usub.add_parser(action, help=text)
+        data_arg(up)
+        if action != "list":
+            up.add_argument("name")
+        if action in ("add", "role"):
+            up.add_argument("--role", required=True, choices=["viewer", "reviewer", "admin"])
+        if action in ("add", "passwd"):
+            up.add_argument("--password-stdin", action="store_true", help="read the password from stdin")
+        if action == "token":
+            up.add_argument("--revoke", action="store_true", help="revoke their other tokens first")
+        up.set_defaults(func=cmd_users)
 
     sp = sub.add_parser("worker", help="run queued jobs (a worker outside the server)")
     data_arg(sp)

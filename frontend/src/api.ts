@@ -43,13 +43,22 @@ export interface Span {
 export interface MapGeometry { origin: [number, number]; resolution: number; width: number; height: number }
 export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
 
+export interface Me { name: string; role: "viewer" | "reviewer" | "admin"; mode: "session" | "token" | "local" }
+const ROLES = ["viewer", "reviewer", "admin"];
+export const roleAtLeast = (role: string, needed: string) => ROLES.indexOf(role) >= ROLES.indexOf(needed);
+
 export function user(): string {
   return localStorage.getItem("slamdesk-user") || "";
 }
 
+/** Thrown for a 401: the page shows the sign-in form. */
+export class SignInNeeded extends Error {}
+
 function headers(extra: Record<string, string> = {}): Record<string, string> {
-  const h: Record<string, string> = { ...extra };
-  if (user()) h["X-Slamdesk-User"] = user();
+  // the server refuses a change without this header: a page on another site cannot send it
+  const h: Record<string, string> = { "X-Requested-With": "slamdesk", ...extra };
+  // the reviewer's name in local mode (no users); headers carry Latin-1 only, so percent-encoded
+  if (user()) h["X-Slamdesk-User"] = encodeURIComponent(user());
   return h;
 }
 
@@ -65,12 +74,16 @@ async function call<T>(method: string, url: string, body?: unknown): Promise<T> 
       const j = await res.json();
       detail = typeof j.detail === "string" ? j.detail : JSON.stringify(j.detail);
     } catch { /* not JSON */ }
+    if (res.status === 401) throw new SignInNeeded(detail);
     throw new Error(detail);
   }
   return res.status === 204 ? (undefined as T) : ((await res.json()) as T);
 }
 
 export const api = {
+  me: () => call<Me>("GET", "/api/auth/me"),
+  login: (name: string, password: string) => call<Me>("POST", "/api/auth/login", { name, password }),
+  logout: () => call<void>("POST", "/api/auth/logout"),
   projects: () => call<Project[]>("GET", "/api/projects"),
   createProject: (name: string) => call<Project>("POST", "/api/projects", { name }),
   recordings: (pid: number) => call<Recording[]>("GET", `/api/projects/${pid}/recordings`),

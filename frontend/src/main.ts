@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, upload, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
+import { api, roleAtLeast, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
   type SubmapInfo, type Target } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
@@ -756,7 +756,43 @@ const userInput = $<HTMLInputElement>("#user");
 userInput.value = localStorage.getItem("slamdesk-user") || "";
 userInput.onchange = () => localStorage.setItem("slamdesk-user", userInput.value.trim());
 
+/** Show what the role may use: controls marked data-role="reviewer" / "admin" are absent below it. */
+function applyRole(me: Me) {
+  for (const el of document.querySelectorAll<HTMLElement>("[data-role]")) {
+    el.hidden = !roleAtLeast(me.role, el.dataset.role!);
+  }
+  $("#local-user").hidden = me.mode !== "local";
+  $("#signed-in").hidden = me.mode === "local";
+  $("#who").textContent = `${me.name} (${me.role})`;
+}
+
+$<HTMLFormElement>("#login").onsubmit = async (ev) => {
+  ev.preventDefault();
+  const form = ev.target as HTMLFormElement;
+  const field = (n: string) => (form.elements.namedItem(n) as HTMLInputElement).value;
+  try {
+    await api.login(field("name").trim(), field("password"));
+    location.reload();
+  } catch (e) {
+    $("#login-error").textContent = e instanceof Error ? e.message : String(e);
+  }
+};
+
+$<HTMLButtonElement>("#logout").onclick = async () => {
+  try { await api.logout(); } finally { location.reload(); }
+};
+
 (async () => {
+  let me: Me;
+  try {
+    me = await api.me();
+  } catch (e) {
+    if (e instanceof SignInNeeded) { $("#login").hidden = false; return; }
+    showError(e);
+    return;
+  }
+  $("#app").hidden = false;
+  applyRole(me);
   try {
     const v = await api.viewer();
     if (v.url) {

@@ -5,7 +5,8 @@ from __future__ import annotations
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
+from sqlalchemy.exc import OperationalError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -13,14 +14,20 @@ from .. import __version__
 from ..errors import Conflict, InputError, NotFound
 from ..jobs import Worker
 from ..store import Store
-from .routers import jobs, projects, recordings, review, survey
+from .limits import limits
+from .routers import auth, jobs, projects, recordings, review, survey
+from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts, is_loopback
 from .schemas import Health, ViewerFocus
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
 
-def create_app(store: Store, worker: bool = True, viewer_url: str | None = None, viewer=None) -> FastAPI:
-    """The API; `viewer` (a MapViewer in the same process, or None) answers /api/viewer/focus."""
+def create_app(store: Store, worker: bool = True, viewer_url: str | None = None, viewer=None,
+               host: str = "127.0.0.1", allowed_hosts: set[str] | None = None) -> FastAPI:
+    """The API; `viewer` (a MapViewer in the same process, or None) answers /api/viewer/focus.
+    `host` is the address it is served on: on loopback, with no users, it runs as one local
+    user; `allowed_hosts` the names it answers to (default: loopback, that address, this
+    machine's names and SLAMDESK_ALLOWED_HOSTS)."""
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         w = Worker(store).start() if worker else None
@@ -34,6 +41,10 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
                   description="Mobile-mapping survey editor: recordings, jobs, maps, loop review.")
     app.state.store = store
     app.state.wake_worker = lambda: None
+    app.state.local_mode = is_loopback(host)
+    lim = limits()
+    app.add_middleware(RequestGuard, allowed_hosts=allowed_hosts or default_allowed_hosts(host),
+                       max_body=lim.max_body, max_upload=lim.max_upload)
 
     @app.exception_handler(InputError)
     async def _input_error(_: Request, e: InputError):
@@ -48,19 +59,31 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
     async def _conflict(_: Request, e: Conflict):
         return JSONResponse(status_code=409, content={"detail": str(e)})
 
+    @app.exception_handler(OperationalError)
+    async def _busy(_: Request, e: OperationalError):
+        text = str(e.orig).lower()
+        if "locked" in text or "busy" in text or "could not obtain lock" in text:
+            return JSONResponse(status_code=503, headers={"Retry-After": "5"},
+                                content={"detail": "the database is busy (a long write holds it); try again shortly"})
+        raise e
+
+    @app.exception_handler(OverflowError)
+    async def _overflow(_: Request, e: OverflowError):
+        return JSONResponse(status_code=422, content={"detail": f"a number in the request is out of range: {e}"})
+
     @app.get("/api/health", response_model=Health, tags=["health"])
     def health():
         with store.engine.connect() as c:
             c.exec_driver_sql("SELECT 1")
         return Health(status="ok", version=__version__, database=store.engine.url.get_backend_name(),
-                      data_dir=str(store.data_dir), worker=getattr(app.state, "worker", None) is not None)
+                      worker=getattr(app.state, "worker", None) is not None)
 
-    @app.get("/api/viewer", tags=["health"])
+    @app.get("/api/viewer", tags=["health"], dependencies=[Depends(as_viewer)])
     def viewer_address():
         """Where the 3D viewer (viser) listens, if this server started one."""
         return {"url": viewer_url}
 
-    @app.post("/api/viewer/focus", tags=["health"])
+    @app.post("/api/viewer/focus", tags=["health"], dependencies=[Depends(as_reviewer)])
     def viewer_focus(body: ViewerFocus):
         """Open the viewer on what the dashboard selected: a recording, a loop candidate (its
         review comes up) or a landmark; the viewer's cameras look at it."""
@@ -68,6 +91,7 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
             raise Conflict("this server runs no viewer (started with --no-viewer)")
         return viewer.focus(body.recording_id, candidate_id=body.candidate_id, landmark_id=body.landmark_id)
 
+    app.include_router(auth.router)
     app.include_router(projects.router)
     app.include_router(recordings.router)
     app.include_router(jobs.router)
@@ -85,21 +109,37 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
 
 
 def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_port: int | None = 8080,
-          viewer_points: int = 200_000) -> None:
+          viewer_points: int = 200_000, allowed_hosts: list[str] | None = None) -> None:
     """The API and the dashboard (uvicorn), the job worker and the viser viewer, in one process."""
     import uvicorn
 
+    from ..errors import SlamdeskError
+    from ..store.users import any_users
+
     store = Store(data)
+    with store.session() as s:
+        has_users = any_users(s)
+    if not is_loopback(host) and not has_users:
+        raise SlamdeskError(f"refusing to serve on {host} with no users: anyone who reaches it could change "
+                            "the project. Add one first (slamdesk users add NAME --role admin), or serve on "
+                            "127.0.0.1")
+    hosts = default_allowed_hosts(host) | {h.lower() for h in allowed_hosts or []}
     viewer, viewer_url = None, None
     if viewer_port:
         from ..viewer import MapViewer
 
-        viewer = MapViewer(store, host=host, port=viewer_port, max_cloud_points=viewer_points)
-        viewer_url = f"http://{host}:{viewer.port}"
+        # viser has no sign-in: it is only ever reachable from this machine
+        viewer = MapViewer(store, host="127.0.0.1", port=viewer_port, max_cloud_points=viewer_points)
+        viewer_url = f"http://127.0.0.1:{viewer.port}"
+        if not is_loopback(host):
+            print(f"slamdesk: the 3D viewer listens on {viewer_url} only (it has no sign-in); reach it from "
+                  f"another machine through an SSH tunnel (ssh -L {viewer.port}:127.0.0.1:{viewer.port} ...)")
     print(f"slamdesk {__version__}: data {store.data_dir}; dashboard http://{host}:{port}/  API "
-          f"http://{host}:{port}/docs" + (f"  viewer {viewer_url}" if viewer_url else ""))
+          f"http://{host}:{port}/docs" + (f"  viewer {viewer_url}" if viewer_url else "")
+          + ("" if has_users else "  (no users: one local user, loopback only)"))
     try:
-        uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url, viewer=viewer), host=host, port=port, log_level="info")
+        uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url, viewer=viewer, host=host,
+                               allowed_hosts=hosts), host=host, port=port, log_level="info")
     finally:
         if viewer is not None:
             viewer.stop()

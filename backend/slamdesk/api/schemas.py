@@ -5,16 +5,27 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pathlib import PurePath
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+# ids in paths and bodies: SQLite and PostgreSQL integers are 64-bit
+MAX_ID = 2**63 - 1
 
 
 class ORM(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
-class ProjectCreate(BaseModel):
+class Body(BaseModel):
+    """A request body: NaN and Infinity are refused (json accepts them, no map coordinate is
+    one), unknown fields too (a typo is an error, not a silent default)."""
+    model_config = ConfigDict(allow_inf_nan=False, extra="forbid")
+
+
+class ProjectCreate(Body):
     name: str = Field(min_length=1, max_length=200)
-    description: str = ""
+    description: str = Field("", max_length=5000)
 
 
 class ProjectOut(ORM):
@@ -34,17 +45,24 @@ class RecordingOut(ORM):
     created_at: datetime
 
 
-class ImportRequest(BaseModel):
-    path: str = Field(description="server-side path, inside the data folder")
-    options: dict = Field(default_factory=dict, description="reader options, e.g. horizontal_topic")
+class ImportOptions(Body):
+    """What a client may tell the readers (nothing that names a server folder)."""
+    horizontal_topic: str | None = Field(None, max_length=200, description="a bag's horizontal laser topic")
+    vertical_topic: str | None = Field(None, max_length=200, description="a bag's vertical laser topic")
+    laser: Literal["FLASER", "RLASER", "ROBOTLASER1"] | None = Field(None, description="a CARMEN log's laser")
+
+
+class ImportRequest(Body):
+    path: str = Field(max_length=1000, description="server-side path, inside incoming/ of the data folder")
+    options: ImportOptions = Field(default_factory=ImportOptions, description="reader options")
     process: bool = Field(True, description="run the pipeline after the import")
 
 
-class JobCreate(BaseModel):
-    project_id: int
-    recording_id: int
-    stages: list[str] | None = None
-    seed: int = 0
+class JobCreate(Body):
+    project_id: int = Field(ge=1, le=MAX_ID)
+    recording_id: int = Field(ge=1, le=MAX_ID)
+    stages: list[str] | None = Field(None, max_length=20)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
 
 
 class JobOut(ORM):
@@ -67,13 +85,48 @@ class JobOut(ORM):
     started_at: datetime | None
     finished_at: datetime | None
 
+    @field_validator("input_path")
+    @classmethod
+    def _no_server_paths(cls, v: str | None) -> str | None:
+        """Paths inside the data folder are kept relative; any other shows only its name."""
+        return PurePath(v).name if v and PurePath(v).is_absolute() else v
+
 
 class Health(BaseModel):
     status: str
     version: str
     database: str
-    data_dir: str
     worker: bool
+
+
+class LoginRequest(Body):
+    name: str = Field(min_length=1, max_length=100)
+    password: str = Field(min_length=1, max_length=1000)
+
+
+class Me(BaseModel):
+    name: str
+    role: str
+    mode: str = Field(description="session (signed in), token (API token) or local (no users, loopback)")
+
+
+class UserCreate(Body):
+    name: str = Field(min_length=1, max_length=100)
+    role: Literal["viewer", "reviewer", "admin"]
+    password: str | None = Field(None, min_length=8, max_length=1000)
+
+
+class UserOut(ORM):
+    name: str
+    role: str
+    disabled: bool
+    created_at: datetime
+
+
+class UserCreated(BaseModel):
+    name: str
+    role: str
+    token: str = Field(description="the user's API token: shown only now")
 
 
 class LoopCandidateOut(ORM):
@@ -97,19 +150,19 @@ class LoopCandidateOut(ORM):
     reason: str | None
 
 
-class Decision(BaseModel):
+class Decision(Body):
     decision: Literal["approve", "reject"]
     reason: str = Field("", max_length=2000, description="why; required to reject")
     expected_status: Literal["pending", "accepted", "rejected"] = Field(
         "pending", description="the status the reviewer saw: a candidate that changed since is a conflict")
 
 
-class ObservationIn(BaseModel):
+class ObservationIn(Body):
     """A click in a sub-map at map coordinates (x, y); or a position in a node's frame."""
-    submap_index: int | None = None
+    submap_index: int | None = Field(None, ge=0, le=MAX_ID)
     x: float | None = None
     y: float | None = None
-    node_index: int | None = None
+    node_index: int | None = Field(None, ge=0, le=MAX_ID)
     x_local: float | None = None
     y_local: float | None = None
 
@@ -122,13 +175,13 @@ class ObservationOut(ORM):
     y_local: float
 
 
-class LandmarkCreate(BaseModel):
+class LandmarkCreate(Body):
     name: str = Field("", max_length=200)
-    observations: list[ObservationIn] = Field(min_length=1)
+    observations: list[ObservationIn] = Field(min_length=1, max_length=100)
     surveyed: tuple[float, float, float] | None = Field(None, description="surveyed x, y, z: a control point")
 
 
-class LandmarkUpdate(BaseModel):
+class LandmarkUpdate(Body):
     name: str | None = Field(None, max_length=200)
     surveyed: tuple[float, float, float] | None = None
     clear_surveyed: bool = Field(False, description="no longer a control point")
@@ -169,10 +222,10 @@ class GraphEdgeOut(BaseModel):
     loop_candidate_id: int | None
 
 
-class ViewerFocus(BaseModel):
-    recording_id: int
-    candidate_id: int | None = None
-    landmark_id: int | None = None
+class ViewerFocus(Body):
+    recording_id: int = Field(ge=1, le=MAX_ID)
+    candidate_id: int | None = Field(None, ge=1, le=MAX_ID)
+    landmark_id: int | None = Field(None, ge=1, le=MAX_ID)
 
 
 class GraphOut(BaseModel):
@@ -184,7 +237,7 @@ class GraphOut(BaseModel):
 
 # -- survey: targets, spans, the report ------------------------------------------------------------
 
-class TargetCreate(BaseModel):
+class TargetCreate(Body):
     name: str = Field(min_length=1, max_length=200)
     role: Literal["control", "check", "clicked"] = "clicked"
     x: float | None = Field(None, description="map x where it was clicked; without x and y it is not located yet")
@@ -193,7 +246,7 @@ class TargetCreate(BaseModel):
     surveyed: tuple[float, float, float] | None = Field(None, description="surveyed x, y, z")
 
 
-class TargetUpdate(BaseModel):
+class TargetUpdate(Body):
     name: str | None = Field(None, min_length=1, max_length=200)
     role: Literal["control", "check", "clicked"] | None = None
     x: float | None = Field(None, description="move it: the new map x (with y)")
@@ -217,22 +270,22 @@ class TargetOut(BaseModel):
     created_by: str
 
 
-class CsvImport(BaseModel):
-    csv: str = Field(min_length=1, description="the file's text")
+class CsvImport(Body):
+    csv: str = Field(min_length=1, max_length=5_000_000, description="the file's text")
     role: Literal["control", "check"] = Field("check", description="targets: the role of rows that name none")
-    name: str = Field("import.csv", description="the file's name, for error messages")
+    name: str = Field("import.csv", max_length=200, description="the file's name, for error messages")
 
 
-class SpanCreate(BaseModel):
-    a: str = Field(min_length=1, description="a target's name")
-    b: str = Field(min_length=1)
+class SpanCreate(Body):
+    a: str = Field(min_length=1, max_length=200, description="a target's name")
+    b: str = Field(min_length=1, max_length=200)
     name: str = Field("", max_length=200)
     reference: float | None = Field(None, gt=0, description="m; none: from the targets' surveyed coordinates")
     reference_kind: Literal["3d", "horizontal"] = "3d"
     tolerance: float = Field(0.05, gt=0)
 
 
-class SpanUpdate(BaseModel):
+class SpanUpdate(Body):
     name: str | None = Field(None, max_length=200)
     reference: float | None = Field(None, gt=0)
     clear_reference: bool = False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Callable
@@ -30,10 +31,15 @@ STAGES: dict[str, Callable] = {
 # cloud builds the 3D cloud from the latest trajectory (it does nothing without a vertical LiDAR).
 DEFAULT_STAGES = ["import", "slam", "loops", "optimise", "cloud"]
 HEARTBEAT_S = 2.0
+log = logging.getLogger("slamdesk.jobs")
 
 
 class JobCancelled(Exception):
     pass
+
+
+class JobLost(Exception):
+    """Another worker took the job over (this one's heartbeat went stale): stop without writing."""
 
 
 def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
@@ -94,9 +100,25 @@ def request_cancel(store: Store, job_id: int, actor: str = "cli") -> str:
         return job.status
 
 
+def _owned(job_id: int, worker: str, attempt: int):
+    """The job row as long as this worker's attempt still owns it."""
+    return (m.Job.id == job_id, m.Job.worker == worker, m.Job.attempts == attempt, m.Job.status == "running")
+
+
+def fence(s, job_id: int, worker: str, attempt: int) -> None:
+    """Inside a write transaction: take the job's row for this worker's attempt, or raise
+    JobLost. The conditional update holds the row (SQLite: the database) until the commit, so a
+    stage's outputs are committed only by the attempt that owns the job, and at most once."""
+    res = s.execute(update(m.Job).where(*_owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
+    if res.rowcount != 1:
+        raise JobLost(f"job {job_id} is no longer run by {worker} (attempt {attempt})")
+
+
 class StageContext:
-    def __init__(self, store: Store, job: m.Job, stage: str, on_progress: Callable | None, actor: str):
+    def __init__(self, store: Store, job: m.Job, stage: str, on_progress: Callable | None, actor: str,
+                 worker: str = "inline", attempt: int = 0):
         self.store = store
+        self.worker, self.attempt = worker, attempt
         self.job_id = job.id
         self.project_id = job.project_id
         self.recording_id = job.recording_id
@@ -123,14 +145,17 @@ class StageContext:
             return
         self._last_write = now
         with self.store.session() as s:
+            fence(s, self.job_id, self.worker, self.attempt)
             job = s.get(m.Job, self.job_id)
             if job.cancel_requested:
                 raise JobCancelled()
-            job.fraction, job.message, job.heartbeat_at = float(fraction), message, utcnow()
+            job.fraction, job.message = float(fraction), message
 
     def finish(self, commit: Callable) -> None:
-        """Write the stage's outputs and mark it finished, in one transaction."""
+        """Write the stage's outputs and mark it finished, in one transaction, fenced to this
+        worker's attempt."""
         with self.store.session() as s:
+            fence(s, self.job_id, self.worker, self.attempt)
             job = s.get(m.Job, self.job_id)
             if job.cancel_requested:
                 raise JobCancelled()
@@ -141,34 +166,40 @@ class StageContext:
         self.finished = True
 
 
-def _heartbeat(store: Store, job_id: int, stop: threading.Event) -> None:
+def _heartbeat(store: Store, job_id: int, worker: str, attempt: int, stop: threading.Event) -> None:
     while not stop.wait(HEARTBEAT_S):
         try:
             with store.session() as s:
-                s.execute(update(m.Job).where(m.Job.id == job_id).values(heartbeat_at=utcnow()))
-        except Exception:  # a busy database must not kill the job; the next beat retries
-            pass
+                res = s.execute(update(m.Job).where(*_owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
+            if res.rowcount != 1:
+                return  # taken over: the stage finds out at its next progress or commit
+        except Exception as e:  # a busy database must not kill the job; the next beat retries
+            log.warning("job %s: heartbeat not written (%s); retrying", job_id, e)
 
 
-def claim(store: Store, job_id: int, worker: str) -> bool:
+def claim(store: Store, job_id: int, worker: str) -> int | None:
+    """Take a queued job; returns this attempt's number, or None if someone else took it."""
     with store.session() as s:
         res = s.execute(update(m.Job).where(m.Job.id == job_id, m.Job.status == "queued")
                         .values(status="running", worker=worker, attempts=m.Job.attempts + 1,
                                 heartbeat_at=utcnow()))
-        return res.rowcount == 1
+        if res.rowcount != 1:
+            return None
+        return s.scalar(select(m.Job.attempts).where(m.Job.id == job_id))
 
 
 def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Callable | None = None,
             actor: str = "worker") -> str:
     """Run a queued job's unfinished stages in order. Returns the final status."""
-    if not claim(store, job_id, worker):
+    attempt = claim(store, job_id, worker)
+    if attempt is None:
         with store.session() as s:
             job = s.get(m.Job, job_id)
             if job is None:
                 raise NotFound(f"job {job_id} does not exist")
             return job.status
     stop = threading.Event()
-    beat = threading.Thread(target=_heartbeat, args=(store, job_id, stop), daemon=True)
+    beat = threading.Thread(target=_heartbeat, args=(store, job_id, worker, attempt, stop), daemon=True)
     beat.start()
     status, error = "done", None
     try:
@@ -182,6 +213,7 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
                 job.message = f"resuming after {job.finished_stages[-1]}"
         for stage in todo:
             with store.session() as s:
+                fence(s, job_id, worker, attempt)
                 job = s.get(m.Job, job_id)
                 if job.cancel_requested:
                     raise JobCancelled()
@@ -189,17 +221,21 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
             t0 = time.perf_counter()
             with store.session() as s:
                 job = s.get(m.Job, job_id)
-            ctx = StageContext(store, job, stage, on_progress, actor)
+            ctx = StageContext(store, job, stage, on_progress, actor, worker, attempt)
             STAGES[stage](ctx)
             if not ctx.finished:
                 raise RuntimeError(f"stage {stage} returned without writing its results")
             seconds = time.perf_counter() - t0
             with store.session() as s:
+                fence(s, job_id, worker, attempt)
                 job = s.get(m.Job, job_id)
                 job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3)}}
                 job.fraction = 1.0
             if on_progress:
                 on_progress(stage, 1.0, "done")
+    except JobLost as e:
+        log.warning("%s", e)
+        return "lost"
     except JobCancelled:
         status = "cancelled"
     except InputError as e:
@@ -211,9 +247,17 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
     finally:
         stop.set()
         beat.join(timeout=5)
-    with store.session() as s:
-        job = s.get(m.Job, job_id)
-        job.status, job.error, job.finished_at = status, error, utcnow()
-        job.message = {"done": "finished", "cancelled": "cancelled", "failed": error or "failed"}[status]
-        repo.log_event(s, actor, status, "job", job_id, job.project_id, error=error)
+    try:
+        with store.session() as s:
+            fence(s, job_id, worker, attempt)
+            job = s.get(m.Job, job_id)
+            job.status, job.error, job.finished_at = status, error, utcnow()
+            job.message = {"done": "finished", "cancelled": "cancelled", "failed": error or "failed"}[status]
+            repo.log_event(s, actor, status, "job", job_id, job.project_id, error=error)
+            input_path = job.input_path
+    except JobLost as e:
+        log.warning("%s", e)
+        return "lost"
+    if status != "done" and input_path:
+        stages.discard_upload(store, store.path(input_path))
     return status

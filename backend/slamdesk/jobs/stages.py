@@ -14,6 +14,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..recording import read_recording
+from ..recording.paths import slug
+from ..recording.readers import detect_format
 from ..recording.folder import read_recording_folder, write_recording_folder
 from ..slam.mapper import run_slam
 from ..slam.submaps import build_submaps
@@ -31,26 +33,50 @@ def stage_import(ctx: "StageContext") -> None:
         src, options = job.input_path, dict(job.input_options or {})
     if not src:
         raise InputError("job", "has no input path to import", field="input_path")
-    ctx.progress(0.05, f"reading {Path(src).name}")
-    rec = read_recording(src, **options)
-    ctx.progress(0.6, f"read {rec.horizontal.num_scans} scans; writing the recording folder")
-    rel = f"recordings/{uuid.uuid4().hex[:12]}-{rec.name}"
-    folder = write_recording_folder(rec, ctx.store.path(rel))
+    src_path = Path(src) if Path(src).is_absolute() else ctx.store.path(src)
+    if ctx.store.is_database_file(src_path):
+        raise InputError(src, "is the project's database: it cannot be imported", field="input_path")
+    if "image_dir" in options:
+        raise InputError("job", "the import stage chooses where a bag's images go; image_dir is not an option",
+                         field="input_options")
+    ctx.progress(0.05, f"reading {src_path.name}")
+    # a bag's images are decoded into a folder of the data folder's own, gone after the copy
+    scratch = ctx.store.path(f"tmp/import-{ctx.job_id}-{uuid.uuid4().hex[:8]}")
+    try:
+        if src_path.exists() and detect_format(src_path) == "rosbag":
+            options["image_dir"] = str(scratch)
+        rec = read_recording(src_path, **options)
+        ctx.progress(0.6, f"read {rec.horizontal.num_scans} scans; writing the recording folder")
+        rel = f"recordings/{uuid.uuid4().hex[:12]}-{slug(rec.name)}"
+        folder = write_recording_folder(rec, ctx.store.path(rel))
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    source = ctx.store.relative(src_path)
     try:
         def commit(s):
-            row = m.Recording(project_id=ctx.project_id, name=rec.name, source_path=str(src),
+            row = m.Recording(project_id=ctx.project_id, name=rec.name[:200], source_path=source,
                               source_format=rec.source_format, folder=rel, summary=rec.summary())
             s.add(row)
             s.flush()
             s.get(m.Job, ctx.job_id).recording_id = row.id
             ctx.recording_id = row.id
-            repo.log_event(s, ctx.actor, "import", "recording", row.id, ctx.project_id, source=str(src))
+            repo.log_event(s, ctx.actor, "import", "recording", row.id, ctx.project_id, source=source)
             return {"recording_id": row.id, **rec.summary()}
 
         ctx.finish(commit)
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
+    discard_upload(ctx.store, src_path)
+
+
+def discard_upload(store, path: Path) -> None:
+    """An uploaded file (and its unzipped folder) is gone once imported, failed or cancelled:
+    the recording folder holds what was kept."""
+    uploads = store.path("uploads").resolve()
+    p = Path(path).resolve()
+    if p.is_relative_to(uploads) and p != uploads:
+        shutil.rmtree(uploads / p.relative_to(uploads).parts[0], ignore_errors=True)
 
 
 def stage_slam(ctx: "StageContext") -> None:

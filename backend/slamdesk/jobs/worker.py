@@ -18,7 +18,9 @@ from ..store.models import utcnow
 from .pipeline import HEARTBEAT_S, run_job
 
 log = logging.getLogger("slamdesk.worker")
-STALE_S = float(os.environ.get("SLAMDESK_STALE_S", 5 * HEARTBEAT_S))
+# a heartbeat blocked by a busy database for a while is not a dead worker; a job taken over too
+# early only costs the stale attempt its work (its commits are fenced), never a double commit
+STALE_S = float(os.environ.get("SLAMDESK_STALE_S", 15 * HEARTBEAT_S))
 
 
 def recover_interrupted(store: Store, stale_s: float = STALE_S) -> list[int]:

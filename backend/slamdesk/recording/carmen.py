@@ -78,18 +78,32 @@ def _numbers(path: Path, lineno: int, fields: list[str], start: int, stop: int) 
             raise InputError(
                 path, f"{fields[0]}: field {i + 1} is {fields[i]!r}, expected a number", line=lineno
             ) from None
-        if math.isnan(v):
-            raise InputError(path, f"{fields[0]}: field {i + 1} is NaN", line=lineno)
+        if not math.isfinite(v):
+            raise InputError(path, f"{fields[0]}: field {i + 1} is {fields[i]!r}, expected a finite number",
+                             line=lineno)
         out.append(v)
     return out
 
 
-def _old_style_fov(n: int, params: dict[str, str], prefix: str) -> tuple[float, float]:
+def _param_number(path: Path, params: dict[str, str], name: str, default: float | None) -> float | None:
+    raw = params.get(name)
+    if raw is None:
+        return default
+    try:
+        v = float(raw)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v):
+        raise InputError(path, f"PARAM {name} is {raw!r}, expected a finite number", field=name)
+    return v
+
+
+def _old_style_fov(path: Path, n: int, params: dict[str, str], prefix: str) -> tuple[float, float]:
     """Angles of an FLASER/RLASER scan: CARMEN's SICK default is a 180 degree field of view."""
-    fov = math.radians(float(params.get(f"laser_{prefix}_laser_fov", 180.0)))
-    res_param = params.get(f"laser_{prefix}_laser_resolution")
+    fov = math.radians(_param_number(path, params, f"laser_{prefix}_laser_fov", 180.0))
+    res_param = _param_number(path, params, f"laser_{prefix}_laser_resolution", None)
     if res_param is not None:
-        inc = math.radians(float(res_param))
+        inc = math.radians(res_param)
     elif n % 2 == 1:  # 181 / 361 / 721 beams: both ends of the field of view are measured
         inc = fov / (n - 1)
     else:  # 180 / 360 beams: 1 or 0.5 degree steps starting at -fov/2
@@ -177,10 +191,7 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
     T = np.eye(4)
     # Mounting of the laser on the base: PARAM robot_<front|rear>laser_offset (x only in CARMEN).
     side = "rear" if laser == "RLASER" else "front"
-    try:
-        T[0, 3] = float(params.get(f"robot_{side}laser_offset", 0.0))
-    except ValueError:
-        raise InputError(path, f"PARAM robot_{side}laser_offset is not a number") from None
+    T[0, 3] = _param_number(path, params, f"robot_{side}laser_offset", 0.0)
     if laser == "RLASER":
         T[:2, :2] = [[-1.0, 0.0], [0.0, -1.0]]
     ranges = np.stack(L.ranges).astype(np.float32)
@@ -212,6 +223,15 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
     )
 
 
+MAX_READINGS = 100_000  # beams per scan: the densest 2D LiDARs have a few thousand
+
+
+def _check_count(path, lineno, kind, n: float) -> int:
+    if n != int(n) or not 1 <= n <= MAX_READINGS:
+        raise InputError(path, f"{kind}: the reading count {n:g} is not a count of 1 to {MAX_READINGS}", line=lineno)
+    return int(n)
+
+
 def _to_ranges(vals: list[float], range_max: float) -> np.ndarray:
     r = np.array(vals, dtype=np.float32)
     r[(r <= 0.0) | (r >= range_max)] = np.nan
@@ -228,6 +248,7 @@ def _read_old_laser(path, lineno, fields, L: _Laser, params, check_time) -> None
         raise InputError(
             path, f"{kind}: field 2 is {fields[1]!r}, expected the number of readings", line=lineno
         ) from None
+    _check_count(path, lineno, kind, n)
     expected = 2 + n + 6 + 3
     if len(fields) < expected:
         raise InputError(
@@ -248,7 +269,7 @@ def _read_old_laser(path, lineno, fields, L: _Laser, params, check_time) -> None
     check_time(kind, t, lineno)
     if not L.ranges:
         L.first_line = lineno
-        L.angle_min, L.angle_increment = _old_style_fov(n, params, "rear" if kind == "RLASER" else "front")
+        L.angle_min, L.angle_increment = _old_style_fov(path, n, params, "rear" if kind == "RLASER" else "front")
         L.range_max = CARMEN_NO_RETURN_M
     L.ranges.append(_to_ranges(vals, L.range_max))
     L.laser_pose.append(tuple(poses[0:3]))
@@ -263,10 +284,13 @@ def _read_robotlaser(path, lineno, fields, L: _Laser, check_time) -> None:
     if len(fields) < 9:
         raise InputError(path, f"ROBOTLASER1 line has {len(fields)} fields (truncated?)", line=lineno)
     head = _numbers(path, lineno, fields, 1, 9)
-    n = int(head[7])
+    n = _check_count(path, lineno, "ROBOTLASER1", head[7])
     if len(fields) < 9 + n + 1:
         raise InputError(path, f"ROBOTLASER1 line ends inside its {n} readings (truncated?)", line=lineno)
     n_rem = _numbers(path, lineno, fields, 9 + n, 10 + n)[0]
+    if n_rem < 0 or n_rem != int(n_rem) or n_rem > MAX_READINGS:
+        raise InputError(path, f"ROBOTLASER1: the remission count {n_rem:g} is not a count of 0 to {MAX_READINGS}",
+                         line=lineno)
     base = 10 + n + int(n_rem)
     expected = base + 11 + 3
     if len(fields) < expected:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .paths import inside, safe_name
 from .tum import read_tum, write_tum
 from .model import Camera, CameraModel, GroundTruth, Odometry, Recording, ScanStream, Target
 
@@ -83,7 +84,7 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
                 poses=rec.odometry.poses.astype(np.float64),
             )
         for cam in rec.cameras:
-            cdir = tmp / "cameras" / cam.name
+            cdir = tmp / "cameras" / safe_name(cam.name, out / "recording.json", "camera name")
             cdir.mkdir(parents=True)
             rows = []
             for t, p in zip(cam.timestamps, cam.image_paths):
@@ -129,6 +130,7 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
 def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError(path, "is missing from the recording folder")
+    inside(path.parent, path.name, path)  # a link to a file elsewhere is not part of the folder
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in keys if k not in z.files]
@@ -139,7 +141,9 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         raise InputError(path, f"is not a readable .npz file: {e}") from e
 
 
-def _load_stream(folder: Path, name: str, meta: dict) -> ScanStream:
+def _load_stream(folder: Path, name: str, meta) -> ScanStream:
+    if not isinstance(meta, dict):
+        raise InputError(folder / "recording.json", "expected an object describing the scan stream", field=name)
     path = folder / f"{name}.npz"
     a = _load_npz(path, ("timestamps", "ranges"))
     t, r = a["timestamps"], a["ranges"]
@@ -159,21 +163,41 @@ def _load_stream(folder: Path, name: str, meta: dict) -> ScanStream:
         )
     except KeyError as e:
         raise InputError(folder / "recording.json", f"is missing {e.args[0]!r}", field=name) from None
+    except (TypeError, ValueError) as e:
+        raise InputError(folder / "recording.json", f"has a value of the wrong kind: {e}", field=name) from None
 
 
 def read_recording_folder(folder: str | Path) -> Recording:
     folder = Path(folder)
     mpath = folder / "recording.json"
     try:
-        meta = json.loads(mpath.read_text())
+        inside(folder, "recording.json", mpath)
+        meta = json.loads(mpath.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(mpath, "is missing: not a slamdesk recording folder") from None
+    except UnicodeDecodeError as e:
+        raise InputError(mpath, f"is not UTF-8 text: {e.reason}") from None
     except json.JSONDecodeError as e:
         raise InputError(mpath, f"is not valid JSON: {e.msg}", line=e.lineno) from None
+    try:
+        return _recording_from_meta(folder, mpath, meta)
+    except InputError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        # a field of the wrong kind or missing deep inside: name the file and what was wrong
+        what = f"is missing {e.args[0]!r}" if isinstance(e, KeyError) else f"has a value of the wrong kind ({e})"
+        raise InputError(mpath, what) from None
+
+
+def _recording_from_meta(folder: Path, mpath: Path, meta) -> Recording:
+    if not isinstance(meta, dict):
+        raise InputError(mpath, "expected a JSON object")
     if meta.get("format") != FORMAT_NAME:
         raise InputError(mpath, f"expected format {FORMAT_NAME!r}, got {meta.get('format')!r}", field="format")
     if meta.get("version", 0) > FORMAT_VERSION:
         raise InputError(mpath, f"version {meta['version']} is newer than this slamdesk reads ({FORMAT_VERSION})", field="version")
+    if not meta.get("horizontal"):
+        raise InputError(mpath, "has no horizontal scan stream", field="horizontal")
     horizontal = _load_stream(folder, "horizontal", meta["horizontal"])
     vertical = _load_stream(folder, "vertical", meta["vertical"]) if meta.get("vertical") else None
     odometry = None
@@ -181,29 +205,34 @@ def read_recording_folder(folder: str | Path) -> Recording:
         a = _load_npz(folder / "odometry.npz", ("timestamps", "poses"))
         odometry = Odometry(a["timestamps"], a["poses"])
     cameras = []
-    for c in meta.get("cameras", []):
-        cdir = folder / "cameras" / c["name"]
+    for k, c in enumerate(meta.get("cameras") or []):
+        name = safe_name(c.get("name"), mpath, f"cameras[{k}].name")
+        cdir = folder / "cameras" / name
         ts, paths = [], []
         index = cdir / "index.csv"
         if not index.is_file():
             raise InputError(index, "is missing from the recording folder")
-        with open(index, newline="") as f:
+        index = inside(folder, f"cameras/{name}/index.csv", index)
+        with open(index, newline="", encoding="utf-8", errors="replace") as f:
             for lineno, row in enumerate(csv.reader(f), 1):
                 if lineno == 1:
                     continue
                 if len(row) != 2:
                     raise InputError(index, "expected 2 fields: timestamp,file", line=lineno)
                 try:
-                    ts.append(float(row[0]))
+                    t = float(row[0])
                 except ValueError:
                     raise InputError(index, f"timestamp {row[0]!r} is not a number", line=lineno) from None
-                p = cdir / row[1]
+                if not np.isfinite(t):
+                    raise InputError(index, f"timestamp {row[0]!r} is not finite", line=lineno)
+                ts.append(t)
+                p = inside(cdir, row[1], index, line=lineno, field="file")
                 if not p.is_file():
                     raise InputError(index, f"image {row[1]!r} does not exist", line=lineno)
                 paths.append(p)
         m = c["model"]
         cameras.append(Camera(
-            name=c["name"],
+            name=name,
             model=CameraModel(kind=m["kind"], width=int(m["width"]), height=int(m["height"]),
                               fx=m["fx"], fy=m["fy"], cx=m["cx"], cy=m["cy"], distortion=list(m["distortion"])),
             timestamps=np.array(ts, dtype=np.float64),
@@ -217,11 +246,12 @@ def read_recording_folder(folder: str | Path) -> Recording:
             a = _load_npz(gdir / "trajectory.npz", ("timestamps", "poses"))
             t, p = a["timestamps"], a["poses"]
         else:
-            t, p = read_tum(gdir / "trajectory.tum")
+            t, p = read_tum(inside(folder, "ground_truth/trajectory.tum", gdir / "trajectory.tum"))
         targets = []
         tpath = gdir / "targets.csv"
         if tpath.is_file():
-            with open(tpath, newline="") as f:
+            inside(folder, "ground_truth/targets.csv", tpath)
+            with open(tpath, newline="", encoding="utf-8", errors="replace") as f:
                 for lineno, row in enumerate(csv.reader(f), 1):
                     if lineno == 1 or not row:
                         continue

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .paths import inside, slug
 from .model import Camera, CameraModel, Odometry, Recording, ScanStream
 
 SCAN_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/MultiEchoLaserScan")
@@ -133,6 +134,9 @@ def read_rosbag(path: str | Path, horizontal_topic: str | None = None, vertical_
     path = Path(path)
     if not path.exists():
         raise InputError(path, "does not exist")
+    if path.is_dir():  # a ROS 2 bag: its files must be its own, not links to files elsewhere
+        for f in path.iterdir():
+            inside(path, f.name, path / "metadata.yaml")
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
@@ -186,7 +190,7 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
             s.ranges.append(r)
         elif conn.topic in images:
             k = len(images[conn.topic])
-            stem = image_dir / (conn.topic.strip("/").replace("/", "_") or "image")
+            stem = image_dir / slug(conn.topic, "image")
             stem.mkdir(parents=True, exist_ok=True)
             if conn.msgtype.endswith("CompressedImage"):
                 ext = ".png" if "png" in msg.format.lower() else ".jpg"
@@ -252,7 +256,7 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
             model = CameraModel("pinhole", wid, hgt)
             notes.append(f"{topic}: no CameraInfo, pinhole intrinsics unknown")
         cameras.append(Camera(
-            name=topic.strip("/").replace("/", "_"),
+            name=slug(topic, "camera"),
             model=model,
             timestamps=np.array([r[0] for r in rows], dtype=np.float64),
             image_paths=[r[1] for r in rows],
@@ -283,6 +287,9 @@ def _decode_raw_image(path, topic, k, msg) -> np.ndarray:
         raise InputError(path, f"image {k}: encoding {msg.encoding!r} is not supported "
                                "(expected mono8, mono16, rgb8, bgr8, rgba8 or bgra8)", field=topic)
     step_px = msg.step // data.itemsize
+    if msg.width <= 0 or msg.height <= 0 or step_px < msg.width * ch:
+        raise InputError(path, f"image {k}: a row of {msg.width} pixels x {ch} channels does not fit its step of "
+                               f"{msg.step} bytes", field=topic)
     if data.size < msg.height * step_px:
         raise InputError(path, f"image {k}: {data.size} values for {msg.height}x{msg.width}x{ch}", field=topic)
     img = data[: msg.height * step_px].reshape(msg.height, step_px)[:, : msg.width * ch]

@@ -14,6 +14,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).parent / "migrations"
 DB_FILE = "project.sqlite"
+# where files to import by path are put (copied, mounted): the API imports from here only
+INCOMING = "incoming"
 
 
 def default_data_dir() -> Path:
@@ -51,13 +53,31 @@ def alembic_config(url: str):
     return cfg
 
 
-def migrate(engine: Engine) -> None:
+def migrate(engine: Engine, revision: str = "head") -> None:
+    """Upgrade the schema. On SQLite, with foreign keys off while it runs: Alembic's batch mode
+    copies a table and drops the old one, which with them on cascades into every row that
+    refers to it (a span went with its targets' table). The keys are checked afterwards."""
     from alembic import command
 
     cfg = alembic_config(str(engine.url.render_as_string(hide_password=False)))
-    with engine.begin() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, "head")
+    sqlite = engine.url.get_backend_name() == "sqlite"
+    with engine.connect() as conn:
+        if sqlite:  # outside a transaction: SQLite ignores this pragma inside one
+            conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            conn.commit()
+        try:
+            with conn.begin():
+                cfg.attributes["connection"] = conn
+                command.upgrade(cfg, revision)
+                if sqlite:
+                    broken = conn.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                    if broken:
+                        raise RuntimeError(f"the schema upgrade would leave {len(broken)} rows pointing at "
+                                           f"nothing (first: {tuple(broken[0])}); the database is left as it was")
+        finally:
+            if sqlite:
+                conn.exec_driver_sql("PRAGMA foreign_keys=ON")
+                conn.commit()
 
 
 class Store:
@@ -66,6 +86,7 @@ class Store:
     def __init__(self, data_dir: str | Path | None = None, url: str | None = None, migrate_schema: bool = True):
         self.data_dir = Path(data_dir).resolve() if data_dir else default_data_dir()
         self.data_dir.mkdir(parents=True, exist_ok=True)
+        (self.data_dir / INCOMING).mkdir(exist_ok=True)
         self.url = url or database_url(self.data_dir)
         self.engine = make_engine(self.url)
         if migrate_schema:
@@ -87,6 +108,55 @@ class Store:
 
     def path(self, rel: str) -> Path:
         return self.data_dir / rel
+
+    def relative(self, path: str | Path | None) -> str | None:
+        """A path as the API shows it: relative to the data folder, or only its name if it lies
+        elsewhere (an answer never tells a client where the server keeps its files)."""
+        if path is None:
+            return None
+        p = Path(path)
+        try:
+            return p.resolve().relative_to(self.data_dir).as_posix()
+        except ValueError:
+            return p.name
+
+    def database_files(self) -> list[Path]:
+        """The database and SQLite's files beside it (WAL, shared memory, rollback journal)."""
+        db = self.engine.url.database if self.engine.url.get_backend_name() == "sqlite" else None
+        main = Path(db).resolve() if db and db != ":memory:" else self.data_dir / DB_FILE
+        return [main, *(main.with_name(main.name + sfx) for sfx in ("-wal", "-shm", "-journal"))]
+
+    def is_database_file(self, path: str | Path) -> bool:
+        """True for the project's database or one of SQLite's files beside it, also through a
+        link: a reader that opened and closed it would drop the server's locks on it."""
+        p = Path(path)
+        rp = p.resolve()
+        for f in self.database_files():
+            if rp == f.resolve():
+                return True
+            try:
+                if rp.exists() and f.exists() and os.path.samefile(rp, f):  # a hard link
+                    return True
+            except OSError:
+                pass
+        return False
+
+    def importable(self, raw: str) -> Path:
+        """A path a client asked to import, checked without opening it: inside `incoming/` of
+        the data folder (after links are followed), existing, and not the database."""
+        from ..errors import InputError
+
+        incoming = (self.data_dir / INCOMING).resolve()
+        p = Path(raw)
+        p = (p if p.is_absolute() else self.data_dir / p).resolve()
+        if self.is_database_file(p):
+            raise InputError(raw, "is the project's database: it cannot be imported", field="path")
+        if not p.is_relative_to(incoming):
+            raise InputError(raw, f"is outside {INCOMING}/ of the data folder; put the recording in "
+                                  f"{INCOMING}/ (copy or mount it there) and import {INCOMING}/<name>", field="path")
+        if not p.exists():
+            raise InputError(raw, "does not exist", field="path")
+        return p
 
     def close(self) -> None:
         self.engine.dispose()

@@ -3,7 +3,7 @@ from __future__ import annotations
 import asyncio
 import json
 
-from fastapi import APIRouter, Depends, Request, status
+from fastapi import APIRouter, Depends, HTTPException, Request, status
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -12,10 +12,11 @@ from ...jobs import create_job, request_cancel
 from ...store import Store
 from ...store import models as m
 from ...store import repo
-from ..deps import get_actor, get_session, get_store
+from ..deps import get_session, get_store
+from ..security import Principal, as_admin, as_viewer, require
 from ..schemas import JobCreate, JobOut
 
-router = APIRouter(prefix="/api/jobs", tags=["jobs"])
+router = APIRouter(prefix="/api/jobs", tags=["jobs"], dependencies=[Depends(as_viewer)])
 TERMINAL = ("done", "failed", "cancelled")
 
 
@@ -28,7 +29,7 @@ def list_jobs(project_id: int | None = None, s: Session = Depends(get_session)):
 
 
 @router.post("", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
-def create(body: JobCreate, request: Request, store: Store = Depends(get_store), actor: str = Depends(get_actor)):
+def create(body: JobCreate, request: Request, store: Store = Depends(get_store), actor: str = Depends(as_admin)):
     """Process an imported recording again (e.g. only `render`)."""
     job_id = create_job(store, body.project_id, recording_id=body.recording_id, stages_=body.stages,
                         seed=body.seed, actor=actor)
@@ -43,8 +44,14 @@ def get_job(job_id: int, s: Session = Depends(get_session)):
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut)
-def cancel(job_id: int, store: Store = Depends(get_store), actor: str = Depends(get_actor)):
-    request_cancel(store, job_id, actor)
+def cancel(job_id: int, store: Store = Depends(get_store), p: Principal = Depends(require("reviewer"))):
+    """Cancel a job: an admin any, a reviewer the ones they queued (a re-optimisation)."""
+    with store.session() as s:
+        job = repo.get_or_404(s, m.Job, job_id)
+        if p.role != "admin" and job.created_by != p.name:
+            raise HTTPException(status.HTTP_403_FORBIDDEN, f"job {job_id} was queued by {job.created_by}; only they "
+                                                           "or an admin can cancel it")
+    request_cancel(store, job_id, p.name)
     with store.session() as s:
         return JobOut.model_validate(s.get(m.Job, job_id))
 

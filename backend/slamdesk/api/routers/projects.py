@@ -7,10 +7,11 @@ from sqlalchemy.orm import Session
 from ...errors import Conflict
 from ...store import models as m
 from ...store import repo
-from ..deps import get_actor, get_session
+from ..deps import get_session
+from ..security import as_admin, as_viewer
 from ..schemas import ProjectCreate, ProjectOut
 
-router = APIRouter(prefix="/api/projects", tags=["projects"])
+router = APIRouter(prefix="/api/projects", tags=["projects"], dependencies=[Depends(as_viewer)])
 
 
 @router.get("", response_model=list[ProjectOut])
@@ -19,7 +20,7 @@ def list_projects(s: Session = Depends(get_session)):
 
 
 @router.post("", response_model=ProjectOut, status_code=status.HTTP_201_CREATED)
-def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
     if s.scalars(select(m.Project).where(m.Project.name == body.name)).first():
         raise Conflict(f"a project named {body.name!r} already exists")
     p = m.Project(name=body.name, description=body.description)
@@ -35,7 +36,7 @@ def get_project(project_id: int, s: Session = Depends(get_session)):
 
 
 @router.delete("/{project_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_project(project_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def delete_project(project_id: int, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
     p = repo.get_or_404(s, m.Project, project_id)
     if s.scalars(select(m.Job).where(m.Job.project_id == project_id, m.Job.status.in_(["queued", "running"]))).first():
         raise Conflict(f"project {project_id} has a job queued or running; cancel it first")

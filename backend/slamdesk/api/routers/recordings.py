@@ -7,6 +7,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, File, Request, UploadFile, status
 from fastapi.responses import FileResponse, Response
+from starlette.background import BackgroundTask
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -17,11 +18,14 @@ from ...jobs.products import export_products
 from ...store import Store
 from ...store import models as m
 from ...store import repo
-from ..deps import get_actor, get_session, get_store
+from ..deps import get_session, get_store
+from ..limits import limits
+from ..security import as_admin, as_viewer
 from ..schemas import ImportRequest, JobOut, RecordingOut
 
-router = APIRouter(tags=["recordings"])
+router = APIRouter(tags=["recordings"], dependencies=[Depends(as_viewer)])
 UPLOAD_CHUNK = 1 << 20
+MAX_ZIP_MEMBERS = 200_000
 # file -> (the product that writes it, its key in export_products' answer)
 EXPORTS = {"trajectory.tum": ("trajectory", "trajectory"), "map.pgm": ("map", "map"),
            "map.yaml": ("map", "map_yaml"), "graph.g2o": ("graph", "graph"),
@@ -29,6 +33,7 @@ EXPORTS = {"trajectory.tum": ("trajectory", "trajectory"), "map.pgm": ("map", "m
 
 
 def _queue_import(store: Store, project_id: int, path: Path, options: dict, process: bool, actor: str) -> JobOut:
+    options = {k: v for k, v in options.items() if v is not None}
     job_id = create_job(store, project_id, input_path=str(path), input_options=options,
                         stages_=None if process else ["import"], actor=actor)
     with store.session() as s:
@@ -43,30 +48,27 @@ def list_recordings(project_id: int, s: Session = Depends(get_session)):
 
 @router.post("/api/projects/{project_id}/recordings/import", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
 def import_path(project_id: int, body: ImportRequest, request: Request, store: Store = Depends(get_store),
-                actor: str = Depends(get_actor)):
-    """Import a file or folder already on the server. It must lie inside the data folder."""
-    root = store.data_dir.resolve()
-    p = Path(body.path)
-    p = (p if p.is_absolute() else root / p).resolve()
-    if not p.is_relative_to(root):
-        raise InputError(body.path, f"is outside the data folder {root}; only paths inside it can be imported",
-                         field="path")
-    if not p.exists():
-        raise InputError(body.path, "does not exist", field="path")
-    job = _queue_import(store, project_id, p, body.options, body.process, actor)
+                actor: str = Depends(as_admin)):
+    """Import a file or folder already on the server: it must lie in `incoming/` of the data
+    folder (given relative to the data folder, e.g. incoming/survey.bag)."""
+    with store.session() as s:
+        repo.get_or_404(s, m.Project, project_id)
+    p = store.importable(body.path)
+    job = _queue_import(store, project_id, p, body.options.model_dump(), body.process, actor)
     request.app.state.wake_worker()
     return job
 
 
 @router.post("/api/projects/{project_id}/recordings/upload", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
 def upload(project_id: int, request: Request, file: UploadFile = File(...), process: bool = True,
-           store: Store = Depends(get_store), actor: str = Depends(get_actor)):
+           store: Store = Depends(get_store), actor: str = Depends(as_admin)):
     """Upload a recording file (CARMEN log, ROS 1 bag) or a .zip of a folder (ROS 2 bag, recording folder)."""
     with store.session() as s:
         repo.get_or_404(s, m.Project, project_id)
-    name = Path(file.filename or "upload").name
-    if not name or name.startswith("."):
-        raise InputError(file.filename or "", "is not a usable file name", field="file")
+    name = Path((file.filename or "upload").replace("\\", "/")).name
+    if not name or name.startswith(".") or len(name) > 200 or "\x00" in name:
+        raise InputError((file.filename or "")[:200], "is not a usable file name (1-200 characters, not starting "
+                                                      "with '.')", field="file")
     dest_dir = store.path("uploads") / uuid.uuid4().hex[:12]
     dest_dir.mkdir(parents=True)
     dest = dest_dir / name
@@ -86,12 +88,30 @@ def upload(project_id: int, request: Request, file: UploadFile = File(...), proc
 
 
 def _unzip(zpath: Path, out: Path) -> Path:
-    with zipfile.ZipFile(zpath) as z:
-        for info in z.infolist():
-            target = (out / info.filename).resolve()
-            if not target.is_relative_to(out.resolve()):
-                raise InputError(zpath.name, f"member {info.filename!r} points outside the archive", field="file")
-        z.extractall(out)
+    """Unzip an upload, refusing members that lead outside it and archives that unpack to more
+    than the cap (a zip bomb: the sizes in its directory bound what zipfile extracts)."""
+    cap = limits().max_unzipped
+    try:
+        with zipfile.ZipFile(zpath) as z:
+            infos = z.infolist()
+            if len(infos) > MAX_ZIP_MEMBERS:
+                raise InputError(zpath.name, f"holds {len(infos):,} files; at most {MAX_ZIP_MEMBERS:,} are taken",
+                                 field="file")
+            total = sum(i.file_size for i in infos)
+            if total > cap:
+                raise InputError(zpath.name, f"unpacks to {total:,} bytes, more than this server takes ({cap:,}; "
+                                             "SLAMDESK_MAX_UNZIPPED_MB)", field="file")
+            free = shutil.disk_usage(out.parent).free
+            if total > free:
+                raise InputError(zpath.name, f"unpacks to {total:,} bytes; the data folder has {free:,} free",
+                                 field="file")
+            for info in infos:
+                target = (out / info.filename).resolve()
+                if not target.is_relative_to(out.resolve()):
+                    raise InputError(zpath.name, f"member {info.filename!r} points outside the archive", field="file")
+            z.extractall(out)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError) as e:
+        raise InputError(zpath.name, f"cannot be unzipped: {e}", field="file") from None
     entries = [p for p in out.iterdir() if not p.name.startswith("__MACOSX")]
     return entries[0] if len(entries) == 1 and entries[0].is_dir() else out
 
@@ -149,12 +169,17 @@ def download_export(recording_id: int, name: str, store: Store = Depends(get_sto
         repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
     product, key = EXPORTS[name]
-    out = store.path(f"exports/recording-{recording_id}")
-    files = export_products(store, recording_id, out, cfg, only=(product,))
-    if key not in files:
-        stage = "cloud" if name.startswith("cloud.") else "slam"
-        raise NotFound(f"recording {recording_id} has no {name} yet: run the {stage} stage")
-    return FileResponse(out / name, filename=name)
+    # each download writes its own folder, removed once sent: two downloads never share a file
+    out = store.path(f"tmp/export-{recording_id}-{uuid.uuid4().hex}")
+    try:
+        files = export_products(store, recording_id, out, cfg, only=(product,))
+        if key not in files:
+            stage = "cloud" if name.startswith("cloud.") else "slam"
+            raise NotFound(f"recording {recording_id} has no {name} yet: run the {stage} stage")
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    return FileResponse(out / name, filename=name, background=BackgroundTask(shutil.rmtree, out, ignore_errors=True))
 
 
 @router.get("/api/recordings/{recording_id}/cloud")

@@ -19,11 +19,12 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ...store.models import utcnow
-from ..deps import get_actor, get_session, get_store
+from ..deps import get_session, get_store
+from ..security import as_reviewer, as_viewer
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
                        LandmarkUpdate, LoopCandidateOut, ObservationIn)
 
-router = APIRouter(tags=["review"])
+router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
 STATUSES = ("pending", "accepted", "rejected")
 
 
@@ -115,7 +116,7 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
 
 
 @router.post("/api/loops/{candidate_id}/decision", response_model=LoopCandidateOut)
-def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     """Approve or reject. The candidate must still have the status the reviewer saw
     (`expected_status`); if someone else decided it meanwhile the answer is 409 and nothing changes."""
     cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
@@ -197,7 +198,7 @@ def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session 
 @router.post("/api/recordings/{recording_id}/landmarks", response_model=LandmarkOut,
              status_code=status.HTTP_201_CREATED)
 def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depends(get_session),
-                    actor: str = Depends(get_actor)):
+                    actor: str = Depends(as_reviewer)):
     """A virtual landmark: the same feature clicked in two (or more) sub-maps."""
     repo.get_or_404(s, m.Recording, recording_id)
     obs = [_observation(s, recording_id, o, k) for k, o in enumerate(body.observations)]
@@ -215,7 +216,7 @@ def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depend
 
 @router.patch("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
 def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends(get_session),
-                    actor: str = Depends(get_actor)):
+                    actor: str = Depends(as_reviewer)):
     """Rename, move (new observations), type in surveyed coordinates (it becomes a control point)."""
     lm = repo.get_or_404(s, m.Landmark, landmark_id)
     if lm.deleted:
@@ -238,13 +239,13 @@ def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends
 
 
 @router.delete("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
-def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     """Deleting only marks the landmark (undo: POST .../restore); the next optimisation leaves it out."""
     return _mark_deleted(s, landmark_id, True, actor)
 
 
 @router.post("/api/landmarks/{landmark_id}/restore", response_model=LandmarkOut)
-def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     return _mark_deleted(s, landmark_id, False, actor)
 
 
@@ -347,7 +348,7 @@ def graph_change_image(recording_id: int, before: int | None = None, after: int 
 
 @router.post("/api/recordings/{recording_id}/optimise", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)
 def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_store),
-               actor: str = Depends(get_actor)):
+               actor: str = Depends(as_reviewer)):
     """Re-optimise the graph with the decisions and landmarks as they are now (a job)."""
     job_id = queue_reoptimisation(store, recording_id, actor)
     request.app.state.wake_worker()

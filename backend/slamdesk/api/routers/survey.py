@@ -16,10 +16,11 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ...survey import anchor_point, read_references_csv, read_targets_csv, report_csv, report_html, report_pdf
-from ..deps import get_actor, get_session, get_store
+from ..deps import get_session, get_store
+from ..security import as_reviewer, as_viewer
 from ..schemas import CsvImport, SpanCreate, SpanOut, SpanUpdate, TargetCreate, TargetOut, TargetUpdate
 
-router = APIRouter(tags=["survey"])
+router = APIRouter(tags=["survey"], dependencies=[Depends(as_viewer)])
 
 
 def _recording(s: Session, recording_id: int) -> m.Recording:
@@ -61,7 +62,7 @@ def list_targets(recording_id: int, s: Session = Depends(get_session)):
 
 @router.post("/api/recordings/{recording_id}/targets", response_model=TargetOut, status_code=status.HTTP_201_CREATED)
 def create_target(recording_id: int, body: TargetCreate, s: Session = Depends(get_session),
-                  actor: str = Depends(get_actor)):
+                  actor: str = Depends(as_reviewer)):
     """A target clicked in the map (x, y, z in the map frame: it is anchored to the nearest node
     and follows the map), or surveyed only (located later with PATCH)."""
     rec = _recording(s, recording_id)
@@ -86,7 +87,7 @@ def create_target(recording_id: int, body: TargetCreate, s: Session = Depends(ge
 
 @router.post("/api/recordings/{recording_id}/targets/import", response_model=list[TargetOut])
 def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_session),
-                   actor: str = Depends(get_actor)):
+                   actor: str = Depends(as_reviewer)):
     """Surveyed targets from CSV (id,x,y,z[,role]): new names are added (not located in the map
     until clicked), known names get the new coordinates and role. All or nothing."""
     rec = _recording(s, recording_id)
@@ -108,7 +109,7 @@ def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_
 
 @router.patch("/api/targets/{target_id}", response_model=TargetOut)
 def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_session),
-                  actor: str = Depends(get_actor)):
+                  actor: str = Depends(as_reviewer)):
     """Rename, change the role, move (a new map position), or set / clear surveyed coordinates."""
     t = repo.get_or_404(s, m.Target, target_id)
     before = {"name": t.name, "role": t.role, "node_index": t.node_index, "x_local": t.x_local,
@@ -137,7 +138,7 @@ def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_s
 
 
 @router.delete("/api/targets/{target_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_target(target_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def delete_target(target_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     """Delete a target and its spans (the event keeps everything that was deleted)."""
     t = repo.get_or_404(s, m.Target, target_id)
     spans = list(s.scalars(select(m.Measurement).where(or_(m.Measurement.target_a == t.id,
@@ -201,7 +202,7 @@ def _add_span(s: Session, rec: m.Recording, a: str, b: str, name: str, reference
 
 @router.post("/api/recordings/{recording_id}/spans", response_model=SpanOut, status_code=status.HTTP_201_CREATED)
 def create_span(recording_id: int, body: SpanCreate, s: Session = Depends(get_session),
-                actor: str = Depends(get_actor)):
+                actor: str = Depends(as_reviewer)):
     rec = _recording(s, recording_id)
     row = _add_span(s, rec, body.a, body.b, body.name, body.reference, body.reference_kind, body.tolerance, actor)
     return next(o for o in _span_outs(s, recording_id) if o.id == row.id)
@@ -209,7 +210,7 @@ def create_span(recording_id: int, body: SpanCreate, s: Session = Depends(get_se
 
 @router.post("/api/recordings/{recording_id}/spans/import", response_model=list[SpanOut])
 def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_session),
-                 actor: str = Depends(get_actor)):
+                 actor: str = Depends(as_reviewer)):
     """Reference distances from CSV (a,b,distance[,kind[,tolerance]]): a span per row (an existing
     span between the same targets gets the new reference). All or nothing."""
     rec = _recording(s, recording_id)
@@ -228,7 +229,7 @@ def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_se
 
 
 @router.patch("/api/spans/{span_id}", response_model=SpanOut)
-def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     row = repo.get_or_404(s, m.Measurement, span_id)
     before = {"name": row.name, "reference": row.reference_distance, "kind": row.reference_kind,
               "tolerance": row.tolerance}
@@ -249,7 +250,7 @@ def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session
 
 
 @router.delete("/api/spans/{span_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_span(span_id: int, s: Session = Depends(get_session), actor: str = Depends(get_actor)):
+def delete_span(span_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     row = repo.get_or_404(s, m.Measurement, span_id)
     repo.log_event(s, actor, "delete", "span", row.id, row.project_id, name=row.name, a=row.target_a, b=row.target_b,
                    reference=row.reference_distance, kind=row.reference_kind, tolerance=row.tolerance)
