@@ -21,11 +21,12 @@ def wait_job(client, job_id: int, timeout: float = 120) -> dict:
 BROWSER_HEADERS = {"X-Requested-With": "slamdesk"}
 
 
-def api_client(store, worker: bool = True, headers: dict | None = None, **kw):
+def api_client(store, worker: bool = True, headers: dict | None = None, raise_server_exceptions: bool = True, **kw):
     """A test client of the app as the dashboard reaches it: on loopback, with the header."""
     from fastapi.testclient import TestClient
 
     from slamdesk.api.app import create_app
 
     return TestClient(create_app(store, worker=worker, **kw), base_url="http://127.0.0.1",
-                      headers=BROWSER_HEADERS if headers is None else headers)
+                      headers=BROWSER_HEADERS if headers is None else headers,
+                      raise_server_exceptions=raise_server_exceptions)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from sqlalchemy.exc import OperationalError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -59,6 +62,11 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
     async def _conflict(_: Request, e: Conflict):
         return JSONResponse(status_code=409, content={"detail": str(e)})
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, e: RequestValidationError):
+        # the errors echo the input: a NaN or Infinity in it must not make the answer invalid JSON
+        return JSONResponse(status_code=422, content={"detail": _finite(jsonable_encoder(e.errors()))})
+
     @app.exception_handler(OperationalError)
     async def _busy(_: Request, e: OperationalError):
         text = str(e.orig).lower()
@@ -106,6 +114,16 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
             return HTMLResponse("<h1>slamdesk</h1><p>The dashboard is not built: run <code>npm ci && npm run build"
                                 "</code>. The API is at <a href='/docs'>/docs</a>.</p>")
     return app
+
+
+def _finite(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return repr(v)
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    return v
 
 
 def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_port: int | None = 8080,
