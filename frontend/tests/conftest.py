@@ -107,7 +107,7 @@ def intel_head_in(server):
 
     src = ROOT.parent / "shared" / "data" / "radish" / "intel.clf.bz2"
     dst = server["data"] / "incoming" / "intel-head.clf"
-    dst.parent.mkdir()
+    dst.parent.mkdir(exist_ok=True)
     with bz2.open(src, "rt") as f:
         dst.write_text("".join(line for _, line in zip(range(1000), f)))
     return dst

@@ -13,6 +13,7 @@ from pathlib import Path
 from playwright.sync_api import expect
 
 from viewertools import decide_in_viewer, place_landmark_in_viewer, wait_db
+from pagetools import wait_js
 
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
 
@@ -79,7 +80,7 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     page.goto(viewer_server["url"])
     # 5. measure a span on the map, with a reference, and export the CSV
     page.click("#recordings button.open-survey")
-    page.wait_for_function("document.querySelector('#survey-map-img').naturalWidth > 100")
+    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
     img = page.locator("#survey-map-img")
     img.scroll_into_view_if_needed()
     box = img.bounding_box()

@@ -8,6 +8,7 @@ import sqlite3
 from pathlib import Path
 
 from playwright.sync_api import expect
+from pagetools import wait_js
 
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
 
@@ -20,7 +21,7 @@ def test_measure_a_span_and_export_the_csv(office_server, office, page):
     page.fill("#user", "mo")
     page.dispatch_event("#user", "change")
     page.click("#recordings button.open-survey")
-    page.wait_for_function("document.querySelector('#survey-map-img').naturalWidth > 100")
+    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
     # 1. the surveyed targets, as check points
     page.set_input_files("#targets-file", str(office / "ground_truth" / "targets.csv"))
     page.click("#import-targets")

@@ -1,6 +1,7 @@
 import sqlite3
 
 from playwright.sync_api import expect
+from pagetools import wait_js
 
 
 def test_create_project_import_and_follow_the_job(server, page, intel_head_in):
@@ -25,7 +26,7 @@ def test_create_project_import_and_follow_the_job(server, page, intel_head_in):
     page.click("#recordings button.show-map")
     img = page.locator("#map-preview img")
     expect(img).to_be_visible()
-    page.wait_for_function("document.querySelector('#map-preview img').naturalWidth > 50")
+    wait_js(page, "document.querySelector('#map-preview img').naturalWidth > 50")
     # an export link downloads the map
     with page.expect_download() as d:
         page.click("#recordings a:text('map.yaml')")

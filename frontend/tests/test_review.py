@@ -8,6 +8,7 @@ from pathlib import Path
 from playwright.sync_api import expect
 
 from viewertools import wait_db
+from pagetools import wait_js
 
 SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
 
@@ -25,9 +26,9 @@ def test_review_loops_and_reoptimise(office_server, page):
     assert n == db.execute("select count(*) from loop_candidate").fetchone()[0] and n >= 2
     expect(page.locator("#graph-version")).to_have_attribute("data-version", "1")
     # both camera images of the selected candidate are shown
-    page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100")
+    wait_js(page, "document.querySelector('#loop-images .side-b').naturalWidth > 100")
     # and both scans overlaid, before and after the match
-    page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
+    wait_js(page, "document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
     first, second = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (0, 1))
     rows.nth(0).locator("button.approve").click()
     expect(page.locator(f"#loops tr[data-candidate-id='{first}'] td").nth(11)).to_have_text("ana")
@@ -40,7 +41,7 @@ def test_review_loops_and_reoptimise(office_server, page):
     assert db.execute("select status, decided_by, reason from loop_candidate where id = ?", (second,)).fetchone() == \
         ("rejected", "ana", "the corridors are doubled in the overlay")
     # thumbnails of both ends in every row
-    page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
+    wait_js(page, "[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
                            ".every(i => i.naturalWidth === 96)", timeout=60_000)
     # bulk: tick the next two (one with the keyboard) and approve them at once
     third, fourth = (int(rows.nth(k).get_attribute("data-candidate-id")) for k in (2, 3))
@@ -75,7 +76,7 @@ def test_review_loops_and_reoptimise(office_server, page):
     change = page.locator("#graph-change")
     expect(change).to_have_attribute("data-after", "2", timeout=30_000)
     expect(change.locator("figcaption")).to_contain_text("Graph version 1 -> 2")
-    page.wait_for_function("document.querySelector('#graph-change img').naturalWidth > 100", timeout=30_000)
+    wait_js(page, "document.querySelector('#graph-change img').naturalWidth > 100", timeout=30_000)
     page.screenshot(path=str(SHOTS / "after-reoptimise.png"), full_page=True)
 
 
@@ -88,17 +89,17 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
     page.click("#recordings button.review-loops")
     expect(page.locator("#loops tbody tr").first).to_be_visible()
     before = page.locator("#submap-img-a").bounding_box()["y"]
-    page.wait_for_function("document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
-    page.wait_for_function("document.querySelector('#loop-images .side-b').naturalWidth > 100", timeout=30_000)
+    wait_js(page, "document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
+    wait_js(page, "document.querySelector('#loop-images .side-b').naturalWidth > 100", timeout=30_000)
     # (a line of text above may still wrap as the graph's summary arrives: a few px, not 400)
     assert abs(page.locator("#submap-img-a").bounding_box()["y"] - before) < 30
     # let the loop table's thumbnails load first (the first one reads the recording)
-    page.wait_for_function("[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
+    wait_js(page, "[...document.querySelectorAll('#loops tbody tr:first-child .thumbs img')]"
                            ".every(i => i.naturalWidth === 96)", timeout=60_000)
     last = db.execute('select max("index") from submap').fetchone()[0]
     expect(page.locator("#submap-b")).to_have_value(str(last))
     for side in ("a", "b"):
-        page.wait_for_function(f"document.querySelector('#submap-img-{side}').naturalWidth > 50")
+        wait_js(page, f"document.querySelector('#submap-img-{side}').naturalWidth > 50")
     page.fill("#landmark-name", "pillar corner")
     page.locator("#submap-img-a").click(position={"x": 40, "y": 30})
     expect(page.locator("#save-landmark")).to_be_disabled()
@@ -137,7 +138,7 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
     page.locator("#submap-img-a").click(position={"x": 70, "y": 50})
     page.locator("#submap-img-b").click(position={"x": 30, "y": 20})
     page.locator("#landmarks tbody tr").first.locator("button.move").click()
-    page.wait_for_function("document.querySelector('#undo-landmark').textContent.startsWith('Undo move')",
+    wait_js(page, "document.querySelector('#undo-landmark').textContent.startsWith('Undo move')",
                            timeout=30_000)
     moved = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
     assert len(moved) == 2 and moved != before

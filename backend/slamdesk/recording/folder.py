@@ -19,6 +19,8 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -137,7 +139,7 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
             if missing:
                 raise InputError(path, f"has no array {missing[0]!r}")
             return {k: z[k] for k in z.files}
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, EOFError, zlib.error, zipfile.BadZipFile, NotImplementedError) as e:
         raise InputError(path, f"is not a readable .npz file: {e}") from e
 
 
@@ -246,7 +248,11 @@ def _recording_from_meta(folder: Path, mpath: Path, meta) -> Recording:
             a = _load_npz(gdir / "trajectory.npz", ("timestamps", "poses"))
             t, p = a["timestamps"], a["poses"]
         else:
-            t, p = read_tum(inside(folder, "ground_truth/trajectory.tum", gdir / "trajectory.tum"))
+            tum = inside(folder, "ground_truth/trajectory.tum", gdir / "trajectory.tum")
+            if not tum.is_file():
+                raise InputError(mpath, "names a ground truth, but ground_truth/trajectory.tum is missing",
+                                 field="ground_truth")
+            t, p = read_tum(tum)
         targets = []
         tpath = gdir / "targets.csv"
         if tpath.is_file():

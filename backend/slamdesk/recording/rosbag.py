@@ -144,6 +144,10 @@ def read_rosbag(path: str | Path, horizontal_topic: str | None = None, vertical_
         raise InputError(path, f"cannot be opened as a ROS bag: {e}") from None
     try:
         return _read(reader, path, horizontal_topic, vertical_topic, image_dir)
+    except InputError:
+        raise
+    except Exception as e:  # a damaged bag: rosbags and the message decoders raise many kinds
+        raise InputError(path, f"cannot be read as a ROS bag: {type(e).__name__}: {e}") from None
     finally:
         reader.close()
 
