@@ -39,4 +39,4 @@ def test_bad_import_shows_the_error(server, page):
     page.click("#new-project button")
     page.fill("#import-path input[name=path]", "/etc/passwd")
     page.click("#import-path button")
-    expect(page.locator("#error")).to_contain_text("outside the data folder")
+    expect(page.locator("#error")).to_contain_text("outside incoming/ of the data folder")
