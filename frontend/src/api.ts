@@ -44,8 +44,6 @@ export interface MapGeometry { origin: [number, number]; resolution: number; wid
 export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
 
 export interface Me { name: string; role: "viewer" | "reviewer" | "admin"; mode: "session" | "token" | "local" }
-const ROLES = ["viewer", "reviewer", "admin"];
-export const roleAtLeast = (role: string, needed: string) => ROLES.indexOf(role) >= ROLES.indexOf(needed);
 
 export function user(): string {
   return localStorage.getItem("slamdesk-user") || "";

@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, roleAtLeast, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
+import { api, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
   type SubmapInfo, type Target } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
@@ -252,6 +252,7 @@ async function loadLandmarks() {
     const set = document.createElement("button");
     set.textContent = "Set";
     set.className = "set-surveyed";
+    set.dataset.role = "reviewer";
     set.disabled = lm.deleted;
     set.onclick = async () => {
       try {
@@ -265,6 +266,7 @@ async function loadLandmarks() {
       const clear = document.createElement("button");
       clear.textContent = "Clear";
       clear.className = "clear-surveyed";
+      clear.dataset.role = "reviewer";
       clear.onclick = async () => {
         try {
           await api.updateLandmark(lm.id, { clear_surveyed: true });
@@ -280,6 +282,7 @@ async function loadLandmarks() {
       const move = document.createElement("button");
       move.textContent = "Move to clicks";
       move.className = "move";
+      move.dataset.role = "reviewer";
       move.title = "replace its observations with the two points clicked above";
       move.onclick = async () => {
         if (!clicks.a || !clicks.b) { showError(new Error("click the feature in both sub-maps first")); return; }
@@ -297,6 +300,7 @@ async function loadLandmarks() {
     const b = document.createElement("button");
     b.textContent = lm.deleted ? "Undo delete" : "Delete";
     b.className = lm.deleted ? "restore" : "delete";
+    b.dataset.role = "reviewer";
     b.onclick = async () => {
       try {
         if (lm.deleted) await api.restoreLandmark(lm.id);
@@ -414,6 +418,7 @@ async function loadLoops(untick: Iterable<number> = []) {
       const b = document.createElement("button");
       b.textContent = label;
       b.className = decision;
+      b.dataset.role = "reviewer";
       b.onclick = (ev) => { ev.stopPropagation(); decide(k, decision); };
       actions.append(b);
     }
@@ -615,6 +620,7 @@ async function loadSurvey() {
     cell(row, t.surveyed ? t.surveyed.map((v) => v.toFixed(3)).join(", ") : "");
     const del = document.createElement("button");
     del.textContent = "Delete";
+    del.dataset.role = "reviewer";
     del.onclick = () => confirm(`Delete target ${t.name} and its spans?`) &&
       api.deleteTarget(t.id).then(loadSurvey).catch(showError);
     cell(row, del);
@@ -641,6 +647,7 @@ async function loadSurvey() {
     cell(row, sp.passed === null ? "" : sp.passed ? "pass" : "fail");
     const del = document.createElement("button");
     del.textContent = "Delete";
+    del.dataset.role = "reviewer";
     del.onclick = () => api.deleteSpan(sp.id).then(loadSurvey).catch(showError);
     cell(row, del);
   }
@@ -756,11 +763,10 @@ const userInput = $<HTMLInputElement>("#user");
 userInput.value = localStorage.getItem("slamdesk-user") || "";
 userInput.onchange = () => localStorage.setItem("slamdesk-user", userInput.value.trim());
 
-/** Show what the role may use: controls marked data-role="reviewer" / "admin" are absent below it. */
+/** Show what the role may use: controls marked data-role="reviewer" / "admin" (also those drawn
+ * later, in tables) are absent below it; the style sheet keys on the body's role. */
 function applyRole(me: Me) {
-  for (const el of document.querySelectorAll<HTMLElement>("[data-role]")) {
-    el.hidden = !roleAtLeast(me.role, el.dataset.role!);
-  }
+  document.body.dataset.role = me.role;
   $("#local-user").hidden = me.mode !== "local";
   $("#signed-in").hidden = me.mode === "local";
   $("#who").textContent = `${me.name} (${me.role})`;

@@ -64,6 +64,18 @@ def office_server(tmp_path, office_data, request):
 
 
 @pytest.fixture
+def office_server_with_users(tmp_path, office_data, request):
+    """A server on a copy of the processed office loop with two users: rita (reviewer) and vic
+    (viewer), both with the password "a long password"."""
+    for name, role in (("rita", "reviewer"), ("vic", "viewer")):
+        r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "users", "add", name, "--role", role, "--data",
+                            str(office_data), "--password-stdin"], input="a long password\n", capture_output=True,
+                           text=True, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+    yield from _serving(tmp_path, office_data, request)
+
+
+@pytest.fixture
 def office_viewer_server(tmp_path, office_data, request):
     """A server with the 3D viewer on a copy of the processed office loop."""
     yield from _serving(tmp_path, office_data, request, viewer=True)
