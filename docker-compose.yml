@@ -1,25 +1,30 @@
 # The slamdesk stack. `docker compose up` runs the app (API, dashboard and its job worker in one
 # process) on a data volume with SQLite. `docker compose --profile postgres up` adds PostgreSQL
-# and points the app and a separate worker at it.
+# and a separate worker; the app and the worker both take the database from
+# SLAMDESK_DATABASE_URL (in .env, see docs/security.md), so they never use different ones.
+#
+# The app listens on all of the container's addresses, so it refuses to start without a user:
+#   docker compose run --rm app slamdesk users add admin --role admin
+x-database: &database
+  SLAMDESK_DATA: /data
+  SLAMDESK_DATABASE_URL: ${SLAMDESK_DATABASE_URL:-}
+
 services:
   app:
     build: .
     ports: ["127.0.0.1:8000:8000"]
     volumes: ["slamdesk-data:/data"]
-    environment:
-      SLAMDESK_DATA: /data
-      SLAMDESK_DATABASE_URL: ${SLAMDESK_DATABASE_URL:-}
+    environment: *database
     restart: unless-stopped
 
   worker:
-    # An extra worker for a shared server; jobs are claimed atomically in the database.
+    # An extra worker for a shared server; jobs are claimed atomically in the database and each
+    # stage's commit is fenced to the worker that owns the job.
     profiles: ["postgres"]
     build: .
     command: ["slamdesk", "worker"]
     volumes: ["slamdesk-data:/data"]
-    environment:
-      SLAMDESK_DATA: /data
-      SLAMDESK_DATABASE_URL: postgresql+psycopg://slamdesk:slamdesk@db:5432/slamdesk
+    environment: *database
     depends_on: [db]
     restart: unless-stopped
 
@@ -28,7 +33,7 @@ services:
     image: postgres:16
     environment:
       POSTGRES_USER: slamdesk
-      POSTGRES_PASSWORD: slamdesk
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-}
       POSTGRES_DB: slamdesk
     volumes: ["slamdesk-pg:/var/lib/postgresql/data"]
 

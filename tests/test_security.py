@@ -572,3 +572,54 @@ def test_13_bag_images_are_decoded_into_the_data_folder_and_removed(store, tmp_p
         row = s.scalars(select(m.Recording)).one()
     rec = read_recording_folder(store.path(row.folder))
     assert rec.cameras and all(p.is_file() for p in rec.cameras[0].image_paths)
+
+
+def test_7_leftovers_of_a_dead_process_are_swept(store, tmp_path):
+    import os
+    import time as _time
+
+    from slamdesk.jobs.worker import sweep_scratch
+
+    for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued"):
+        store.path(rel).mkdir(parents=True)
+        (store.path(rel) / "f").write_bytes(b"x")
+    store.path("tmp/export-2-fresh").mkdir()
+    old = _time.time() - 7200
+    for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued"):
+        os.utime(store.path(rel), (old, old))
+    with store.session() as s:
+        p = m.Project(name="p")
+        s.add(p)
+        s.flush()
+        pid = p.id
+    (store.path("uploads/queued") / "log.clf").write_text("x")
+    os.utime(store.path("uploads/queued"), (old, old))
+    create_job(store, pid, input_path=str(store.path("uploads/queued/log.clf")))
+    assert sorted(sweep_scratch(store)) == ["tmp/export-1-dead", "uploads/abandoned"]
+    assert store.path("uploads/queued/log.clf").is_file() and store.path("tmp/export-2-fresh").is_dir()
+
+
+def test_13_progress_streams_are_capped(client, store, monkeypatch):
+    from slamdesk.api.routers import jobs as jobs_router
+
+    pid = _project(client)
+    (store.path("incoming") / "log.clf").write_text("x")
+    job = client.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/log.clf"}).json()
+    monkeypatch.setattr(jobs_router, "_streams", threading.BoundedSemaphore(1))
+    jobs_router._streams.acquire()  # the one stream allowed is open
+    r = client.get(f"/api/jobs/{job['id']}/events")
+    assert r.status_code == 503 and r.headers["retry-after"] == "10"
+    jobs_router._streams.release()
+    client.post(f"/api/jobs/{job['id']}/cancel")
+    with client.stream("GET", f"/api/jobs/{job['id']}/events") as r:
+        assert r.status_code == 200 and "event: end" in "".join(r.iter_text())
+    assert jobs_router._streams.acquire(blocking=False)  # released when the stream ended
+
+
+def test_13_compose_points_the_app_and_the_worker_at_one_database():
+    from ruamel.yaml import YAML
+
+    compose = YAML(typ="safe").load((Path(__file__).resolve().parents[1] / "docker-compose.yml").read_text())
+    app, worker = compose["services"]["app"]["environment"], compose["services"]["worker"]["environment"]
+    assert app["SLAMDESK_DATABASE_URL"] == worker["SLAMDESK_DATABASE_URL"] == "${SLAMDESK_DATABASE_URL:-}"
+    assert compose["services"]["db"]["environment"]["POSTGRES_PASSWORD"] != "slamdesk"  # no default password

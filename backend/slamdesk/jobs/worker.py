@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import socket
 import threading
+import time
 from datetime import timedelta
+from pathlib import Path
 
 from sqlalchemy import or_, select
 
@@ -35,6 +38,29 @@ def recover_interrupted(store: Store, stale_s: float = STALE_S) -> list[int]:
             job.message = f"interrupted during {job.stage}; will resume after {job.finished_stages[-1] if job.finished_stages else 'the start'}"
             ids.append(job.id)
     return ids
+
+
+def sweep_scratch(store: Store, max_age_s: float = 3600.0) -> list[str]:
+    """Remove what a process that died left behind: scratch folders under tmp/ (imports,
+    downloads) older than `max_age_s`, and uploads no queued or running job will import."""
+    now = time.time()
+    with store.session() as s:
+        wanted = {Path(p).parts[1] for p in s.scalars(select(m.Job.input_path).where(
+            m.Job.status.in_(("queued", "running")), m.Job.input_path.like("uploads/%"))) if len(Path(p).parts) > 1}
+    removed = []
+    for area, keep in (("tmp", set()), ("uploads", wanted)):
+        root = store.path(area)
+        if not root.is_dir():
+            continue
+        for entry in root.iterdir():
+            try:
+                old = now - entry.lstat().st_mtime > max_age_s
+            except FileNotFoundError:
+                continue
+            if entry.name not in keep and old:
+                shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() else entry.unlink(missing_ok=True)
+                removed.append(f"{area}/{entry.name}")
+    return removed
 
 
 class Worker:
@@ -67,6 +93,11 @@ class Worker:
         return n
 
     def loop(self) -> None:
+        try:
+            if removed := sweep_scratch(self.store):
+                log.info("removed %d leftover scratch folders and uploads", len(removed))
+        except Exception:
+            log.exception("sweeping the scratch folders")
         while not self._stop.is_set():
             try:
                 self.run_pending()

@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
+import time
 
 from fastapi import APIRouter, Depends, HTTPException, Request, status
 from fastapi.responses import StreamingResponse
@@ -18,6 +20,11 @@ from ..schemas import JobCreate, JobOut
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"], dependencies=[Depends(as_viewer)])
 TERMINAL = ("done", "failed", "cancelled")
+# progress streams: each polls the database, so their number is capped; one lasts at most an
+# hour (EventSource reconnects by itself)
+MAX_STREAMS = 64
+STREAM_S = 3600.0
+_streams = threading.BoundedSemaphore(MAX_STREAMS)
 
 
 @router.get("", response_model=list[JobOut])
@@ -61,14 +68,25 @@ async def events(job_id: int, request: Request, store: Store = Depends(get_store
     """Live progress as server-sent events: one `progress` event per change, then `end`."""
     with store.session() as s:
         repo.get_or_404(s, m.Job, job_id)
+    if not _streams.acquire(blocking=False):
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, f"{MAX_STREAMS} progress streams are open; "
+                            "poll GET /api/jobs/{job_id} instead or try again shortly", headers={"Retry-After": "10"})
 
     def snapshot() -> dict:
         with store.session() as s:
             return JobOut.model_validate(s.get(m.Job, job_id)).model_dump(mode="json")
 
     async def stream():
+        try:
+            async for event in _progress():
+                yield event
+        finally:
+            _streams.release()
+
+    async def _progress():
         last = None
-        while not await request.is_disconnected():
+        until = time.monotonic() + STREAM_S
+        while not await request.is_disconnected() and time.monotonic() < until:
             snap = await asyncio.to_thread(snapshot)
             key = (snap["status"], snap["stage"], snap["fraction"], snap["message"])
             if key != last:
