@@ -193,21 +193,28 @@ def test_folder_reader_on_mutated_folders(folder_source):
 # -- ROS bags --------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def bag_bytes():
-    path = WORK / "source.bag"
-    write_bag(path, ros1=True, n_scans=12)
-    return path.read_bytes()
+def bags():
+    """A ROS 1 bag file and a ROS 2 bag folder (its .db3 is the file mutated)."""
+    ros1 = WORK / "source.bag"
+    write_bag(ros1, ros1=True, n_scans=12)
+    ros2 = WORK / "source-ros2"
+    write_bag(ros2, ros1=False, n_scans=12)
+    return {"ros1": ros1, "ros2": ros2}
 
 
-def test_rosbag_reader_on_mutated_bags(bag_bytes):
-    n = len(bag_bytes)
+@pytest.mark.parametrize("kind", ["ros1", "ros2"])
+def test_rosbag_reader_on_mutated_bags(bags, kind):
+    source = bags[kind]
+    member = source if kind == "ros1" else next(source.glob("*.db3"))
+    original = member.read_bytes()
+    n = len(original)
 
-    @settings(FUZZ, max_examples=150)
+    @settings(FUZZ, max_examples=150 if kind == "ros1" else 60)
     @given(seed=st.integers(0, 2**63))
     def check(seed):
         # edits spread evenly over the file (Hypothesis' own draws favour small values: the header)
         rnd = random.Random(seed)
-        data = bytearray(bag_bytes)
+        data = bytearray(original)
         for _ in range(rnd.randint(1, 4)):
             at, size = rnd.randrange(n), rnd.randint(1, 8)
             # mostly overwritten in place (offsets stay right, the records behind them are read)
@@ -215,8 +222,14 @@ def test_rosbag_reader_on_mutated_bags(bag_bytes):
             data[at:at + cut] = bytes(rnd.randrange(256) for _ in range(size))
         if rnd.random() < 0.2:
             data = data[:rnd.randrange(n)]
-        path = WORK / "mutated.bag"
-        path.write_bytes(bytes(data))
+        if kind == "ros1":
+            path = WORK / "mutated.bag"
+            path.write_bytes(bytes(data))
+        else:
+            path = WORK / "mutated-ros2"
+            shutil.rmtree(path, ignore_errors=True)
+            shutil.copytree(source, path)
+            (path / member.name).write_bytes(bytes(data))
         _read_checked(path, {str(path)})
 
     check()
