@@ -623,3 +623,48 @@ def test_13_compose_points_the_app_and_the_worker_at_one_database():
     app, worker = compose["services"]["app"]["environment"], compose["services"]["worker"]["environment"]
     assert app["SLAMDESK_DATABASE_URL"] == worker["SLAMDESK_DATABASE_URL"] == "${SLAMDESK_DATABASE_URL:-}"
     assert compose["services"]["db"]["environment"]["POSTGRES_PASSWORD"] != "slamdesk"  # no default password
+
+
+# -- the viewer's websocket (found while closing the rest: viser checks no Origin) ----------------
+
+def test_the_viewers_websocket_refuses_other_sites_and_hosts(tmp_path):
+    import asyncio
+    import socket
+    import urllib.error
+    import urllib.request
+
+    import viser
+    from websockets.asyncio.client import connect
+
+    from slamdesk.viewer import MapViewer
+
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        port = sk.getsockname()[1]
+    store = Store(tmp_path / "d")
+    v = MapViewer(store, port=port)
+    port = v.port
+    own = f"http://127.0.0.1:{port}"
+
+    async def attempt(origin: str, host: str | None = None) -> str:
+        headers = {"Origin": origin, **({"Host": host} if host else {})}
+        try:
+            async with connect(f"ws://127.0.0.1:{port}", additional_headers=headers, open_timeout=5,
+                               subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+                await asyncio.wait_for(ws.recv(), 5)
+                return "connected"
+        except Exception as e:  # the handshake answered 403
+            return f"refused: {e}"
+
+    try:
+        assert asyncio.run(attempt(own)) == "connected"
+        assert "403" in asyncio.run(attempt("http://evil.example"))
+        assert "403" in asyncio.run(attempt(f"http://attacker.example:{port}", host=f"attacker.example:{port}"))
+        req = urllib.request.Request(own + "/", headers={"Host": "attacker.example"})
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(req, timeout=5)
+        assert e.value.code == 403
+        assert urllib.request.urlopen(own + "/", timeout=5).status == 200
+    finally:
+        v.stop()
+        store.close()

@@ -31,6 +31,9 @@ class MapViewer:
     def __init__(self, store: Store, host: str = "127.0.0.1", port: int = 8080, max_cloud_points: int = 200_000):
         import viser
 
+        from . import guard
+
+        guard.install()  # before viser starts its server: only its own page on loopback may connect
         self.store = store
         self.max_cloud_points = max_cloud_points
         self.server = viser.ViserServer(host=host, port=port, label="slamdesk viewer", verbose=False)
