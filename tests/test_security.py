@@ -56,6 +56,14 @@ def client(store):
         yield c
 
 
+def _store_project(store) -> int:
+    with store.session() as s:
+        p = m.Project(name="p")
+        s.add(p)
+        s.flush()
+        return p.id
+
+
 def _project(client) -> int:
     return client.post("/api/projects", json={"name": "p"}).json()["id"]
 
@@ -309,11 +317,7 @@ def test_5_writes_survive_after_an_import_attempt_on_the_database(client, store)
 
 
 def test_5_a_job_naming_the_database_fails_before_reading_it(store):
-    with store.session() as s:
-        p = m.Project(name="p")
-        s.add(p)
-        s.flush()
-        pid = p.id
+    pid = _store_project(store)
     with pytest.raises(InputError, match="database"):
         create_job(store, pid, input_path=str(store.path("project.sqlite-wal")))
 
@@ -450,11 +454,7 @@ def test_9_nan_and_infinity_in_bodies_are_refused(office_data, body):
 # -- 10: job fencing --------------------------------------------------------------------------------
 
 def test_10_a_stage_commit_is_fenced_to_the_attempt_that_owns_the_job(store, intel_head):
-    with store.session() as s:
-        p = m.Project(name="p")
-        s.add(p)
-        s.flush()
-        pid = p.id
+    pid = _store_project(store)
     job_id = create_job(store, pid, input_path=str(intel_head), stages_=["import"])
     first = claim(store, job_id, "w1")
     # w1's heartbeat went stale: the job is queued again and w2 takes it
@@ -558,11 +558,7 @@ def test_13_bag_images_are_decoded_into_the_data_folder_and_removed(store, tmp_p
 
     bag = tmp_path / "rig.bag"
     write_bag(bag, ros1=True, n_scans=10)
-    with store.session() as s:
-        p = m.Project(name="p")
-        s.add(p)
-        s.flush()
-        pid = p.id
+    pid = _store_project(store)
     job_id = create_job(store, pid, input_path=str(bag), stages_=["import"])
     before = set(Path("/tmp").glob("slamdesk-bag-images-*"))
     assert run_job(store, job_id) == "done"
@@ -587,11 +583,7 @@ def test_7_leftovers_of_a_dead_process_are_swept(store, tmp_path):
     old = _time.time() - 7200
     for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued"):
         os.utime(store.path(rel), (old, old))
-    with store.session() as s:
-        p = m.Project(name="p")
-        s.add(p)
-        s.flush()
-        pid = p.id
+    pid = _store_project(store)
     (store.path("uploads/queued") / "log.clf").write_text("x")
     os.utime(store.path("uploads/queued"), (old, old))
     create_job(store, pid, input_path=str(store.path("uploads/queued/log.clf")))

@@ -19,7 +19,8 @@ from ..jobs import Worker
 from ..store import Store
 from .limits import limits
 from .routers import auth, jobs, projects, recordings, review, survey
-from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts, is_loopback
+from ..hosts import is_loopback
+from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts
 from .schemas import Health, ViewerFocus
 
 STATIC = Path(__file__).resolve().parent.parent / "static"

@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import os
 import socket
@@ -22,7 +21,9 @@ from dataclasses import dataclass
 from urllib.parse import unquote, urlsplit
 
 from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPBearer
 
+from ..hosts import LOOPBACK_NAMES, host_name, is_loopback
 from ..store import users
 
 SESSION_COOKIE = "slamdesk_session"
@@ -38,20 +39,10 @@ class Principal:
     via: str  # token | session | local
 
 
-def is_loopback(host: str) -> bool:
-    h = host.strip("[]")
-    if h == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(h).is_loopback
-    except ValueError:
-        return False
-
-
 def default_allowed_hosts(bind_host: str) -> set[str]:
     """The names this server answers to: loopback, the address it binds, this machine's names,
     and those in SLAMDESK_ALLOWED_HOSTS (comma-separated)."""
-    names = {"127.0.0.1", "localhost", "::1"}
+    names = set(LOOPBACK_NAMES)
     if bind_host not in ("0.0.0.0", "::", ""):
         names.add(bind_host.strip("[]"))
     if not is_loopback(bind_host):
@@ -60,20 +51,17 @@ def default_allowed_hosts(bind_host: str) -> set[str]:
     return {n.lower() for n in names}
 
 
-def _host_name(host_header: str) -> str:
-    h = host_header.strip().lower()
-    if h.startswith("["):
-        return h[1:h.find("]")] if "]" in h else h
-    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
-
-
 def local_user_name(raw: str | None) -> str:
     """The dashboard sends the typed name percent-encoded (headers carry only Latin-1)."""
     name = unquote(raw or "").strip()
     return "".join(ch for ch in name if ch.isprintable())[:100] or "local"
 
 
-def principal(request: Request) -> Principal:
+# declared for the API docs (their Authorize button); the header itself is read below
+_bearer_scheme = HTTPBearer(auto_error=False, description="an API token from `slamdesk users add` or `users token`")
+
+
+def principal(request: Request, _: object = Depends(_bearer_scheme)) -> Principal:
     """The authenticated user of this request (401 if none)."""
     cached = getattr(request.state, "principal", None)
     if cached is not None:
@@ -137,7 +125,7 @@ class RequestGuard:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope["headers"]}
-        host = _host_name(headers.get("host", ""))
+        host = host_name(headers.get("host", ""))
         if host not in self.allowed_hosts:
             return await _refuse(send, 400, f"this server does not answer to the host {host!r}; add it to "
                                             "SLAMDESK_ALLOWED_HOSTS or --allowed-host if it is yours")

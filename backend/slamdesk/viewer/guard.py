@@ -16,20 +16,14 @@ from urllib.parse import urlsplit
 
 import websockets.asyncio.server
 
-LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1"}
+from ..hosts import LOOPBACK_NAMES, host_name
+
 _installed = False
-
-
-def _host_name(host: str) -> str:
-    h = host.strip().lower()
-    if h.startswith("["):
-        return h[1:h.find("]")] if "]" in h else h
-    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
 
 
 def refusal(host: str | None, origin: str | None) -> str | None:
     """Why a request with these headers is refused, or None."""
-    if _host_name(host or "") not in LOOPBACK_NAMES:
+    if host_name(host or "") not in LOOPBACK_NAMES:
         return f"the viewer does not answer to the host {host!r}"
     if origin is not None and urlsplit(origin).netloc.lower() != (host or "").lower():
         return f"the viewer's websocket is not for pages of {origin}"

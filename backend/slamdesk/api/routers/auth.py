@@ -25,6 +25,9 @@ _failures_lock = threading.Lock()
 def _recent_failures(name: str) -> list[float]:
     now = time.monotonic()
     with _failures_lock:
+        if len(_failures) > 10_000:  # names tried at random must not grow this without end
+            for key in [k for k, ts in _failures.items() if not ts or now - ts[-1] >= FAIL_WINDOW_S]:
+                del _failures[key]
         kept = [t for t in _failures.get(name, []) if now - t < FAIL_WINDOW_S]
         _failures[name] = kept
         return kept
