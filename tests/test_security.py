@@ -175,8 +175,6 @@ def test_3_with_users_every_route_needs_a_sign_in_and_the_right_role(client, sto
         assert client.request(meth, url, json={}, headers={"Authorization": "Bearer sdk_wrong"}).status_code == 401
     viewer = {"Authorization": f"Bearer {tokens['viewer']}"}
     for meth, url in mutations:
-        if url == "/api/auth/me":
-            continue
         r = client.request(meth, url, json={}, headers=viewer)
         assert r.status_code == 403, (meth, url, r.status_code, r.text)
     for meth, url in reads:
@@ -275,7 +273,7 @@ def test_4_cross_site_mutations_are_refused(client, store):
     with bare:
         r = bare.post("/api/projects", json={"name": "q"})
         assert r.status_code == 403 and "X-Requested-With" in r.json()["detail"]
-        assert bare.post(f"/api/jobs/1/cancel").status_code == 403
+        assert bare.post("/api/jobs/1/cancel").status_code == 403
     ok = client.post("/api/projects", json={"name": "q"}, headers={"Origin": "http://127.0.0.1"})
     assert ok.status_code == 201
     assert [p["name"] for p in client.get("/api/projects").json()] == ["p", "q"] and pid
