@@ -574,19 +574,21 @@ def test_7_leftovers_of_a_dead_process_are_swept(store, tmp_path):
 
     from slamdesk.jobs.worker import sweep_scratch
 
-    for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued"):
+    pid = _store_project(store)
+    (store.path("uploads/queued")).mkdir(parents=True)
+    (store.path("uploads/queued") / "log.clf").write_text("x")
+    job_id = create_job(store, pid, input_path=str(store.path("uploads/queued/log.clf")))
+    running_scratch = f"tmp/import-{job_id}-abcd1234"  # a long import still decoding its bag
+    for rel in ("tmp/export-1-dead", "uploads/abandoned", running_scratch):
         store.path(rel).mkdir(parents=True)
         (store.path(rel) / "f").write_bytes(b"x")
     store.path("tmp/export-2-fresh").mkdir()
     old = _time.time() - 7200
-    for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued"):
+    for rel in ("tmp/export-1-dead", "uploads/abandoned", "uploads/queued", running_scratch):
         os.utime(store.path(rel), (old, old))
-    pid = _store_project(store)
-    (store.path("uploads/queued") / "log.clf").write_text("x")
-    os.utime(store.path("uploads/queued"), (old, old))
-    create_job(store, pid, input_path=str(store.path("uploads/queued/log.clf")))
     assert sorted(sweep_scratch(store)) == ["tmp/export-1-dead", "uploads/abandoned"]
     assert store.path("uploads/queued/log.clf").is_file() and store.path("tmp/export-2-fresh").is_dir()
+    assert store.path(running_scratch).is_dir()
 
 
 def test_13_progress_streams_are_capped(client, store, monkeypatch):

@@ -17,9 +17,9 @@ from .. import __version__
 from ..errors import Conflict, InputError, NotFound
 from ..jobs import Worker
 from ..store import Store
+from ..hosts import is_loopback
 from .limits import limits
 from .routers import auth, jobs, projects, recordings, review, survey
-from ..hosts import is_loopback
 from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts
 from .schemas import Health, ViewerFocus
 

@@ -58,8 +58,7 @@ def create_job(store: Store, project_id: int, *, input_path: str | None = None, 
         raise InputError("job", "without an import stage the job needs a recording", field="recording_id")
     stages_ = sorted(stages_, key=PIPELINE_ORDER.index)
     if input_path is not None:
-        if store.is_database_file(input_path):
-            raise InputError(input_path, "is the project's database: it cannot be imported", field="input_path")
+        store.refuse_database(input_path, input_path, "input_path")
         # inside the data folder it is kept relative: the folder may move, answers show no server paths
         p = Path(input_path).resolve()
         input_path = p.relative_to(store.data_dir).as_posix() if p.is_relative_to(store.data_dir) else str(p)

@@ -34,8 +34,7 @@ def stage_import(ctx: "StageContext") -> None:
     if not src:
         raise InputError("job", "has no input path to import", field="input_path")
     src_path = Path(src) if Path(src).is_absolute() else ctx.store.path(src)
-    if ctx.store.is_database_file(src_path):
-        raise InputError(src, "is the project's database: it cannot be imported", field="input_path")
+    ctx.store.refuse_database(src_path, src, "input_path")
     if "image_dir" in options:
         raise InputError("job", "the import stage chooses where a bag's images go; image_dir is not an option",
                          field="input_options")

@@ -42,13 +42,14 @@ def recover_interrupted(store: Store, stale_s: float = STALE_S) -> list[int]:
 
 def sweep_scratch(store: Store, max_age_s: float = 3600.0) -> list[str]:
     """Remove what a process that died left behind: scratch folders under tmp/ (imports,
-    downloads) older than `max_age_s`, and uploads no queued or running job will import."""
+    downloads) older than `max_age_s`, and uploads no queued or running job will import; an
+    import's scratch folder (tmp/import-JOB-...) stays while its job may still be running."""
     now = time.time()
     with store.session() as s:
-        wanted = {Path(p).parts[1] for p in s.scalars(select(m.Job.input_path).where(
-            m.Job.status.in_(("queued", "running")), m.Job.input_path.like("uploads/%"))) if len(Path(p).parts) > 1}
+        live = s.execute(select(m.Job.id, m.Job.input_path).where(m.Job.status.in_(("queued", "running")))).all()
+    wanted = {Path(p).parts[1] for _, p in live if p and p.startswith("uploads/") and len(Path(p).parts) > 1}
     removed = []
-    for area, keep in (("tmp", set()), ("uploads", wanted)):
+    for area, keep in (("tmp", {f"import-{job_id}-" for job_id, _ in live}), ("uploads", wanted)):
         root = store.path(area)
         if not root.is_dir():
             continue
@@ -57,7 +58,8 @@ def sweep_scratch(store: Store, max_age_s: float = 3600.0) -> list[str]:
                 old = now - entry.lstat().st_mtime > max_age_s
             except FileNotFoundError:
                 continue
-            if entry.name not in keep and old:
+            kept = entry.name in keep or (area == "tmp" and any(entry.name.startswith(k) for k in keep))
+            if old and not kept:
                 shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() else entry.unlink(missing_ok=True)
                 removed.append(f"{area}/{entry.name}")
     return removed

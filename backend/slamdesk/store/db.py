@@ -141,6 +141,13 @@ class Store:
                 pass
         return False
 
+    def refuse_database(self, path: str | Path, shown: str, field: str) -> None:
+        """An InputError if `path` is the database or one of its files (see is_database_file)."""
+        if self.is_database_file(path):
+            from ..errors import InputError
+
+            raise InputError(shown, "is the project's database: it cannot be imported", field=field)
+
     def importable(self, raw: str) -> Path:
         """A path a client asked to import, checked without opening it: inside `incoming/` of
         the data folder (after links are followed), existing, and not the database."""
@@ -149,8 +156,7 @@ class Store:
         incoming = (self.data_dir / INCOMING).resolve()
         p = Path(raw)
         p = (p if p.is_absolute() else self.data_dir / p).resolve()
-        if self.is_database_file(p):
-            raise InputError(raw, "is the project's database: it cannot be imported", field="path")
+        self.refuse_database(p, raw, "path")
         if not p.is_relative_to(incoming):
             raise InputError(raw, f"is outside {INCOMING}/ of the data folder; put the recording in "
                                   f"{INCOMING}/ (copy or mount it there) and import {INCOMING}/<name>", field="path")
