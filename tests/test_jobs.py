@@ -36,7 +36,7 @@ def test_pipeline_runs_stages_in_order_with_progress(tmp_path, intel_head):
     with store.session() as s:
         job = s.get(m.Job, job_id)
         assert job.finished_stages == ["import", "slam", "loops", "optimise", "cloud"]
-        assert job.report["slam"]["method"] == "rbpf+odometry"
+        assert job.report["slam"]["method"] == "rbpf+odometry+lidar-odometry"
         assert job.report["slam"]["particles"] == 30 and job.report["slam"]["updates"] > 10
         assert all(job.report[st]["seconds"] >= 0 for st in job.stages)
         rec = s.get(m.Recording, job.recording_id)

@@ -5,14 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from datapaths import INTEL, INTEL_RELATIONS
+from datapaths import FR079, FR079_RELATIONS, INTEL, INTEL_RELATIONS
 from slamdesk.config import PipelineConfig
 from slamdesk.metrics.relations import evaluate_relations, read_relations
 from slamdesk.recording import odometry_at_scans, read_recording
 from slamdesk.slam import kernels, se2
 from slamdesk.slam.keyframes import select_nodes
 from slamdesk.slam.matcher import ScanMatcher
-from slamdesk.slam.rbpf import ParticleFilter, run_filter
+from slamdesk.slam.lidar_odometry import lidar_odometry
+from slamdesk.slam.rbpf import ParticleFilter, fused_motion, run_filter
 from slamdesk.slam.submaps import build_submaps, split_nodes
 
 CFG = PipelineConfig()
@@ -21,6 +22,11 @@ CFG = PipelineConfig()
 @pytest.fixture(scope="module")
 def intel():
     return read_recording(INTEL)
+
+
+@pytest.fixture(scope="module")
+def fr079():
+    return read_recording(FR079)
 
 
 def _matcher(intel, scan_indices, poses) -> ScanMatcher:
@@ -119,15 +125,46 @@ def test_tiles_only_where_points_fall_and_submap_bounds(intel):
         assert all((hh + mm).any() for hh, mm in sm.grid.tiles.values())
 
 
-def test_filter_on_a_stretch_of_intel_meets_the_relation_bound(intel):
-    n = 1500
+def test_filter_on_a_stretch_of_intel_beats_its_odometry(intel):
+    """The log's last 1,500 scans, where the wheel odometry drifts (0.160 m mean relation error
+    on the stretch); the filter on it alone: 0.0234 m (seeds 0 and 1: 0.0234, 0.0237)."""
+    a, b = 12000, 13500
     h = intel.horizontal
-    poses, pf = run_filter(h.ranges[:n], h.angles(), np.zeros(3), h.range_max, odometry_at_scans(intel)[:n],
-                           CFG.slam, CFG.map, seed=0)
-    res = evaluate_relations(h.timestamps[:n], poses, read_relations(INTEL_RELATIONS))
+    odo = odometry_at_scans(intel)[a:b]
+    rel = read_relations(INTEL_RELATIONS)
+    baseline = evaluate_relations(h.timestamps[a:b], odo, rel)
+    poses, pf = run_filter(h.ranges[a:b], h.angles(), np.zeros(3), h.range_max, odo, CFG.slam, CFG.map, seed=0)
+    res = evaluate_relations(h.timestamps[a:b], poses, rel)
+    assert res.count >= 200 and baseline.trans_mean > 0.12
+    assert res.trans_mean < 0.035 and res.trans_mean < baseline.trans_mean / 4, res.summary()
+    assert res.rot_mean_deg < 1.1 and res.rot_mean_deg < baseline.rot_mean_deg / 2, res.summary()
+    assert pf.stats.updates > 150
+
+
+def test_fr079_wheel_odometry_checked_against_lidar_odometry(fr079):
+    """FR079's wheel odometry reports forward motion when the robot reverses (161 of its 4,933
+    scan steps go backwards by LiDAR odometry, none by the wheels): on scans 350-1050, which
+    reverse twice, the filter on the wheels alone folds (0.24 m mean relation error, seeds 0
+    and 1: 0.242, 0.216; raw odometry 0.81 m); with each update checked against LiDAR odometry
+    it holds: 0.0373, 0.0381 m."""
+    a, b = 350, 1050
+    h = fr079.horizontal
+    mount = se2.from_matrix(h.T_base_sensor)
+    lo = lidar_odometry(h.timestamps[a:b], h.ranges[a:b], h.angles(), mount, h.range_max, CFG.slam, CFG.map)
+    poses, pf = run_filter(h.ranges[a:b], h.angles(), mount, h.range_max, odometry_at_scans(fr079)[a:b],
+                           CFG.slam, CFG.map, seed=0, check=lo)
+    res = evaluate_relations(h.timestamps[a:b], poses, read_relations(FR079_RELATIONS))
     assert res.count >= 150
-    assert res.trans_mean < 0.04 and res.rot_mean_deg < 1.0, res.summary()
-    assert pf.stats.updates > 100 and pf.stats.resamples > 0
+    assert res.trans_mean < 0.06 and res.rot_mean_deg < 1.5, res.summary()
+    assert pf.stats.checked_motion_chosen > 0 and pf.stats.match_failures == 0
+
+
+def test_fused_motion_takes_each_stretch_from_the_source_the_filter_chose():
+    odo = np.c_[np.arange(6) * 0.1, np.zeros(6), np.zeros(6)]  # forward 10 cm a scan
+    check = np.c_[-np.arange(6) * 0.1, np.zeros(6), np.zeros(6)]  # backward
+    # updates at scans 0, 2, 4: the motion into 2 from the check, into 4 from odo; after 4, odo
+    out = fused_motion(odo, check, np.array([0, 2, 4]), np.array([False, True, False]))
+    assert np.allclose(out[:, 0], [0, -0.1, -0.2, -0.1, 0.0, 0.1])
 
 
 def test_same_seed_same_map(intel):

@@ -19,8 +19,9 @@ class _Section(BaseModel):
 class SlamConfig(_Section):
     method: Literal["rbpf", "odometry-passthrough"] = "rbpf"
     motion: Literal["auto", "odometry", "lidar"] = Field(
-        "auto", description="the filter's motion source: auto = wheel odometry if the recording has it, "
-        "else LiDAR odometry")
+        "auto", description="the filter's motion source: auto = wheel odometry checked against LiDAR odometry "
+        "if the recording has odometry (the better-matching of the two wherever they differ), else LiDAR "
+        "odometry; odometry = wheel odometry alone; lidar = LiDAR odometry alone")
     # -- particle filter ------------------------------------------------------------------------
     particles: int = Field(30, ge=1)
     update_min_translation: float = Field(0.5, gt=0, description="filter update after this many metres")
@@ -45,6 +46,10 @@ class SlamConfig(_Section):
     null_distance: float = Field(0.7, gt=0, description="an unmatched beam counts as this far off")
     observation_gain: float = Field(3.0, gt=0, description="weights use loglik / (gain x particles)")
     min_matched_fraction: float = Field(0.3, ge=0, le=1, description="below: the match failed, sample odometry")
+    rescue_window_m: float = Field(0.5, ge=0, description="a failed match is searched this far around the "
+                                   "prediction (0: sample the motion model instead)")
+    rescue_window_deg: float = Field(10.0, gt=0)
+    rescue_kernel: int = Field(2, ge=1, description="cells each side of the rescue search's coarse window")
     proposal_step_xy: float = 0.01
     proposal_step_theta_deg: float = 0.3
     # LiDAR odometry (the motion source when a recording has no odometry)

@@ -21,7 +21,9 @@ Progress = Callable[[float, str], None]
 def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progress | None = None) -> SlamResult:
     """Poses for every scan, keyframe nodes, odometry edges and sub-maps.
 
-    The motion source is the wheel odometry when the recording has it, LiDAR odometry otherwise."""
+    The motion source: wheel odometry checked against LiDAR odometry when the recording has
+    both (`slam.motion = "auto"`: wherever the two differ, each particle's map picks the one
+    its scan matches better, rbpf.ParticleFilter.update), LiDAR odometry alone otherwise."""
     report = progress or (lambda f, m: None)
     if cfg.slam.method == "odometry-passthrough":
         res = odometry_passthrough(rec, cfg.slam)
@@ -34,15 +36,18 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     if odo is None and cfg.slam.motion == "odometry":
         raise InputError(rec.name, "has no odometry, and the config asks for odometry as the motion source "
                                    "(slam.motion = \"odometry\"); use \"auto\" or \"lidar\"")
-    motion = "odometry"
+    motion, check = "odometry", None
     span = (0.0, 0.85)
-    if odo is None:
-        motion = "lidar-odometry"
-        odo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
-                             lambda f, m: report(0.3 * f, m))
+    if odo is None or cfg.slam.motion == "auto":
+        lo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
+                            lambda f, m: report(0.3 * f, m))
         span = (0.3, 0.85)
+        if odo is None:
+            motion, odo = "lidar-odometry", lo
+        else:
+            motion, check = "odometry+lidar-odometry", lo
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
-                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m))
+                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check)
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map

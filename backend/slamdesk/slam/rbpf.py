@@ -32,6 +32,8 @@ class FilterStats:
     updates: int = 0
     resamples: int = 0
     match_failures: int = 0
+    rescued: int = 0
+    checked_motion_chosen: int = 0
     pool_slots: int = 0
     peak_slots_used: int = 0
     blocks_exhausted: int = 0
@@ -195,19 +197,48 @@ class ParticleFilter:
         self._integrate(ranges)
         self.P, self.X = P, X
         self.maps.replicate(0)
-        self.history.append((scan_index, self.X.copy(), np.arange(self.P)))
+        self.history.append((scan_index, self.X.copy(), np.arange(self.P), np.zeros(self.P, bool)))
 
-    def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray) -> None:
-        cfg = self.cfg
-        maps = self.maps
-        pred = se2.compose(self.X, u)
-        sx, sy, sth = motion_sigmas(u, cfg)
-        r_m = ranges[self.match_idx]
-        valid = int(np.isfinite(r_m).sum())
-        matched_pose, _, matched = kernels.match_particles(
+    def _match(self, pred: np.ndarray, r_m: np.ndarray):
+        cfg, maps = self.cfg, self.maps
+        return kernels.match_particles(
             maps.TAB, maps.t0, maps.C, maps.shift, self.res, maps.half, pred, r_m,
             self.cos_m, self.sin_m, self.mount, cfg.occupied_threshold, self.kernel, self.sig2_score,
             self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+
+    def _differ(self, u: np.ndarray, v: np.ndarray) -> bool:
+        """Would a climb from u and one from v start in different basins?"""
+        d = se2.between(u, v)
+        return bool(math.hypot(d[0], d[1]) > self.cfg.match_linear_step or abs(d[2]) > self.cfg.match_angular_step)
+
+    def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray, u_check: np.ndarray | None = None) -> None:
+        """One filter step with the motion u since the last update; u_check, a second source's
+        motion over the same scans (LiDAR odometry beside wheel odometry): where the two differ,
+        every particle is matched from both predictions and its own map picks the better score.
+        Wheel odometry that loses its sign when reversing, slips or lags the laser is overruled
+        by the scans, and LiDAR odometry that slid where the scans say little is overruled by
+        the wheels."""
+        cfg = self.cfg
+        maps = self.maps
+        U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
+        pred = se2.compose(self.X, U)
+        r_m = ranges[self.match_idx]
+        valid = int(np.isfinite(r_m).sum())
+        matched_pose, score, matched = self._match(pred, r_m)
+        checked = np.zeros(self.P, bool)
+        if u_check is not None and self._differ(u, u_check):
+            pred2 = se2.compose(self.X, u_check)
+            pose2, score2, matched2 = self._match(pred2, r_m)
+            checked = (score2 > score) & (matched2 >= cfg.min_matched_fraction * valid)
+            U[checked], pred[checked] = u_check, pred2[checked]
+            matched_pose[checked], matched[checked] = pose2[checked], matched2[checked]
+            self.stats.checked_motion_chosen += int(checked.sum())
+        sig = np.array([motion_sigmas(U[p], cfg) for p in range(self.P)]) if checked.any() else \
+            np.repeat(np.array(motion_sigmas(u, cfg))[None], self.P, axis=0)
+        sx, sy, sth = sig[:, 0], sig[:, 1], sig[:, 2]
+        failed = matched < cfg.min_matched_fraction * max(valid, 1)
+        if valid > 0 and failed.any() and cfg.rescue_window_m > 0:
+            pred, matched_pose, matched = self._rescue(pred, matched_pose, matched, failed, r_m, valid)
         # motion prior in the world frame: the local sigmas rotated by each particle's heading
         c, s_ = np.cos(self.X[:, 2]), np.sin(self.X[:, 2])
         var_x = (c * sx) ** 2 + (s_ * sy) ** 2
@@ -219,6 +250,7 @@ class ParticleFilter:
             self.sig2_lik, self.null_lik, cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg),
             self.mount)
         newX = np.empty_like(self.X)
+        noise_sd = np.stack([sx, sy, sth], axis=1)
         for p in range(self.P):
             if valid > 0 and matched[p] >= cfg.min_matched_fraction * valid:
                 L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
@@ -226,8 +258,8 @@ class ParticleFilter:
                 self.logw[p] += self.gain * log_eta[p]
             else:  # the match failed: sample the motion model, weigh by the likelihood there
                 self.stats.match_failures += 1
-                noise = self.rng.standard_normal(3) * np.array([sx, sy, sth])
-                newX[p] = se2.compose(self.X[p], u + noise)
+                noise = self.rng.standard_normal(3) * noise_sd[p]
+                newX[p] = se2.compose(self.X[p], U[p] + noise)
                 sensor = se2.compose(newX[p], self.mount)
                 _, ll, _ = kernels.score_pose(
                     maps.TAB[p], maps.t0, maps.C, maps.shift, self.res, maps.half,
@@ -245,8 +277,42 @@ class ParticleFilter:
             self.logw[:] = 0.0
             self.stats.resamples += 1
         self._integrate(ranges)
-        self.history.append((scan_index, self.X.copy(), parents))
+        self.history.append((scan_index, self.X.copy(), parents, checked[parents]))
         self.stats.updates += 1
+
+    def _rescue(self, pred, matched_pose, matched, failed, r_m, valid):
+        """Where the motion put the scan outside the hill climb's reach (wheel odometry that slipped
+        or lags the laser), search a wide window, coarse to fine, around the prediction of the best
+        failed particle, and start every failed particle's climb again from its prediction moved by
+        the correction found. A particle whose new match holds takes the corrected prediction as its
+        motion prior: the odometry was wrong there, not the scan."""
+        cfg, maps = self.cfg, self.maps
+        bad = np.flatnonzero(failed)
+        p0 = bad[np.argmax(self.logw[bad])]
+        sensor = se2.compose(pred[p0], self.mount)
+        args = (maps.TAB[p0], maps.t0, maps.C, maps.shift, self.res, maps.half)
+        k = cfg.rescue_kernel
+        lik_coarse = (cfg.occupied_threshold, k, (k * self.res) ** 2, self.sig2_lik, self.null_lik)
+        lik = (cfg.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik, self.null_lik)
+        x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], r_m, self.cos_m, self.sin_m,
+                                                 *lik_coarse, cfg.rescue_window_m, k * self.res,
+                                                 math.radians(cfg.rescue_window_deg), math.radians(1.0))
+        x, y, th, _ = kernels.hill_climb(*args, x, y, th, r_m, self.cos_m, self.sin_m, *lik,
+                                         cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
+        delta = se2.between(pred[p0], found)
+        moved = se2.compose(pred[bad], delta)
+        m_pose, _, m_count = kernels.match_particles(
+            maps.TAB[bad], maps.t0, maps.C, maps.shift, self.res, maps.half, moved, r_m,
+            self.cos_m, self.sin_m, self.mount, cfg.occupied_threshold, self.kernel, self.sig2_score,
+            self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        held = m_count >= cfg.min_matched_fraction * valid
+        pred, matched_pose, matched = pred.copy(), matched_pose.copy(), matched.copy()
+        pred[bad[held]] = moved[held]
+        matched_pose[bad[held]] = m_pose[held]
+        matched[bad[held]] = m_count[held]
+        self.stats.rescued += int(held.sum())
+        return pred, matched_pose, matched
 
     def _normalised(self) -> np.ndarray:
         lw = self.logw - self.logw.max()
@@ -261,15 +327,17 @@ class ParticleFilter:
     def best(self) -> int:
         return int(np.argmax(self.logw))
 
-    def trajectory(self, p: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(scan indices [U], base poses [U, 3]) of particle p's ancestry at every update."""
+    def trajectory(self, p: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(scan indices [U], base poses [U, 3], whether the motion into each came from the
+        checking source [U]) of particle p's ancestry at every update."""
         p = self.best() if p is None else p
-        idx, poses = [], []
-        for k, X, parents in reversed(self.history):
+        idx, poses, checked = [], [], []
+        for k, X, parents, chk in reversed(self.history):
             idx.append(k)
             poses.append(X[p])
+            checked.append(chk[p])
             p = int(parents[p])
-        return np.array(idx[::-1]), np.array(poses[::-1])
+        return np.array(idx[::-1]), np.array(poses[::-1]), np.array(checked[::-1])
 
 
 def poses_for_all_scans(update_idx: np.ndarray, update_poses: np.ndarray, odo: np.ndarray) -> np.ndarray:
@@ -288,27 +356,49 @@ def poses_for_all_scans(update_idx: np.ndarray, update_poses: np.ndarray, odo: n
     return out
 
 
+def fused_motion(odo: np.ndarray, check: np.ndarray, update_idx: np.ndarray, from_check: np.ndarray) -> np.ndarray:
+    """One motion stream [N, 3]: between two updates, the increments of the source the filter
+    took into the later one (update_idx [U], from_check [U]); before the first and after the
+    last update, odo's."""
+    inc = se2.between(odo[:-1], odo[1:])
+    inc_check = se2.between(check[:-1], check[1:])
+    take = np.zeros(len(odo) - 1, bool)
+    for a, b, c in zip(update_idx[:-1], update_idx[1:], from_check[1:]):
+        take[a:b] = c
+    inc[take] = inc_check[take]
+    out = np.empty_like(odo)
+    out[0] = odo[0]
+    for k in range(1, len(odo)):
+        out[k] = se2.compose(out[k - 1], inc[k - 1])
+    return out
+
+
 def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, odo: np.ndarray,
                cfg: SlamConfig, map_cfg: MapConfig, seed: int = 0,
-               progress: Callable[[float, str], None] | None = None) -> tuple[np.ndarray, ParticleFilter]:
+               progress: Callable[[float, str], None] | None = None,
+               check: np.ndarray | None = None) -> tuple[np.ndarray, ParticleFilter]:
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
-    odometry) at every scan. Returns (pose for every scan [N, 3], the filter)."""
+    odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
+    odometry) tried wherever the two differ (ParticleFilter.update). Returns (pose for every
+    scan [N, 3], the filter)."""
     pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])
-    last = odo[first]
+    last = first
     min_rot = math.radians(cfg.update_min_rotation_deg)
     step = max(1, N // 200)
     for k in range(first + 1, N):
-        u = se2.between(last, odo[k])
+        u = se2.between(odo[last], odo[k])
         if math.hypot(u[0], u[1]) >= cfg.update_min_translation or abs(u[2]) >= min_rot:
             if np.isfinite(ranges[k]).sum() >= 3:
-                pf.update(k, ranges[k], u)
-                last = odo[k]
+                pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]))
+                last = k
         if progress and k % step == 0:
             progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
-    idx, poses = pf.trajectory()
+    idx, poses, from_check = pf.trajectory()
+    if check is not None:
+        odo = fused_motion(odo, check, idx, from_check)
     if idx[-1] != N - 1 or idx[0] != 0:
         # extend: the last update's correction holds to the end, the first's back to the start
         ext_idx = np.concatenate([[0] if idx[0] != 0 else [], idx, [N - 1] if idx[-1] != N - 1 else []]).astype(int)
