@@ -12,7 +12,8 @@ H_BEAMS, V_BEAMS = 181, 91
 
 
 def write_bag(path: Path, ros1: bool, n_scans: int = 20, multi_echo_vertical: bool = True,
-              vertical_beams: int = V_BEAMS) -> dict:
+              vertical_beams: int = V_BEAMS, alternate_layout: bool = False) -> dict:
+    """alternate_layout: every second horizontal scan starts half a step later with one beam fewer."""
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if "tf2_msgs/msg/TFMessage" not in ts.types:  # the noetic store lacks tf2_msgs
         from rosbags.typesys import get_types_from_msg
@@ -70,11 +71,13 @@ def write_bag(path: Path, ros1: bool, n_scans: int = 20, multi_echo_vertical: bo
 
         for k in range(n_scans):
             t = 1000.0 + 0.025 * k + 0.1
-            r = rng.uniform(0.5, 10.0, H_BEAMS).astype(np.float32)
+            shifted = alternate_layout and k % 2 == 1
+            r = rng.uniform(0.5, 10.0, H_BEAMS - shifted).astype(np.float32)
             r[3] = np.inf  # no return
+            inc = math.pi / (H_BEAMS - 1)
             scan = T["sensor_msgs/msg/LaserScan"](
-                header=header(t, "horizontal_laser_link"), angle_min=-math.pi / 2, angle_max=math.pi / 2,
-                angle_increment=math.pi / (H_BEAMS - 1), time_increment=0.0, scan_time=0.025, range_min=0.1,
+                header=header(t, "horizontal_laser_link"), angle_min=-math.pi / 2 + shifted * inc / 2,
+                angle_max=math.pi / 2, angle_increment=inc, time_increment=0.0, scan_time=0.025, range_min=0.1,
                 range_max=30.0, ranges=r, intensities=np.zeros(0, np.float32))
             writer.write(c_h, int(t * 1e9), ser(scan, "sensor_msgs/msg/LaserScan"))
             rv = rng.uniform(0.5, 5.0, vertical_beams).astype(np.float32)

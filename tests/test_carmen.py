@@ -1,10 +1,11 @@
 import bz2
 import gzip
+import math
 
 import numpy as np
 import pytest
 
-from datapaths import INTEL, INTEL_RELATIONS, MIT
+from datapaths import HOSPITAL, INTEL, INTEL_RELATIONS, MIT
 from slamdesk.errors import InputError
 from slamdesk.recording import detect_format, odometry_at_scans, read_recording
 from slamdesk.recording.carmen import read_carmen
@@ -85,14 +86,58 @@ def test_truncated_line(tmp_path, intel_lines):
     assert e.value.line == 3 and "bad.clf, line 3" in str(e.value) and "truncated" in str(e.value)
 
 
-def test_wrong_beam_count(tmp_path, intel_lines):
+def test_a_beam_count_that_fits_no_common_grid(tmp_path, intel_lines):
+    """FLASER with 179 readings among scans of 180: 180/179 degree steps share no angular grid
+    with 1 degree steps, so the scan cannot be laid beside the others."""
     lines = _flaser_lines(intel_lines, 3)
     f = lines[1].split()
     f[1] = "179"
     del f[2]
     lines[1] = " ".join(f) + "\n"
-    with pytest.raises(InputError, match=r"line 2: FLASER has 179 readings, but the scans before it .* have 180"):
+    with pytest.raises(InputError, match=r"line 2: FLASER: a scan layout .* shares no angular grid"):
         read_carmen(_write(tmp_path, lines))
+
+
+def _robotlaser(start_deg: float, ranges: list[float], t: float) -> str:
+    r = " ".join(f"{v:.3f}" for v in ranges)
+    return (f"ROBOTLASER1 0 {math.radians(start_deg):.9f} {math.radians(180):.9f} {math.radians(1.0):.9f} 81.9 0.01 0 "
+            f"{len(ranges)} {r} 0 0.0 0.0 0.0 0.0 0.0 0.0 0 0 0.5 0.5 0 {t:.6f} host {t:.6f}\n")
+
+
+def test_scan_layouts_that_change_mid_log(tmp_path):
+    """Two layouts interleaved as in the hospital log: 181 readings from -90 degrees and 180 from
+    -89.5, both in 1 degree steps. They share a 0.5 degree grid; each scan's readings sit at
+    its own angles, the others' slots are empty, and the matcher takes each layout's share."""
+    rng = np.random.default_rng(3)
+    scans = [(-90.0, rng.uniform(1, 20, 181)), (-89.5, rng.uniform(1, 20, 180)), (-90.0, rng.uniform(1, 20, 181))]
+    p = _write(tmp_path, [_robotlaser(a, r, 100.0 + 0.1 * k) for k, (a, r) in enumerate(scans)], "layouts.clf")
+    h = read_carmen(p).horizontal
+    assert h.num_beams == 361 and h.angle_increment == pytest.approx(math.radians(0.5))
+    assert h.angle_min == pytest.approx(math.radians(-90))
+    assert h.layouts.tolist() == [[0, 2, 181], [1, 2, 180]] and h.scan_layout.tolist() == [0, 1, 0]
+    for k, (start, r) in enumerate(scans):
+        a = np.radians(start + np.arange(len(r)))
+        expect = np.stack([r * np.cos(a), r * np.sin(a)], 1)
+        np.testing.assert_allclose(h.points(k), expect, atol=2e-3)  # ranges written to the mm
+        assert np.isfinite(h.ranges[k]).sum() == len(r)
+    beams = h.match_beams(90)
+    on = [np.isin(beams, np.flatnonzero(np.isfinite(h.ranges[k]))).sum() for k in range(2)]
+    assert on == [61, 90]  # each layout its own share: 181 -> every 3rd, 180 -> every 2nd
+
+
+def test_the_hospital_log_reads_with_its_four_layouts():
+    h = read_recording(HOSPITAL).horizontal
+    assert h.num_scans == 6917 and h.num_beams == 721
+    assert h.angle_increment == pytest.approx(math.radians(0.25), abs=1e-6)
+    starts = sorted(np.degrees(h.angle_min + h.angle_increment * h.layouts[:, 0]).round(2).tolist())
+    assert starts == [-90.0, -89.75, -89.5, -89.25] and set(h.layouts[:, 1]) == {4}
+    assert np.bincount(h.scan_layout).min() > 1600  # all four in use, interleaved
+    # every reading lies on its own scan's layout
+    for k in range(0, h.num_scans, 97):
+        f, step, n = h.layouts[h.scan_layout[k]]
+        off = np.ones(h.num_beams, bool)
+        off[f: f + step * n: step] = False
+        assert not np.isfinite(h.ranges[k][off]).any()
 
 
 def test_non_numeric_field(tmp_path, intel_lines):

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from datapaths import INTEL
+from datapaths import HOSPITAL, INTEL
 from slamdesk.errors import InputError
 from slamdesk.recording import (Camera, CameraModel, GroundTruth, Recording, ScanStream, Target, read_recording)
 from slamdesk.recording.folder import read_recording_folder, write_recording_folder
@@ -20,6 +20,8 @@ def _assert_same(a: Recording, b: Recording):
         assert (sa.angle_min, sa.angle_increment, sa.range_min, sa.range_max) == \
                (sb.angle_min, sb.angle_increment, sb.range_min, sb.range_max)
         assert np.array_equal(sa.T_base_sensor, sb.T_base_sensor)
+        for x, y in ((sa.layouts, sb.layouts), (sa.scan_layout, sb.scan_layout)):
+            assert (x is None and y is None) or np.array_equal(x, y)
         assert (sa.odom_poses is None) == (sb.odom_poses is None)
         if sa.odom_poses is not None:
             assert np.array_equal(sa.odom_poses, sb.odom_poses)
@@ -43,6 +45,20 @@ def test_intel_round_trip_is_exact(tmp_path):
     rec = read_recording(INTEL)
     out = write_recording_folder(rec, tmp_path / "intel")
     _assert_same(rec, read_recording(out))
+
+
+def test_hospital_round_trip_keeps_each_scans_layout(tmp_path):
+    rec = read_recording(HOSPITAL)
+    out = write_recording_folder(rec, tmp_path / "clinic")
+    back = read_recording(out)
+    _assert_same(rec, back)
+    assert back.horizontal.layouts is not None and len(back.horizontal.layouts) == 4
+    # a layout table that points past the beams is refused, naming the field
+    meta = json.loads((out / "recording.json").read_text())
+    meta["horizontal"]["layouts"][0][2] = 999
+    (out / "recording.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="layouts"):
+        read_recording(out)
 
 
 def test_full_rig_round_trip_is_exact(tmp_path):

@@ -42,6 +42,22 @@ def test_bag_reads_scans_odometry_images_and_tf(tmp_path, ros1):
     np.testing.assert_array_equal(cv2.imread(str(pano.image_paths[0])), pano0)
 
 
+def test_bag_whose_scan_layout_changes(tmp_path):
+    """Every second LaserScan starts half a step later with a beam fewer: both read, each
+    reading at its own angle, on a grid of half steps."""
+    truth = write_bag(tmp_path / "survey.bag", True, n_scans=6, alternate_layout=True)
+    h = read_recording(tmp_path / "survey.bag", image_dir=tmp_path / "images").horizontal
+    inc = math.pi / (H_BEAMS - 1)
+    assert h.num_beams == 2 * H_BEAMS - 1 and h.angle_increment == pytest.approx(inc / 2, rel=1e-6)
+    assert h.layouts.tolist() == [[0, 2, H_BEAMS], [1, 2, H_BEAMS - 1]]
+    assert h.scan_layout.tolist() == [0, 1] * 3
+    for k, r in enumerate(truth["h_ranges"]):
+        r = np.asarray(r, np.float64)
+        a = -math.pi / 2 + (k % 2) * inc / 2 + inc * np.arange(len(r))
+        ok = np.isfinite(r)
+        np.testing.assert_allclose(h.points(k), np.c_[r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])], atol=1e-5)
+
+
 def test_bag_topic_choice_and_errors(tmp_path):
     path = tmp_path / "b.bag"
     write_bag(path, ros1=True, n_scans=3, multi_echo_vertical=False)

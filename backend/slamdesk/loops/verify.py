@@ -72,7 +72,8 @@ class LoopVerifier:
         self.mount = se2.from_matrix(scans.T_base_sensor)
         self.angles = scans.angles()
         self.cos_a, self.sin_a = np.cos(self.angles), np.sin(self.angles)
-        self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, slam, map_cfg)
+        self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, slam, map_cfg,
+                                   beams=scans.match_beams(slam.match_max_beams))
         self.poses = np.stack([n.pose for n in nodes])
         steps = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
         self.travelled = np.concatenate([[0.0], np.cumsum(steps)])

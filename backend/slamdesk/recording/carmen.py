@@ -17,6 +17,7 @@ from typing import IO
 import numpy as np
 
 from ..errors import InputError
+from .layouts import Layout, LayoutError, merge_layouts
 from .model import Odometry, Recording, ScanStream
 
 LASER_MESSAGES = ("FLASER", "ROBOTLASER1", "RLASER")
@@ -63,8 +64,8 @@ class _Laser:
         self.stamps: list[float] = []
         self.odom: list[tuple[float, float, float]] = []
         self.laser_pose: list[tuple[float, float, float]] = []
-        self.angle_min: float | None = None
-        self.angle_increment: float | None = None
+        self.layouts: list[Layout] = []  # each scan's own (layouts.py)
+        self.lines: list[int] = []
         self.range_max: float | None = None
         self.first_line = 0
 
@@ -194,17 +195,22 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
     T[0, 3] = _param_number(path, params, f"robot_{side}laser_offset", 0.0)
     if laser == "RLASER":
         T[:2, :2] = [[-1.0, 0.0], [0.0, -1.0]]
-    ranges = np.stack(L.ranges).astype(np.float32)
+    try:
+        ranges, angle_min, angle_increment, layouts, scan_layout = merge_layouts(L.layouts, L.ranges)
+    except LayoutError as e:
+        raise InputError(path, f"{laser}: {e}", line=L.lines[e.index]) from None
     horizontal = ScanStream(
         timestamps=np.array(L.stamps, dtype=np.float64),
         ranges=ranges,
-        angle_min=float(L.angle_min),
-        angle_increment=float(L.angle_increment),
+        angle_min=float(angle_min),
+        angle_increment=float(angle_increment),
         range_min=0.0,
         range_max=float(L.range_max),
         T_base_sensor=T,
         frame_id=laser,
         odom_poses=odom_poses,
+        layouts=layouts,
+        scan_layout=scan_layout,
     )
     meta = {
         "carmen_params": params,
@@ -256,21 +262,15 @@ def _read_old_laser(path, lineno, fields, L: _Laser, params, check_time) -> None
             f"{kind} line has {len(fields)} fields, expected {expected} for {n} readings (truncated?)",
             line=lineno,
         )
-    if L.ranges and n != L.ranges[0].shape[0]:
-        raise InputError(
-            path,
-            f"{kind} has {n} readings, but the scans before it (from line {L.first_line}) have "
-            f"{L.ranges[0].shape[0]}",
-            line=lineno,
-        )
     vals = _numbers(path, lineno, fields, 2, 2 + n)
     poses = _numbers(path, lineno, fields, 2 + n, 2 + n + 6)
     t = _numbers(path, lineno, fields, 2 + n + 6, 2 + n + 7)[0]
     check_time(kind, t, lineno)
     if not L.ranges:
         L.first_line = lineno
-        L.angle_min, L.angle_increment = _old_style_fov(path, n, params, "rear" if kind == "RLASER" else "front")
         L.range_max = CARMEN_NO_RETURN_M
+    L.layouts.append(Layout(*_old_style_fov(path, n, params, "rear" if kind == "RLASER" else "front"), n))
+    L.lines.append(lineno)
     L.ranges.append(_to_ranges(vals, L.range_max))
     L.laser_pose.append(tuple(poses[0:3]))
     L.odom.append(tuple(poses[3:6]))
@@ -298,21 +298,17 @@ def _read_robotlaser(path, lineno, fields, L: _Laser, check_time) -> None:
             path, f"ROBOTLASER1 line has {len(fields)} fields, expected {expected} (truncated?)",
             line=lineno,
         )
-    if L.ranges and n != L.ranges[0].shape[0]:
-        raise InputError(
-            path,
-            f"ROBOTLASER1 has {n} readings, but the scans before it (from line {L.first_line}) "
-            f"have {L.ranges[0].shape[0]}",
-            line=lineno,
-        )
     vals = _numbers(path, lineno, fields, 9, 9 + n)
     poses = _numbers(path, lineno, fields, base, base + 6)
     t = _numbers(path, lineno, fields, base + 11, base + 12)[0]
     check_time("ROBOTLASER1", t, lineno)
     if not L.ranges:
         L.first_line = lineno
-        L.angle_min, L.angle_increment = head[1], head[3]
         L.range_max = min(head[4], CARMEN_NO_RETURN_M) if head[4] > 0 else CARMEN_NO_RETURN_M
+    # each scan its own layout: start angle and increment from its own line (the hospital log
+    # interleaves four)
+    L.layouts.append(Layout(head[1], head[3], n))
+    L.lines.append(lineno)
     L.ranges.append(_to_ranges(vals, L.range_max))
     L.laser_pose.append(tuple(poses[0:3]))
     L.odom.append(tuple(poses[3:6]))

@@ -46,6 +46,7 @@ def _stream_meta(s: ScanStream) -> dict:
         "range_max": s.range_max,
         "T_base_sensor": np.asarray(s.T_base_sensor, dtype=float).tolist(),
         "frame_id": s.frame_id,
+        **({"layouts": np.asarray(s.layouts).tolist()} if s.layouts is not None else {}),
     }
 
 
@@ -53,6 +54,8 @@ def _save_stream(folder: Path, name: str, s: ScanStream) -> None:
     arrays = {"timestamps": s.timestamps.astype(np.float64), "ranges": s.ranges.astype(np.float32)}
     if s.odom_poses is not None:
         arrays["odom_poses"] = s.odom_poses.astype(np.float64)
+    if s.scan_layout is not None:
+        arrays["scan_layout"] = s.scan_layout.astype(np.int64)
     np.savez_compressed(folder / f"{name}.npz", **arrays)
 
 
@@ -143,6 +146,27 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         raise InputError(path, f"is not a readable .npz file: {e}") from e
 
 
+def _layouts(path: Path, meta: dict, scan_layout, ranges: np.ndarray) -> dict:
+    """A stream's scan layouts (layouts.py), checked against its ranges."""
+    table = meta.get("layouts")
+    if table is None and scan_layout is None:
+        return {}
+    try:
+        table = np.array(table, dtype=np.int64)
+    except (TypeError, ValueError):
+        raise InputError(path.parent / "recording.json", "layouts must be rows of three integers "
+                         "(first beam, beam step, count)", field="layouts") from None
+    if table.ndim != 2 or table.shape[1] != 3 or len(table) == 0 or (table[:, 1:] < 1).any() or \
+            (table[:, 0] < 0).any() or (table[:, 0] + table[:, 1] * (table[:, 2] - 1) >= ranges.shape[1]).any():
+        raise InputError(path.parent / "recording.json", f"layouts must be rows of (first beam >= 0, step >= 1, "
+                         f"count >= 1) inside the {ranges.shape[1]} beams", field="layouts")
+    if scan_layout is None or scan_layout.shape != (ranges.shape[0],) or scan_layout.dtype.kind not in "iu" or \
+            scan_layout.min() < 0 or scan_layout.max() >= len(table):
+        raise InputError(path, f"scan_layout must give each of the {ranges.shape[0]} scans one of the "
+                               f"{len(table)} layouts", field="scan_layout")
+    return {"layouts": table, "scan_layout": scan_layout.astype(np.int64)}
+
+
 def _load_stream(folder: Path, name: str, meta) -> ScanStream:
     if not isinstance(meta, dict):
         raise InputError(folder / "recording.json", "expected an object describing the scan stream", field=name)
@@ -162,6 +186,7 @@ def _load_stream(folder: Path, name: str, meta) -> ScanStream:
             T_base_sensor=np.array(meta["T_base_sensor"], dtype=np.float64),
             frame_id=meta.get("frame_id", ""),
             odom_poses=a.get("odom_poses"),
+            **_layouts(path, meta, a.get("scan_layout"), r),
         )
     except KeyError as e:
         raise InputError(folder / "recording.json", f"is missing {e.args[0]!r}", field=name) from None

@@ -31,6 +31,10 @@ class ScanStream:
     frame_id: str = ""
     # Odometry pose the logger attached to each scan (CARMEN FLASER), [N, 3] x, y, theta.
     odom_poses: np.ndarray | None = None
+    # Where the scans' layouts differ (layouts.py): the layouts on the grid of angles() [L, 3]
+    # (first beam, beam step, count) and each scan's layout [N]; None: every beam of one layout.
+    layouts: np.ndarray | None = None
+    scan_layout: np.ndarray | None = None
 
     @property
     def num_scans(self) -> int:
@@ -42,6 +46,15 @@ class ScanStream:
 
     def angles(self) -> np.ndarray:
         return self.angle_min + self.angle_increment * np.arange(self.num_beams)
+
+    def match_beams(self, max_beams: int) -> np.ndarray:
+        """The beams a scan matcher uses, evenly subsampled to at most max_beams per scan: of each
+        layout its own share, so that each scan keeps max_beams whatever its layout (the others'
+        slots are NaN in it)."""
+        sets = [np.arange(self.num_beams)] if self.layouts is None else \
+            [np.arange(f, f + s * n, s) for f, s, n in self.layouts]
+        picked = [b[:: max(1, int(np.ceil(len(b) / max_beams)))] for b in sets]
+        return np.unique(np.concatenate(picked))
 
     def points(self, i: int) -> np.ndarray:
         """Scan i as [K, 2] points in the sensor frame (no-return beams dropped)."""

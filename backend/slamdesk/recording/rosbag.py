@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from .paths import inside, slug
+from .layouts import Layout, LayoutError, merge_layouts
 from .model import Camera, CameraModel, Odometry, Recording, ScanStream
 
 SCAN_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/MultiEchoLaserScan")
@@ -92,6 +93,7 @@ class _Scans:
     ranges: list[np.ndarray] = field(default_factory=list)
     meta: tuple | None = None
     frame: str = ""
+    layouts: list = field(default_factory=list)  # each scan's own (layouts.py)
 
 
 def _scan_ranges(msg, msgtype: str) -> np.ndarray:
@@ -183,9 +185,7 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
             meta = (float(msg.angle_min), float(msg.angle_increment), float(msg.range_min), float(msg.range_max))
             if s.meta is None:
                 s.meta, s.frame = meta, msg.header.frame_id
-            elif r.shape[0] != s.ranges[0].shape[0]:
-                raise InputError(path, f"scan {len(s.ranges)} has {r.shape[0]} beams, the earlier ones "
-                                       f"{s.ranges[0].shape[0]}", field=conn.topic)
+            s.layouts.append(Layout(meta[0], meta[1], r.shape[0]))
             t = _stamp(msg, t_ns)
             if s.stamps and t < s.stamps[-1]:
                 raise InputError(path, f"scan {len(s.ranges)} has timestamp {t:.9f}, before the one "
@@ -237,9 +237,13 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
         return T
 
     def stream(s: _Scans) -> ScanStream:
-        a0, da, rmin, rmax = s.meta
-        return ScanStream(np.array(s.stamps, dtype=np.float64), np.stack(s.ranges), a0, da, rmin, rmax,
-                          T_base_sensor=mount(s.frame), frame_id=s.frame)
+        _, _, rmin, rmax = s.meta
+        try:
+            ranges, a0, da, layouts, scan_layout = merge_layouts(s.layouts, s.ranges)
+        except LayoutError as e:
+            raise InputError(path, f"scan {e.index}: {e}", field=s.topic) from None
+        return ScanStream(np.array(s.stamps, dtype=np.float64), ranges, a0, da, rmin, rmax,
+                          T_base_sensor=mount(s.frame), frame_id=s.frame, layouts=layouts, scan_layout=scan_layout)
 
     horizontal = stream(h)
     vertical = stream(scans[v_topic]) if v_topic and scans[v_topic].ranges else None

@@ -51,8 +51,9 @@ def with_weak_direction_held(even: np.ndarray, direction: np.ndarray, min_ratio:
 
 def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
                    range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
-                   progress: Callable[[float, str], None] | None = None) -> np.ndarray:
-    """A base pose for every scan [N, 3], in the frame of the first.
+                   progress: Callable[[float, str], None] | None = None, beams: np.ndarray | None = None) -> np.ndarray:
+    """A base pose for every scan [N, 3], in the frame of the first. `beams`: those to match
+    (ScanStream.match_beams; None: every beam, evenly subsampled).
 
     Guards against the failure of scan-to-local-map odometry, a runaway: a match that slides
     feeds the velocity that predicts the next one, and the local map, built at the wrong
@@ -64,8 +65,8 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
     maps = TileMaps(2, spec, slots=1024)
     max_free = min(map_cfg.max_free_range, range_max)
     cos_all, sin_all = np.cos(angles), np.sin(angles)
-    stride = max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))
-    idx = np.arange(0, len(angles), stride)
+    idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))) \
+        if beams is None else np.asarray(beams, np.int64)
     sig2_score = (cfg.score_sigma_cells * res) ** 2
     sig2_lik = 2 * cfg.likelihood_sigma ** 2
     null_lik = -cfg.null_distance ** 2 / sig2_lik

@@ -32,6 +32,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     h = rec.horizontal
     mount = se2.from_matrix(h.T_base_sensor)
     angles = h.angles()
+    beams = h.match_beams(cfg.slam.match_max_beams)
     odo = None if cfg.slam.motion == "lidar" else odometry_at_scans(rec)
     if odo is None and cfg.slam.motion == "odometry":
         raise InputError(rec.name, "has no odometry, and the config asks for odometry as the motion source "
@@ -40,14 +41,14 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     span = (0.0, 0.85)
     if odo is None or cfg.slam.motion == "auto":
         lo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
-                            lambda f, m: report(0.3 * f, m))
+                            lambda f, m: report(0.3 * f, m), beams)
         span = (0.3, 0.85)
         if odo is None:
             motion, odo = "lidar-odometry", lo
         else:
             motion, check = "odometry+lidar-odometry", lo
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
-                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check)
+                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams)
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map

@@ -32,9 +32,9 @@ class ScanMatcher:
     """A map made of scans at known poses, to match other scans against."""
 
     def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, slam: SlamConfig | None = None,
-                 map_cfg: MapConfig | None = None, search_sigma: float = 0.1):
+                 map_cfg: MapConfig | None = None, search_sigma: float = 0.1, beams: np.ndarray | None = None):
         self.slam = (slam or SlamConfig()).model_copy(update={"particles": 1})
-        self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max)
+        self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams)
         self.search_sigma = search_sigma
         self._points: list[np.ndarray] = []
         self._field = None

@@ -127,7 +127,9 @@ def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
 
 class ParticleFilter:
     def __init__(self, cfg: SlamConfig, map_cfg: MapConfig, angles: np.ndarray, mount: np.ndarray,
-                 range_max: float, seed: int = 0):
+                 range_max: float, seed: int = 0, beams: np.ndarray | None = None):
+        """`beams`: the beams to match (ScanStream.match_beams); None: every beam, evenly
+        subsampled to cfg.match_max_beams."""
         self.cfg = cfg
         self.res = map_cfg.resolution
         self.max_free = min(map_cfg.max_free_range, range_max)
@@ -138,8 +140,9 @@ class ParticleFilter:
         self.mount = np.asarray(mount, np.float64)
         self.angles = angles
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
-        stride = max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))
-        self.match_idx = np.arange(0, len(angles), stride)
+        if beams is None:
+            beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.match_max_beams))))
+        self.match_idx = np.asarray(beams, np.int64)
         self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
         self.X = np.zeros((self.P, 3))
         self.logw = np.zeros(self.P)
@@ -376,12 +379,12 @@ def fused_motion(odo: np.ndarray, check: np.ndarray, update_idx: np.ndarray, fro
 def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, odo: np.ndarray,
                cfg: SlamConfig, map_cfg: MapConfig, seed: int = 0,
                progress: Callable[[float, str], None] | None = None,
-               check: np.ndarray | None = None) -> tuple[np.ndarray, ParticleFilter]:
+               check: np.ndarray | None = None, beams: np.ndarray | None = None) -> tuple[np.ndarray, ParticleFilter]:
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
     odometry) tried wherever the two differ (ParticleFilter.update). Returns (pose for every
     scan [N, 3], the filter)."""
-    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed)
+    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])

@@ -31,7 +31,8 @@ class RefineStats:
 def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, slam: SlamConfig,
                       map_cfg: MapConfig) -> tuple[np.ndarray, RefineStats]:
     mount = se2.from_matrix(scans.T_base_sensor)
-    matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg)
+    matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg,
+                          beams=scans.match_beams(slam.match_max_beams))
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
     refined, matched = matcher.refine(scans.ranges, poses)
