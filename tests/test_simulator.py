@@ -146,17 +146,28 @@ def test_simulated_office_loop_recording(office):
 
 
 def test_map_on_simulated_recording_gives_back_the_ground_truth(office, office_map):
+    """No odometry on this rig: LiDAR odometry, the filter, loop closure, the graph and the
+    refinement. The final trajectory against the truth, bounded near what it measures, and
+    better than the filter's own (the slam stage's trajectory in the database)."""
+    from sqlalchemy import select
+
     from slamdesk.recording.tum import read_tum
+    from slamdesk.store import Store, models as m
+    from slamdesk.store import unpack_array
 
-    out = office_map
-
-    t, est = read_tum(out / "trajectory.tum")
+    t, est = read_tum(office_map / "trajectory.tum")
     gt = read_recording(office).ground_truth
     truth = se2.compose(se2.inverse(gt.poses[0]), gt.poses)  # the map frame is the start pose
     err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
-    # no odometry on this rig: LiDAR odometry, the filter, loop closure, the graph, refinement
-    assert err.mean() < 0.10 and err.max() < 0.3, (err.mean(), err.max())
-    assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 1.0
+    store = Store(office_map, url=f"sqlite:///{(office_map / 'project.sqlite').as_posix()}")
+    with store.session() as s:
+        slam = s.scalars(select(m.Trajectory).where(m.Trajectory.kind == "slam")).one()
+        filt = unpack_array(slam.poses)
+    err_filter = np.hypot(*(filt[:, :2] - truth[:, :2]).T)
+    print(f"office-loop: map {err.mean():.4f} / {err.max():.4f} m, filter {err_filter.mean():.4f} / {err_filter.max():.4f} m")
+    assert err.mean() < 0.04 and err.max() < 0.13, (err.mean(), err.max())  # measured 0.0202 / 0.0647
+    assert err.mean() < 0.6 * err_filter.mean(), (err.mean(), err_filter.mean())  # the filter: 0.0466
+    assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 0.5
 
 
 @pytest.mark.parametrize("name", ["office-loop", "walking-street"])

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from datapaths import FR079, FR079_RELATIONS, INTEL, INTEL_RELATIONS
+from datapaths import FR079, FR079_RELATIONS, INTEL, INTEL_RELATIONS, MIT
 from slamdesk.config import PipelineConfig
 from slamdesk.metrics.relations import evaluate_relations, read_relations
 from slamdesk.recording import odometry_at_scans, read_recording
@@ -311,3 +311,51 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     assert agree[:15].all() and not agree[25:35].any()
     avg = odometry_edges(nodes, CFG.slam, slid, agree)
     assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)
+
+
+def _agreement(h, poses, scans, back=(5, 15), near=0.05):
+    """The fraction of each scan's end points within `near` of the end points of the scans
+    `back` before it, all placed at `poses`: a map that slid or stretched puts them apart."""
+    import open3d as o3d
+
+    def cloud(xy):
+        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[xy, np.zeros(len(xy))]))
+
+    mount = se2.from_matrix(h.T_base_sensor)
+
+    def world(k):
+        p = h.points(k)
+        s = se2.compose(poses[k], mount)
+        c, si = math.cos(s[2]), math.sin(s[2])
+        return p @ np.array([[c, si], [-si, c]]) + s[:2]
+
+    out = []
+    for k in scans:
+        ref = cloud(np.concatenate([world(j) for j in range(k - back[1], k - back[0])]))
+        d = np.asarray(cloud(world(k)).compute_point_cloud_distance(ref))
+        out.append((d < near).mean())
+    return float(np.mean(out))
+
+
+def test_lidar_odometry_on_mit_csail_keeps_its_scans_together():
+    """MIT CSAIL has neither odometry nor relations: LiDAR odometry on its first 600 scans (92 m)
+    is judged by how many of each scan's end points lie within 5 cm of those of the scans 4-8 s
+    before it (0.495 measured; the overlap, not the match, keeps it from 1). The same
+    trajectory 3% too long, or turning 0.3 degree too far per metre, drops to 0.35 and 0.36:
+    the measure sees a stretch or a bend that size."""
+    rec = read_recording(MIT)
+    h = rec.horizontal
+    n = 600
+    lo = lidar_odometry(h.timestamps[:n], h.ranges[:n], h.angles(), se2.from_matrix(h.T_base_sensor), h.range_max,
+                        CFG.slam, CFG.map)
+    assert float(np.hypot(*np.diff(lo[:, :2], axis=0).T).sum()) > 80.0
+    scans, back = range(40, n, 10), (20, 40)
+    ok = _agreement(h, lo, scans, back)
+    steps = se2.between(lo[:-1], lo[1:])
+    bend = np.c_[np.zeros((n - 1, 2)), np.radians(0.3) * np.hypot(steps[:, 0], steps[:, 1])]
+    for bad_steps in (steps * [1.03, 1.03, 1.0], steps + bend):
+        bad = np.zeros_like(lo)
+        for k in range(1, n):
+            bad[k] = se2.compose(bad[k - 1], bad_steps[k - 1])
+        assert _agreement(h, bad, scans, back) < ok - 0.08
+    assert ok > 0.45, ok
