@@ -1,8 +1,12 @@
 """The whole pipeline (slam, loops, optimise) on the real logs: relation error on Intel (with its
-odometry, and without), wall clock of the stages and peak memory, and the map images (in
-out/bench/, or in docs/ with --docs-figures, to refresh the figures docs/benchmarks.md shows).
+odometry, and without) and on FR079, wall clock of the stages and peak memory, and the map
+images of Intel, MIT CSAIL and the hospital log (in out/bench/, or in docs/ with --docs-figures,
+to refresh the figures docs/benchmarks.md shows).
 
-    .venv/bin/python bench/slam_benchmark.py [--quick] [--docs-figures]
+    .venv/bin/python bench/slam_benchmark.py [--quick] [--only NAME] [--docs-figures]
+
+--quick: Intel with its odometry only; --only: the runs whose name starts with NAME (intel,
+fr079, mit, fr-clinic).
 
 Each run is `slamdesk map` in a subprocess, so the numbers are those of the product."""
 
@@ -40,9 +44,9 @@ def run_map(log: Path, out: Path, config: str | None = None) -> dict:
             "peak_mib": max(peak, before) / 1024}
 
 
-def relations(out: Path) -> str:
+def relations(out: Path, rel: Path) -> str:
     r = subprocess.run([sys.executable, "-m", "slamdesk.cli", "eval", "relations", str(out / "trajectory.tum"),
-                        str(RADISH / "intel.relations")], check=True, capture_output=True, text=True)
+                        str(rel)], check=True, capture_output=True, text=True)
     return r.stdout.strip()
 
 
@@ -62,12 +66,20 @@ def main() -> None:
           f"{len(__import__('os').sched_getaffinity(0))} cores")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        runs = [("Intel, wheel odometry", RADISH / "intel.clf.bz2", None, True)]
+        intel_rel, fr079_rel = RADISH / "intel.relations", RADISH / "fr079.relations"
+        runs = [("Intel, wheel odometry checked against LiDAR odometry", RADISH / "intel.clf.bz2", None, intel_rel)]
         if not quick:
-            runs += [("Intel, no odometry (LiDAR odometry)", RADISH / "intel.clf.bz2", '[slam]\nmotion = "lidar"\n', True),
-                     ("MIT CSAIL (no odometry)", RADISH / "mit-csail.clf.bz2", None, False)]
+            runs += [("Intel, no odometry (LiDAR odometry)", RADISH / "intel.clf.bz2", '[slam]\nmotion = "lidar"\n',
+                      intel_rel),
+                     ("FR079, wheel odometry checked against LiDAR odometry", RADISH / "fr079.clf.bz2", None, fr079_rel),
+                     ("FR079, wheel odometry alone", RADISH / "fr079.clf.bz2", '[slam]\nmotion = "odometry"\n', fr079_rel),
+                     ("MIT CSAIL (no odometry)", RADISH / "mit-csail.clf.bz2", None, None),
+                     ("FR-clinic hospital (four scan layouts, no odometry)", RADISH / "fr-clinic_robotlaser.clf.bz2",
+                      None, None)]
+        only = sys.argv[sys.argv.index("--only") + 1].lower() if "--only" in sys.argv else None
+        runs = [r for r in runs if only is None or r[1].name.lower().startswith(only)]
         for name, log, config, rel in runs:
-            out = tmp / (name.split(",")[0].split()[0].lower() + ("-lidar" if config else ""))
+            out = tmp / (log.name.split(".")[0] + ("-" + config.split('"')[1] if config else ""))
             r = run_map(log, out, config)
             s = r["report"]["stages"]["slam"]
             print(f"{name}: slam stage {r['slam_s']:.1f} s for {r['report']['recording']['duration_s']:.0f} s of log "
@@ -81,10 +93,11 @@ def main() -> None:
                   f"{r['optimise_s']:.1f} s: graph {op.get('graph_seconds', 0):.2f} s, {op.get('loops_down_weighted', 0)} "
                   f"loops down-weighted, {op.get('refined_scans', 0)} scans refined")
             if rel:
-                print("   relations:", relations(out))
-            if log.name.startswith("mit"):
-                docs_image(out / "map.pgm", figures / "mit-csail-map.png")
-                print(f"   wrote {figures / 'mit-csail-map.png'}")
+                print("   relations:", relations(out, rel))
+            for stem in ("mit-csail", "fr-clinic", "fr079"):
+                if log.name.startswith(stem) and not config:
+                    docs_image(out / "map.pgm", figures / f"{stem}-map.png")
+                    print(f"   wrote {figures / f'{stem}-map.png'}")
             if log.name.startswith("intel") and not config:
                 docs_image(out / "map.pgm", figures / "intel-map.png")
                 print(f"   wrote {figures / 'intel-map.png'}")
