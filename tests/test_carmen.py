@@ -186,3 +186,18 @@ def test_log_without_lasers(tmp_path):
     p.write_text("ODOM 0 0 0 0 0 0 1.0 host 0\n")
     with pytest.raises(InputError, match="no laser messages found"):
         read_recording(p)
+
+
+def test_laser_line_poses_give_the_mount_and_on_request_the_odometry():
+    """The hospital log has no ODOM lines and no PARAM offset; its laser lines carry the laser
+    pose 0.22 m ahead of the robot pose. The mount comes from them; the robot poses become the
+    odometry only when asked (line_odometry), since some logs store corrected poses there."""
+    plain = read_recording(HOSPITAL)
+    assert plain.odometry is None and odometry_at_scans(plain) is None
+    assert plain.horizontal.T_base_sensor[0, 3] == pytest.approx(0.22, abs=1e-3)
+    rec = read_recording(HOSPITAL, line_odometry=True)
+    odo = odometry_at_scans(rec)
+    assert odo.shape == (6917, 3) and rec.horizontal.T_base_sensor[0, 3] == pytest.approx(0.22, abs=1e-3)
+    assert np.hypot(*np.diff(odo[:, :2], axis=0).T).sum() > 1000  # the robot's own account of a long walk
+    # Intel's laser and odometry poses are the same: no offset there
+    assert read_recording(INTEL).horizontal.T_base_sensor[0, 3] == 0.0

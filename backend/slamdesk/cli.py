@@ -256,7 +256,8 @@ def cmd_map(args) -> int:
     pid = _project_id(store, "map")
     src = str(Path(args.input).resolve())
     t0 = time.perf_counter()
-    job_id = create_job(store, pid, input_path=src, config=cfg, seed=args.seed, actor="cli")
+    options = {"line_odometry": True} if args.line_odometry else None
+    job_id = create_job(store, pid, input_path=src, config=cfg, seed=args.seed, actor="cli", input_options=options)
     status = _run_inline(store, job_id)
     if status != "done":
         raise SlamdeskError(f"{src}: job {job_id} {status}: {_job_error(store, job_id)}")
@@ -472,6 +473,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "graph.g2o, report.json)")
     sp.add_argument("--config", help="pipeline config, JSON or TOML")
     sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--line-odometry", action="store_true", help="a CARMEN log without ODOM lines: take the robot "
+                    "pose of each laser line as odometry")
     sp.set_defaults(func=cmd_map)
 
     sp = sub.add_parser("simulate", help="simulate a survey of a world (builtin:office-loop, builtin:walking-street, "

@@ -50,6 +50,8 @@ class ImportOptions(Body):
     horizontal_topic: str | None = Field(None, max_length=200, description="a bag's horizontal laser topic")
     vertical_topic: str | None = Field(None, max_length=200, description="a bag's vertical laser topic")
     laser: Literal["FLASER", "RLASER", "ROBOTLASER1"] | None = Field(None, description="a CARMEN log's laser")
+    line_odometry: bool | None = Field(None, description="a CARMEN log without ODOM lines: the robot pose of each "
+                                       "laser line is its odometry")
 
 
 class ImportRequest(Body):

@@ -112,9 +112,11 @@ def _old_style_fov(path: Path, n: int, params: dict[str, str], prefix: str) -> t
     return -fov / 2.0, inc
 
 
-def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
+def read_carmen(path: str | Path, laser: str | None = None, line_odometry: bool = False) -> Recording:
     """Read a whole CARMEN log. `laser` picks the horizontal stream (default: the first of
-    FLASER, ROBOTLASER1, RLASER that the log has)."""
+    FLASER, ROBOTLASER1, RLASER that the log has). `line_odometry`: in a log without ODOM lines,
+    take the robot pose each laser line carries as its odometry (some logs store corrected poses
+    there, so not by default)."""
     path = Path(path)
     if not path.exists():
         raise InputError(path, "file does not exist")
@@ -189,10 +191,15 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
     if odo_t:
         odometry = Odometry(np.array(odo_t, dtype=np.float64), np.array(odo_p, dtype=np.float64))
         odom_poses = np.array(L.odom, dtype=np.float64)
+    elif line_odometry:
+        odom_poses = np.array(L.odom, dtype=np.float64)
+        odometry = Odometry(np.array(L.stamps, dtype=np.float64), odom_poses.copy())
     T = np.eye(4)
-    # Mounting of the laser on the base: PARAM robot_<front|rear>laser_offset (x only in CARMEN).
+    # Mounting of the laser on the base: PARAM robot_<front|rear>laser_offset (x only in CARMEN),
+    # else the laser pose each line carries against its robot pose (the hospital log: 0.22 m ahead)
     side = "rear" if laser == "RLASER" else "front"
-    T[0, 3] = _param_number(path, params, f"robot_{side}laser_offset", 0.0)
+    offset = _param_number(path, params, f"robot_{side}laser_offset", None)
+    T[0, 3] = _line_offset(np.array(L.laser_pose), np.array(L.odom)) if offset is None else offset
     if laser == "RLASER":
         T[:2, :2] = [[-1.0, 0.0], [0.0, -1.0]]
     try:
@@ -219,7 +226,9 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
         "skipped_messages": skipped,
     }
     if not odo_t:
-        meta["note"] = "no ODOM messages: the poses stored in the laser lines are not used as odometry"
+        meta["note"] = ("no ODOM messages: the robot poses of the laser lines are the odometry (line_odometry)"
+                        if line_odometry else "no ODOM messages: the poses stored in the laser lines are not used "
+                        "as odometry (line_odometry = true to use them)")
     return Recording(
         name=path.name.split(".")[0],
         horizontal=horizontal,
@@ -227,6 +236,13 @@ def read_carmen(path: str | Path, laser: str | None = None) -> Recording:
         source_format="carmen",
         metadata=meta,
     )
+
+
+def _line_offset(laser_pose: np.ndarray, robot_pose: np.ndarray) -> float:
+    """How far ahead of the robot the laser lines put the laser (median over the lines)."""
+    d = laser_pose[:, :2] - robot_pose[:, :2]
+    ahead = d[:, 0] * np.cos(robot_pose[:, 2]) + d[:, 1] * np.sin(robot_pose[:, 2])
+    return float(np.median(ahead)) if len(ahead) else 0.0
 
 
 MAX_READINGS = 100_000  # beams per scan: the densest 2D LiDARs have a few thousand

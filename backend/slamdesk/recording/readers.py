@@ -15,7 +15,8 @@ from .rosbag import looks_like_rosbag, read_rosbag
 FORMATS = ("carmen", "rosbag", "folder")
 # what each reader can be told; `image_dir` is where a bag's images are written, so it is set by
 # the import stage (a folder it owns), never by a request
-OPTIONS = {"carmen": ("laser",), "rosbag": ("horizontal_topic", "vertical_topic", "image_dir"), "folder": ()}
+FLAG_OPTIONS = ("line_odometry",)
+OPTIONS = {"carmen": ("laser", "line_odometry"), "rosbag": ("horizontal_topic", "vertical_topic", "image_dir"), "folder": ()}
 
 
 def detect_format(path: str | Path) -> str:
@@ -48,8 +49,10 @@ def read_recording(path: str | Path, fmt: str | None = None, **options) -> Recor
         if k not in OPTIONS[fmt]:
             raise InputError(path, f"a {fmt} recording takes no option {k!r}; it takes: "
                                    f"{', '.join(OPTIONS[fmt]) or 'none'}", field=k)
-        if v is not None and not isinstance(v, (str, Path)):
-            raise InputError(path, f"option {k!r} must be text, got {type(v).__name__}", field=k)
+        kind = (bool,) if k in FLAG_OPTIONS else (str, Path)
+        if v is not None and not isinstance(v, kind):
+            raise InputError(path, f"option {k!r} must be {'true or false' if k in FLAG_OPTIONS else 'text'}, "
+                                   f"got {type(v).__name__}", field=k)
     if fmt == "carmen":
         rec = read_carmen(path, **options)
     elif fmt == "rosbag":
