@@ -120,6 +120,7 @@ def test_scan_layouts_that_change_mid_log(tmp_path):
         expect = np.stack([r * np.cos(a), r * np.sin(a)], 1)
         np.testing.assert_allclose(h.points(k), expect, atol=2e-3)  # ranges written to the mm
         assert np.isfinite(h.ranges[k]).sum() == len(r)
+    assert np.isfinite(h.ranges[1][h.own_beams(1)]).all() and len(h.own_beams(1)) == 180
     beams = h.match_beams(90)
     on = [np.isin(beams, np.flatnonzero(np.isfinite(h.ranges[k]))).sum() for k in range(2)]
     assert on == [61, 90]  # each layout its own share: 181 -> every 3rd, 180 -> every 2nd

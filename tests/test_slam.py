@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from datapaths import FR079, FR079_RELATIONS, INTEL, INTEL_RELATIONS, MIT
+from datapaths import FR079, FR079_RELATIONS, HOSPITAL, INTEL, INTEL_RELATIONS, MIT
 from slamdesk.config import PipelineConfig
 from slamdesk.metrics.relations import evaluate_relations, read_relations
 from slamdesk.recording import odometry_at_scans, read_recording
@@ -359,3 +359,24 @@ def test_lidar_odometry_on_mit_csail_keeps_its_scans_together():
             bad[k] = se2.compose(bad[k - 1], bad_steps[k - 1])
         assert _agreement(h, bad, scans, back) < ok - 0.08
     assert ok > 0.45, ok
+
+
+def test_lidar_odometry_on_the_hospital_log_follows_its_wheels():
+    """The hospital log: four interleaved scan layouts, 1.6 scans a second, halls whose walls
+    are 50 m off (beyond the 30 m the local map holds hits to). LiDAR odometry on its first
+    1,000 scans (203 m by the robot's own odometry, which it does not use) travels 207 m and
+    ends 2.4 m from where the wheels put the robot (113 m east, 100 m south); where the local
+    map lost what the laser saw, it started again (lo_restart_after) instead of drifting off."""
+    rec = read_recording(HOSPITAL, line_odometry=True)
+    h = rec.horizontal
+    odo = odometry_at_scans(rec)[:1000]
+    restarts = []
+    lo = lidar_odometry(h.timestamps[:1000], h.ranges[:1000], h.angles(), se2.from_matrix(h.T_base_sensor),
+                        h.range_max, CFG.slam, CFG.map, beams=h.match_beams(CFG.slam.match_max_beams),
+                        restarts=restarts)
+    travel = np.hypot(*np.diff(lo[:, :2], axis=0).T).sum()
+    travel_odo = np.hypot(*np.diff(odo[:, :2], axis=0).T).sum()
+    assert abs(travel - travel_odo) < 0.05 * travel_odo, (travel, travel_odo)
+    end, end_odo = se2.between(lo[0], lo[-1]), se2.between(odo[0], odo[-1])
+    assert np.hypot(*(end - end_odo)[:2]) < 4.0 and abs(se2.wrap(end[2] - end_odo[2])) < math.radians(5), (end, end_odo)
+    assert len(restarts) <= 3

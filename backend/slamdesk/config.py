@@ -61,6 +61,8 @@ class SlamConfig(_Section):
     lo_search_window_deg: float = 10.0
     lo_coarse_kernel: int = Field(3, ge=1, description="cells each side of the coarse matching window")
     lo_search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
+    lo_restart_after: int = Field(5, ge=1, description="LiDAR odometry starts its local maps again after this "
+                                  "many poorly matched scans in a row")
     lo_max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
     lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
     match_min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "

@@ -103,7 +103,9 @@ class LoopVerifier:
             n = self.nodes[i]
             r = self.scans.ranges[n.scan_index]
             self.matcher.add_scan(n.pose, r)
-            p, q = scan_points(r.astype(np.float64), self.cos_a, self.sin_a, se2.compose(n.pose, self.mount))
+            own = self.scans.own_beams(n.scan_index)
+            p, q = scan_points(r[own].astype(np.float64), self.cos_a[own], self.sin_a[own],
+                               se2.compose(n.pose, self.mount))
             pts.append(p)
             nrm.append(q)
         P, Nn = np.concatenate(pts), np.concatenate(nrm)
@@ -136,7 +138,10 @@ class LoopVerifier:
             return None
         # ICP, starting from the scan-match pose
         sensor = se2.compose(m.pose, self.mount)
-        src_p, src_n = scan_points(rb.astype(np.float64), self.cos_a, self.sin_a, np.zeros(3))
+        own = self.scans.own_beams(nb.scan_index)
+        src_p, src_n = scan_points(rb[own].astype(np.float64), self.cos_a[own], self.sin_a[own], np.zeros(3))
+        if len(src_p) < 3 or len(self._target.points) < 3:
+            return None  # too few surfaces in the scan or the map to verify anything by ICP
         # how well the scan's walls pin down the position in every direction: the eigenvalues of
         # sum(n n^T) of its normals; a corridor's walls all face one way and leave the other free
         ev = np.linalg.eigvalsh(src_n.T @ src_n) if len(src_n) >= 3 else np.zeros(2)

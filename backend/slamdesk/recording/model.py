@@ -56,6 +56,13 @@ class ScanStream:
         picked = [b[:: max(1, int(np.ceil(len(b) / max_beams)))] for b in sets]
         return np.unique(np.concatenate(picked))
 
+    def own_beams(self, i: int) -> np.ndarray | slice:
+        """The beams of scan i's own layout, in order (neighbours in it are neighbours in the scan)."""
+        if self.layouts is None:
+            return slice(None)
+        f, s, n = self.layouts[self.scan_layout[i]]
+        return np.arange(f, f + s * n, s)
+
     def points(self, i: int) -> np.ndarray:
         """Scan i as [K, 2] points in the sensor frame (no-return beams dropped)."""
         r = self.ranges[i].astype(np.float64)

@@ -51,15 +51,18 @@ def with_weak_direction_held(even: np.ndarray, direction: np.ndarray, min_ratio:
 
 def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
                    range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
-                   progress: Callable[[float, str], None] | None = None, beams: np.ndarray | None = None) -> np.ndarray:
+                   progress: Callable[[float, str], None] | None = None, beams: np.ndarray | None = None,
+                   restarts: list[int] | None = None) -> np.ndarray:
     """A base pose for every scan [N, 3], in the frame of the first. `beams`: those to match
-    (ScanStream.match_beams; None: every beam, evenly subsampled).
+    (ScanStream.match_beams; None: every beam, evenly subsampled). `restarts`, if given, gets the
+    scans where the local maps started again (lo_restart_after).
 
     Guards against the failure of scan-to-local-map odometry, a runaway: a match that slides
     feeds the velocity that predicts the next one, and the local map, built at the wrong
     poses, agrees with it. So the motion per scan is capped by the rig's top speed
     (`lo_max_speed`), a match past the cap is searched again around the standstill pose, and
     only well-matched scans are added to the local map."""
+    restarts = [] if restarts is None else restarts
     res = map_cfg.resolution
     spec = GridSpec(res, map_cfg.grid_size, cfg.filter_tile_size)
     maps = TileMaps(2, spec, slots=1024)
@@ -77,6 +80,8 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
     active = 0  # the map matched against: the one with more scans
     last_integrated = np.zeros(3)
     velocity = np.zeros(3)  # per scan, in the previous pose's frame
+    good_velocity = np.zeros(3)  # ... at the last well-matched scan
+    lost = 0  # well-matched scans missed in a row
     min_rot = math.radians(cfg.lo_integrate_rotation_deg)
     min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
 
@@ -123,6 +128,7 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
         direction[sin_inc < min_sin_inc] = np.nan
         use = with_weak_direction_held(idx, direction, cfg.lo_weak_direction_ratio, len(idx))
         r, cos_m, sin_m = ranges[k][use], cos_all[use], sin_all[use]
+        r = np.where(r <= max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
         valid = int(np.isfinite(r).sum())
         if valid < 3:
             poses[k] = pred
@@ -170,10 +176,25 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
             sc2, mt2, b2, ok2 = climb(np.array([x, y, th]), res, 0.02)
             if ok2 and sc2 > cfg.lo_search_gain * score:
                 matched, base = mt2, b2
+        good = matched >= cfg.min_matched_fraction * valid
+        lost = 0 if good else lost + 1
+        if lost > cfg.lo_restart_after:
+            # the local map no longer describes what the laser sees (a door opened onto a hall,
+            # a scan full of reflections): matched against it, every scan fails, none is added,
+            # and the odometry drifts off for good. Start the local maps again here, at the
+            # pose the last good velocity predicts.
+            base = se2.compose(prev, good_velocity)
+            for m in range(2):
+                maps.nfree = kernels.clear_table(maps.TAB, m, maps.REF, maps.FREE, maps.nfree)
+            scans_in[:], started[:], active = [0, 0], [True, False], 0
+            integrate(k, base)
+            last_integrated, lost = base, 0
+            restarts.append(k)
         poses[k] = base
         velocity = se2.between(prev, base)
+        if good:
+            good_velocity = velocity
         d = se2.between(last_integrated, base)
-        good = matched >= cfg.min_matched_fraction * valid
         if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= min_rot):
             integrate(k, base)
             last_integrated = base

@@ -76,7 +76,7 @@ class ScanMatcher:
         """The best pose of the scan near `initial`; with a window, searched in it first."""
         pf, cfg = self._pf, self.slam
         m = pf.maps
-        r = ranges[pf.match_idx]
+        r = pf.matchable(ranges[pf.match_idx])
         args = (m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half)
         lik = (cfg.occupied_threshold, pf.kernel, pf.sig2_score, pf.sig2_lik, pf.null_lik)
         x, y, th = se2.compose(initial, pf.mount)
@@ -112,7 +112,7 @@ class ScanMatcher:
         poses [N, 3], matched fraction [N])."""
         pf, cfg = self._pf, self.slam
         m = pf.maps
-        r = np.ascontiguousarray(ranges[:, pf.match_idx])
+        r = np.ascontiguousarray(pf.matchable(ranges[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
         out, matched = kernels.refine_poses(
             m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half, sensor, r, pf.cos_m, pf.sin_m, cfg.occupied_threshold,

@@ -155,6 +155,11 @@ class ParticleFilter:
         self.null_lik = -cfg.null_distance ** 2 / self.sig2_lik
         self.gain = 1.0 / (cfg.observation_gain * self.P)
 
+    def matchable(self, r: np.ndarray) -> np.ndarray:
+        """The ranges to match: those beyond the range the maps hold hits to are no return (they
+        cannot find a wall, and a hall of 50 m returns would count as failed matches)."""
+        return np.where(r <= self.max_free, r, np.nan).astype(r.dtype)
+
     # -- map writing --------------------------------------------------------------------------
     def _integrate(self, ranges: np.ndarray) -> None:
         maps = self.maps
@@ -225,7 +230,7 @@ class ParticleFilter:
         maps = self.maps
         U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
         pred = se2.compose(self.X, U)
-        r_m = ranges[self.match_idx]
+        r_m = self.matchable(ranges[self.match_idx])
         valid = int(np.isfinite(r_m).sum())
         matched_pose, score, matched = self._match(pred, r_m)
         checked = np.zeros(self.P, bool)
