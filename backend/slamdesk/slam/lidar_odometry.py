@@ -182,8 +182,10 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
             # the local map no longer describes what the laser sees (a door opened onto a hall,
             # a scan full of reflections): matched against it, every scan fails, none is added,
             # and the odometry drifts off for good. Start the local maps again here, at the
-            # pose the last good velocity predicts.
+            # pose the last good velocity predicts, and from standing still: a velocity carried
+            # over a restart, matched against one scan, can feed itself (a spin).
             base = se2.compose(prev, good_velocity)
+            good_velocity = np.zeros(3)
             for m in range(2):
                 maps.nfree = kernels.clear_table(maps.TAB, m, maps.REF, maps.FREE, maps.nfree)
             scans_in[:], started[:], active = [0, 0], [True, False], 0
@@ -191,7 +193,7 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
             last_integrated, lost = base, 0
             restarts.append(k)
         poses[k] = base
-        velocity = se2.between(prev, base)
+        velocity = se2.between(prev, base) if restarts[-1:] != [k] else np.zeros(3)
         if good:
             good_velocity = velocity
         d = se2.between(last_integrated, base)
