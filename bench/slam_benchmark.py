@@ -53,6 +53,7 @@ def relations(out: Path, rel: Path) -> str:
 def docs_image(pgm: Path, png: Path, scale: int = 2) -> None:
     """The map for docs/: min-pooled by `scale` so that one-cell walls stay visible."""
     img = cv2.imread(str(pgm), cv2.IMREAD_UNCHANGED)
+    scale = max(scale, -(-max(img.shape) // 1600))  # a big building's map stays a readable file
     h, w = (img.shape[0] // scale) * scale, (img.shape[1] // scale) * scale
     small = img[:h, :w].reshape(h // scale, scale, w // scale, scale).min(axis=(1, 3))
     cv2.imwrite(str(png), small)
