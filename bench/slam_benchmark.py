@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parent.parent
 RADISH = ROOT.parent / "shared" / "data" / "radish"
 
 
-def run_map(log: Path, out: Path, config: str | None = None) -> dict:
-    cmd = [sys.executable, "-m", "slamdesk.cli", "map", str(log), "--out", str(out)]
+def run_map(log: Path, out: Path, config: str | None = None, extra: tuple[str, ...] = ()) -> dict:
+    cmd = [sys.executable, "-m", "slamdesk.cli", "map", str(log), "--out", str(out), *extra]
     if config:
         cfg = out.parent / f"{out.name}.toml"
         cfg.write_text(config)
@@ -75,13 +75,17 @@ def main() -> None:
                      ("FR079, wheel odometry checked against LiDAR odometry", RADISH / "fr079.clf.bz2", None, fr079_rel),
                      ("FR079, wheel odometry alone", RADISH / "fr079.clf.bz2", '[slam]\nmotion = "odometry"\n', fr079_rel),
                      ("MIT CSAIL (no odometry)", RADISH / "mit-csail.clf.bz2", None, None),
-                     ("FR-clinic hospital (four scan layouts, no odometry)", RADISH / "fr-clinic_robotlaser.clf.bz2",
-                      None, None)]
+                     ("FR-clinic hospital (four scan layouts, LiDAR odometry alone)", RADISH / "fr-clinic_robotlaser.clf.bz2",
+                      None, None),
+                     ("FR-clinic hospital (its laser lines' odometry checked against LiDAR odometry)",
+                      RADISH / "fr-clinic_robotlaser.clf.bz2", "--line-odometry", None)]
         only = sys.argv[sys.argv.index("--only") + 1].lower() if "--only" in sys.argv else None
         runs = [r for r in runs if only is None or r[1].name.lower().startswith(only)]
         for name, log, config, rel in runs:
-            out = tmp / (log.name.split(".")[0] + ("-" + config.split('"')[1] if config else ""))
-            r = run_map(log, out, config)
+            flag = config if config and config.startswith("--") else None
+            config = None if flag else config
+            out = tmp / (log.name.split(".")[0] + ("-" + config.split('"')[1] if config else "") + (flag or ""))
+            r = run_map(log, out, config, (flag,) if flag else ())
             s = r["report"]["stages"]["slam"]
             print(f"{name}: slam stage {r['slam_s']:.1f} s for {r['report']['recording']['duration_s']:.0f} s of log "
                   f"({r['report']['recording']['duration_s'] / r['slam_s']:.0f}x real time), whole `slamdesk map` "
@@ -96,7 +100,7 @@ def main() -> None:
             if rel:
                 print("   relations:", relations(out, rel))
             for stem in ("mit-csail", "fr-clinic", "fr079"):
-                if log.name.startswith(stem) and not config:
+                if log.name.startswith(stem) and not config and (flag is not None) == (stem == "fr-clinic"):
                     docs_image(out / "map.pgm", figures / f"{stem}-map.png")
                     print(f"   wrote {figures / f'{stem}-map.png'}")
             if log.name.startswith("intel") and not config:
