@@ -380,3 +380,25 @@ def test_lidar_odometry_on_the_hospital_log_follows_its_wheels():
     end, end_odo = se2.between(lo[0], lo[-1]), se2.between(odo[0], odo[-1])
     assert np.hypot(*(end - end_odo)[:2]) < 4.0 and abs(se2.wrap(end[2] - end_odo[2])) < math.radians(5), (end, end_odo)
     assert len(restarts) <= 3
+
+
+@pytest.mark.parametrize("window", [0.5, 0.0])
+def test_a_failed_match_is_searched_before_the_motion_model_is_sampled(intel, window):
+    """The robot stands still at the start of Intel; an update that claims it moved 54 cm and
+    turned 9 degrees puts every particle outside the hill climb's reach (measured: 1.3 cm and
+    0.12 degrees off after the rescue, 0.66 m without). The rescue's window
+    search brings them back to the standstill pose; without it (window 0) they stay where the
+    wrong motion put them."""
+    h = intel.horizontal
+    odo = odometry_at_scans(intel)
+    still = np.flatnonzero(np.all(np.abs(odo - odo[0]) < 1e-9, axis=1))
+    cfg = CFG.slam.model_copy(update={"particles": 4, "rescue_window_m": window})
+    pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max, seed=1)
+    pf.start(int(still[0]), h.ranges[still[0]])
+    pf.update(int(still[-1]), h.ranges[still[-1]], np.array([-0.45, 0.3, math.radians(9)]))
+    off = np.hypot(pf.X[:, 0], pf.X[:, 1])
+    if window:
+        assert pf.stats.rescued == 4 and pf.stats.match_failures == 0
+        assert off.max() < 0.05 and np.abs(np.degrees(pf.X[:, 2])).max() < 1.0, pf.X
+    else:
+        assert pf.stats.match_failures == 4 and off.min() > 0.25, pf.X

@@ -207,11 +207,13 @@ class ParticleFilter:
         self.maps.replicate(0)
         self.history.append((scan_index, self.X.copy(), np.arange(self.P), np.zeros(self.P, bool)))
 
-    def _match(self, pred: np.ndarray, r_m: np.ndarray):
+    def _match(self, pred: np.ndarray, r_m: np.ndarray, which: np.ndarray | None = None):
+        """Hill-climb the particles `which` (all: None) from their predictions pred."""
         cfg, maps = self.cfg, self.maps
+        tables = maps.TAB if which is None else maps.TAB[which]
         return kernels.match_particles(
-            maps.TAB, maps.t0, maps.C, maps.shift, self.res, maps.half, pred, r_m,
-            self.cos_m, self.sin_m, self.mount, cfg.occupied_threshold, self.kernel, self.sig2_score,
+            tables, maps.t0, maps.C, maps.shift, self.res, maps.half, pred, r_m, self.cos_m, self.sin_m, self.mount,
+            cfg.occupied_threshold, self.kernel, self.sig2_score,
             self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
 
     def _differ(self, u: np.ndarray, v: np.ndarray) -> bool:
@@ -310,10 +312,7 @@ class ParticleFilter:
         found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         delta = se2.between(pred[p0], found)
         moved = se2.compose(pred[bad], delta)
-        m_pose, _, m_count = kernels.match_particles(
-            maps.TAB[bad], maps.t0, maps.C, maps.shift, self.res, maps.half, moved, r_m,
-            self.cos_m, self.sin_m, self.mount, cfg.occupied_threshold, self.kernel, self.sig2_score,
-            self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        m_pose, _, m_count = self._match(moved, r_m, bad)
         held = m_count >= cfg.min_matched_fraction * valid
         pred, matched_pose, matched = pred.copy(), matched_pose.copy(), matched.copy()
         pred[bad[held]] = moved[held]
