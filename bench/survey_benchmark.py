@@ -69,7 +69,9 @@ def main() -> None:
     gt = rec.ground_truth
     out = args.out or Path("out") / f"survey-{rec.name}"
     out.mkdir(parents=True, exist_ok=True)
-    with TestClient(create_app(store, worker=True)) as c:
+    # as the dashboard reaches the API: on loopback, with the header that marks its requests
+    with TestClient(create_app(store, worker=True), base_url="http://127.0.0.1",
+                    headers={"X-Requested-With": "slamdesk"}) as c:
         with store.session() as s:
             rid = s.scalars(select(m.Recording.id)).one()
             _, t, poses = repo.latest_trajectory(s, rid)
