@@ -52,6 +52,16 @@ def test_verification_recovers_the_true_relative_pose(office_truth):
     assert math.hypot(d[0], d[1]) < 0.03 and abs(math.degrees(d[2])) < 0.3, (d, cand.evidence)
     assert cand.correction > 0.4  # the evidence says how far the match moved b
     assert cand.icp_fitness > 0.9 and cand.icp_rmse < 0.03
+    # the same match with both ends in weak stretches of the map: held for review, and it says why
+    ka, kb = nodes[a].scan_index, nodes[b].scan_index
+    held = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map, [(ka - 5, ka + 5), (kb - 5, kb + 5)])
+    c2 = held.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar")
+    assert c2.status == "pending" and "both ends lie in weak stretches" in c2.evidence["ambiguous"]
+    assert c2.evidence["held_for_review"].startswith("ambiguous")
+    np.testing.assert_allclose(c2.delta, cand.delta, atol=1e-9)
+    # one end only: the loop is what ties the weak stretch down, it stays accepted
+    one = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map, [(kb - 5, kb + 5)])
+    assert one.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar").status == "accepted"
 
 
 def test_a_wrong_place_is_not_accepted(office_truth):

@@ -402,3 +402,133 @@ def test_a_failed_match_is_searched_before_the_motion_model_is_sampled(intel, wi
         assert off.max() < 0.05 and np.abs(np.degrees(pf.X[:, 2])).max() < 1.0, pf.X
     else:
         assert pf.stats.match_failures == 4 and off.min() > 0.25, pf.X
+
+
+def _wall_scan(n=1081, fov_deg=270.0, noise=0.03, seed=0):
+    """A laser at (0, 1.2) between two walls y = 0 and y = 2.4 (a corridor along x, no end in
+    range) and its beams' (cos, sin)."""
+    a = np.radians(np.linspace(-fov_deg / 2, fov_deg / 2, n))
+    c, s = np.cos(a), np.sin(a)
+    with np.errstate(divide="ignore"):
+        r = np.where(s > 0, 1.2 / s, np.where(s < 0, -1.2 / s, np.inf))
+    r = r + np.random.default_rng(seed).normal(0, noise, n)
+    return np.where(r <= 30, r, np.nan), c, s
+
+
+def test_a_corridor_scan_leaves_the_translation_along_it_unfixed():
+    from slamdesk.slam.information import scan_information, weakest_direction
+
+    r, c, s = _wall_scan()
+    even = np.arange(0, len(r), 6)
+    weak = weakest_direction(scan_information(r, c, s, even))
+    # the weak direction is the corridor's: along x, with almost nothing (range noise tilts the
+    # fitted normals a little); across it every beam counts
+    assert abs(weak.direction[0]) > 0.99
+    assert weak.information < 0.3 and weak.strongest > 100
+    # a single wall: the same one weak direction
+    one = np.where(s < 0, r, np.nan)
+    w1 = weakest_direction(scan_information(one, c, s, even))
+    assert abs(w1.direction[0]) > 0.99 and w1.information < 0.3 and w1.strongest > 50
+    # an end wall 8 m ahead closes the corridor: now the scan fixes x too
+    with np.errstate(divide="ignore", invalid="ignore"):
+        end = np.where(c > 0, 8.0 / c, np.inf)
+    closed = np.where(np.isfinite(r) & (np.nan_to_num(r, nan=np.inf) < end), r, np.where(end <= 30, end, np.nan))
+    closed = closed + np.random.default_rng(1).normal(0, 0.03, len(r)) * np.isfinite(end)
+    w2 = weakest_direction(scan_information(closed, c, s, even))
+    assert w2.information > 3
+
+
+def _raycast(segments, origin, c, s):
+    """Ranges from `origin` along (c, s) to the nearest of the segments [(x0, y0, x1, y1)]."""
+    r = np.full(len(c), np.inf)
+    for x0, y0, x1, y1 in segments:
+        ex, ey = x1 - x0, y1 - y0
+        ox, oy = x0 - origin[0], y0 - origin[1]
+        den = c * ey - s * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (ox * ey - oy * ex) / den
+            u = (ox * s - oy * c) / den
+        hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+        r = np.where(hit & (t < r), t, r)
+    return r
+
+
+def test_a_door_frame_is_more_than_the_noise_of_a_plain_wall():
+    from slamdesk.slam.information import scan_information, weakest_direction
+
+    a = np.radians(np.linspace(-135, 135, 1081))
+    c, s = np.cos(a), np.sin(a)
+    walls = [(-40, 2.4, 40, 2.4)]
+    plain = walls + [(-40, 0, 40, 0)]
+    # a door recess 15 cm deep, 1 m wide, 2 m ahead in the wall y = 0: its far jamb faces the laser
+    door = walls + [(-40, 0, 2, 0), (2, 0, 2, -0.15), (2, -0.15, 3, -0.15), (3, -0.15, 3, 0), (3, 0, 40, 0)]
+    even = np.arange(0, len(a), 6)
+    info = {}
+    for name, segs in (("plain", plain), ("door", door)):
+        r = _raycast(segs, (0.0, 1.2), c, s) + np.random.default_rng(3).normal(0, 0.03, len(a))
+        info[name] = weakest_direction(scan_information(np.where(r <= 30, r, np.nan), c, s, even)).information
+    assert info["plain"] < 0.3 and info["door"] > 3 * info["plain"]
+
+
+def test_holding_a_match_along_its_weak_direction_keeps_the_prediction_there():
+    from slamdesk.slam.information import hold_along
+
+    held = hold_along(np.array([1.0, 2.0, 0.1]), np.array([1.5, 1.9, 0.0]), np.array([1.0, 0.0]))
+    assert np.allclose(held, [1.5, 2.0, 0.1])
+
+
+def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
+    from slamdesk.config import SlamConfig
+    from slamdesk.slam.uncertainty import weak_stretches
+
+    cfg = SlamConfig()
+    # 400 scans along x at 1 cm each (4 m), the rig heading north (pi / 2), the laser turned
+    # back by 90 degrees on its mount: the sensor frame's x is the map's x
+    N = 400
+    poses = np.stack([np.arange(N) * 0.01, np.zeros(N), np.full(N, np.pi / 2)], 1)
+    mount = np.array([0.0, 0.0, -np.pi / 2])
+    weakness = np.column_stack([np.full(N, 50.0), np.zeros(N), np.ones(N)])
+    weakness[100:250] = [0.1, 1.0, 0.0]  # 1.5 m unconstrained along the sensor's x
+    weakness[385:400] = [0.1, 1.0, 0.0]  # 0.15 m, 1.4 m on: too short alone
+    weakness[5] = np.nan  # no surfaces: not a sign either way
+    got = weak_stretches(poses, mount, weakness, [], cfg)
+    assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(100, 249, ["unconstrained"])]
+    assert got[0].length_m == pytest.approx(1.49) and got[0].information == pytest.approx(0.1)
+    assert got[0].direction_deg == pytest.approx(0.0, abs=1e-6) or got[0].direction_deg == pytest.approx(180.0)
+    # an update whose particles' matches mostly failed covers the scans since the update before
+    # it; runs closer than weak_merge_gap_m are one stretch
+    got = weak_stretches(poses, mount, weakness, [(250, 0.0, 0.01), (270, 0.8, 0.02), (290, 0.0, 0.01)], cfg)
+    assert [(w.first_scan, w.last_scan) for w in got] == [(100, 270)]
+    assert got[0].reasons == ["unconstrained", "failed_match"] and got[0].failed_fraction == pytest.approx(0.8)
+    # particles that lost track (spread over doubt_spread_m), however short the stretch
+    got = weak_stretches(poses, mount, np.column_stack([np.full(N, 50.0), np.zeros(N), np.ones(N)]),
+                         [(10, 0.0, 0.01), (20, 0.0, 0.9)], cfg)
+    assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(11, 20, ["particles_disagree"])]
+
+
+def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
+    """A 70 m plain corridor walked without odometry (the laser's 30 m never reaches both ends):
+    the slam stage flags the stretch where no end is in range, and only around there."""
+    from slamdesk.config import PipelineConfig
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.recording.simulator.world import Rig, RigPath, Wall, World
+    from slamdesk.slam.mapper import run_slam
+
+    L = 70.0
+    lower = [(0.0, 0.0), (4.0, 0.0), (4.0, -0.15), (5.0, -0.15), (5.0, 0.0), (L, 0.0)]  # a door near the start
+    world = World(name="corridor", walls=[Wall(points=lower), Wall(points=[(L, 0), (L, 2.4)]),
+                                          Wall(points=[(L, 2.4), (0, 2.4)]), Wall(points=[(0, 2.4), (0, 0)])],
+                  path=RigPath(waypoints=[(2.0, 1.2), (L - 2.0, 1.2)], speed=1.5), rig=Rig(vertical=None, camera=None))
+    rec = simulate(world, seed=0)
+    res = run_slam(rec, PipelineConfig())
+    x = rec.ground_truth.poses[:, 0]
+    flagged = np.zeros(len(x), bool)
+    for w in res.weak_stretches:
+        flagged[w.first_scan:w.last_scan + 1] = True
+    assert res.stats["weak_stretches"] >= 1 and any("unconstrained" in w.reasons for w in res.weak_stretches)
+    # the laser looks ahead (270 degrees): from 10 m on the start's door is behind it and the end
+    # wall further than 30 m ahead until x = 40; all of that is flagged
+    blind = (x > 12) & (x < 38)
+    assert flagged[blind].mean() > 0.95, flagged[blind].mean()
+    # the last stretch of the walk sees the end wall: not flagged
+    assert not flagged[x > L - 10].any()

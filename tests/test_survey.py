@@ -189,3 +189,58 @@ def test_control_points_put_the_map_in_the_survey_frame(client, office):
     assert report["frame"] == "survey" and report["graph_version"] == 2
     assert report["check_points"]["count"] == 7
     assert report["check_points"]["max_m"] < 0.06, report["targets"]
+
+
+def test_a_span_across_a_weak_stretch_is_not_verified_by_the_map(client):
+    """A stretch of the office loop's trajectory marked weak (as the slam stage would where its
+    matches failed): a span across it is "not verified by the map" in the API, the report (JSON,
+    CSV, HTML) and the review queue; one beside it is verified. A reviewer marks the stretch
+    checked (conditionally: a stale status is a 409), the span counts as verified, and a later
+    slam run keeps the decision."""
+    from slamdesk.slam.uncertainty import WeakStretch
+
+    rid = client.rid
+    with client.store.session() as s:
+        _, _, poses = repo.latest_trajectory(s, rid)
+        i0, i1 = len(poses) // 2 - 40, len(poses) // 2 + 40
+        length = float(np.hypot(*np.diff(poses[i0:i1 + 1, :2], axis=0).T).sum())
+        repo.save_weak_stretches(s, rid, [WeakStretch(i0, i1, ["failed_match"], length, None, None, 0.8, 0.02)])
+        s.commit()
+    p = poses[(i0 + i1) // 2, :2]
+    t = poses[i1, :2] - poses[i0, :2]
+    t /= np.linalg.norm(t)
+    n = np.array([-t[1], t[0]])
+    where = {"A": p - 2 * t, "B": p + 2 * t, "C": p + 6 * n - t, "D": p + 6 * n + t}
+    for name, xy in where.items():
+        r = client.post(f"/api/recordings/{rid}/targets", json={"name": name, "x": float(xy[0]), "y": float(xy[1])})
+        assert r.status_code == 201, r.text
+    for a, b in (("A", "B"), ("C", "D")):
+        assert client.post(f"/api/recordings/{rid}/spans", json={"a": a, "b": b, "reference": 4.0}).status_code == 201
+    weak = client.get(f"/api/recordings/{rid}/weak-stretches").json()
+    assert len(weak) == 1 and weak[0]["status"] == "open" and len(weak[0]["path"]) >= 2
+    assert "landmark" in weak[0]["advice"] and weak[0]["explanation"][0].startswith("the scans did not match")
+    sid = weak[0]["id"]
+    spans = {x["name"]: x for x in client.get(f"/api/recordings/{rid}/spans").json()}
+    assert spans["A-B"]["verified_by_map"] is False and spans["A-B"]["weak_stretches"] == [sid]
+    assert spans["C-D"]["verified_by_map"] is True and spans["C-D"]["weak_stretches"] == []
+    report = client.get(f"/api/recordings/{rid}/report").json()
+    assert report["summary"]["not_verified_by_map"] == 1 and [w["id"] for w in report["weak_stretches"]] == [sid]
+    assert f"# weak stretch {sid} (open)" in client.get(f"/api/recordings/{rid}/report.csv").text
+    page = client.get(f"/api/recordings/{rid}/report.html").text
+    assert "Where the map is unsure" in page and f"not verified (weak {sid})" in page
+    # the decision: conditional on what the reviewer saw
+    body = {"status": "checked", "expected_status": "open", "note": "control point T7 placed"}
+    r = client.post(f"/api/weak-stretches/{sid}/decision", json=body, headers={"X-Slamdesk-User": "quinn"})
+    assert r.status_code == 200 and r.json()["status"] == "checked" and r.json()["decided_by"] == "quinn"
+    assert client.post(f"/api/weak-stretches/{sid}/decision", json=body).status_code == 409
+    spans = {x["name"]: x for x in client.get(f"/api/recordings/{rid}/spans").json()}
+    assert spans["A-B"]["verified_by_map"] is True
+    # the machine's stretches are replaced by a new slam run; the reviewer's decision stays, and
+    # a new stretch over the same scans is covered by it
+    with client.store.session() as s:
+        repo.save_weak_stretches(s, rid, [WeakStretch(i0 + 5, i1, ["unconstrained"], length, 0.0, 0.1)])
+        s.commit()
+        rows = repo.load_weak_stretches(s, rid)
+        assert [(r.id, r.status, r.decided_by) for r in rows] == [(sid, "checked", "quinn")]
+        ev = s.scalars(select(m.Event).where(m.Event.entity == "weak_stretch")).all()
+        assert [(e.action, e.actor) for e in ev] == [("stretch_checked", "quinn")]

@@ -70,6 +70,18 @@ class SlamConfig(_Section):
     lo_weak_direction_ratio: float = Field(
         0.15, ge=0, le=1, description="LiDAR odometry adds the beams that hold a direction of motion the evenly "
         "spaced ones leave weaker than this fraction of the strongest (a wall's few posts); 0: never")
+    # -- where the map is unsure (slam/uncertainty.py) ----------------------------------------
+    weak_information: float = Field(
+        0.35, ge=0, description="beams: a scan that fixes a direction of motion less than this leaves it "
+        "unconstrained (slam/information.py; a plain corridor with 3 cm range noise: ~0.1, a door frame in view: 0.5+)")
+    doubt_failed_fraction: float = Field(0.5, ge=0, le=1, description="a filter update with at least this "
+                                         "fraction of failed matches is a weak stretch")
+    doubt_spread_m: float = Field(0.5, gt=0, description="m: particles spread wider than this have lost track (a "
+                                  "long corridor spreads them along it by the motion model's noise: MIT CSAIL's "
+                                  "median 0.15 m, its largest 0.41)")
+    weak_min_length_m: float = Field(1.0, ge=0, description="m: shorter unconstrained runs are not flagged (either "
+                                     "motion source bridges a metre without a door frame in view to a cm or two)")
+    weak_merge_gap_m: float = Field(1.0, ge=0, description="m: weak runs closer than this are one stretch")
     # scan-to-map refinement of every scan after the graph optimisation (slam/refine.py)
     refine_scans: bool = True
     refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")

@@ -39,6 +39,13 @@ export interface Span {
   id: number; name: string; target_a: string; target_b: string; horizontal_m: number | null;
   distance_3d_m: number | null; reference_m: number | null; reference_source: string; reference_kind: string;
   tolerance_m: number; error_m: number | null; error_pct: number | null; passed: boolean | null; graph_version: number;
+  weak_stretches: number[]; verified_by_map: boolean | null;
+}
+export interface WeakStretch {
+  id: number; recording_id: number; first_scan: number; last_scan: number; reasons: string[]; explanation: string[];
+  length_m: number; direction_deg: number | null; information: number | null; failed_fraction: number; spread_m: number;
+  status: "open" | "checked"; decided_by: string | null; decided_at: string | null; note: string | null; advice: string;
+  path: [number, number][];
 }
 export interface MapGeometry { origin: [number, number]; resolution: number; width: number; height: number }
 export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
@@ -93,6 +100,9 @@ export const api = {
     call<LoopCandidate[]>("GET", `/api/recordings/${rid}/loops${status ? `?status=${status}` : ""}`),
   decide: (cid: number, decision: "approve" | "reject", expected_status: string, reason = "") =>
     call<LoopCandidate>("POST", `/api/loops/${cid}/decision`, { decision, expected_status, reason }),
+  weakStretches: (rid: number) => call<WeakStretch[]>("GET", `/api/recordings/${rid}/weak-stretches`),
+  decideStretch: (id: number, status: "open" | "checked", expected_status: string, note = "") =>
+    call<WeakStretch>("POST", `/api/weak-stretches/${id}/decision`, { status, expected_status, note }),
   graph: (rid: number) => call<Graph>("GET", `/api/recordings/${rid}/graph`),
   optimise: (rid: number) => call<Job>("POST", `/api/recordings/${rid}/optimise`),
   submaps: (rid: number) => call<SubmapInfo[]>("GET", `/api/recordings/${rid}/submaps`),

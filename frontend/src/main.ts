@@ -1,5 +1,5 @@
 import "./style.css";
-import { api, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording,
+import { api, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording, type WeakStretch,
   type SubmapInfo, type Target } from "./api";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
@@ -142,7 +142,42 @@ async function openReview(r: Recording) {
   $("#review-title").textContent = `Loop review: ${r.name}`;
   undoSteps.length = 0;  // the steps belong to the recording they were made on
   showUndo();
-  await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks(), showChange()]);
+  await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks(), showChange(), loadStretches()]);
+}
+
+// -- weak stretches: where the map is unsure ----------------------------------------------------------
+async function loadStretches() {
+  if (!reviewing) return;
+  const rows = await api.weakStretches(reviewing.id);
+  const body = $<HTMLTableElement>("#weak-stretches").tBodies[0];
+  body.replaceChildren();
+  for (const w of rows) {
+    const row = body.insertRow();
+    row.dataset.stretchId = String(w.id);
+    row.dataset.status = w.status;
+    cell(row, String(w.id));
+    cell(row, `${w.first_scan}–${w.last_scan}`);
+    cell(row, `${w.length_m.toFixed(1)} m`);
+    cell(row, w.explanation.join("; "));
+    cell(row, w.advice);
+    cell(row, w.status).className = `status ${w.status}`;
+    cell(row, w.decided_by ? `${w.decided_by}${w.note ? `: ${w.note}` : ""}` : "");
+    const b = document.createElement("button");
+    const next = w.status === "open" ? "checked" : "open";
+    b.textContent = next === "checked" ? "Mark checked" : "Reopen";
+    b.dataset.role = "reviewer";
+    b.onclick = async () => {
+      try { await api.decideStretch(w.id, next, w.status, $<HTMLInputElement>("#reason").value.trim()); }
+      catch (e) { showError(e); }
+      await loadStretches();
+    };
+    cell(row, b);
+  }
+  if (!rows.length) {
+    const row = body.insertRow();
+    const c = cell(row, "The scans fixed the whole trajectory: nothing to tie down.");
+    c.colSpan = 8;
+  }
 }
 
 // -- virtual landmarks: the same feature clicked in two sub-maps ------------------------------------
@@ -509,6 +544,7 @@ document.addEventListener("keydown", (ev) => {
 let surveying: Recording | null = null;
 let geometry: MapGeometry | null = null;
 let targets: Target[] = [];
+let stretches: WeakStretch[] = [];  // drawn on the survey map
 let measured: { x: number; y: number }[] = [];
 
 async function openSurvey(r: Recording) {
@@ -553,6 +589,21 @@ function drawPins() {
     l.textContent = label;
     layer.append(p, l);
   };
+  // the weak stretches under the pins: orange paths, each named
+  const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
+  svg.classList.add("stretches");
+  for (const w of stretches) {
+    if (w.path.length < 2) continue;
+    const line = document.createElementNS("http://www.w3.org/2000/svg", "polyline");
+    line.setAttribute("points", w.path.map(([x, y]) => mapToPixel(x, y).join(",")).join(" "));
+    line.setAttribute("class", `stretch ${w.status}`);
+    line.dataset.stretchId = String(w.id);
+    const title = document.createElementNS("http://www.w3.org/2000/svg", "title");
+    title.textContent = `weak stretch ${w.id} (${w.status}): ${w.explanation.join("; ")}`;
+    line.append(title);
+    svg.append(line);
+  }
+  layer.append(svg);
   for (const t of targets) if (t.located && t.x !== null && t.y !== null) pin(t.x, t.y, t.role, t.name);
   measured.forEach((m, k) => pin(m.x, m.y, "measure", k === 0 ? "A" : "B"));
 }
@@ -604,8 +655,9 @@ $<HTMLButtonElement>("#save-span").onclick = async () => {
 async function loadSurvey() {
   if (!surveying) return;
   const rid = surveying.id;
-  const [ts, spans] = await Promise.all([api.targets(rid), api.spans(rid)]);
+  const [ts, spans, weak] = await Promise.all([api.targets(rid), api.spans(rid), api.weakStretches(rid)]);
   targets = ts;
+  stretches = weak;
   const tbody = $<HTMLTableElement>("#targets").tBodies[0];
   tbody.replaceChildren();
   for (const t of ts) {
@@ -645,6 +697,8 @@ async function loadSurvey() {
     cell(row, fmt(sp.horizontal_m, 4));
     cell(row, sp.error_m === null ? "" : `${(100 * sp.error_m).toFixed(1)} cm`);
     cell(row, sp.passed === null ? "" : sp.passed ? "pass" : "fail");
+    cell(row, sp.verified_by_map === null ? "" : sp.verified_by_map ? "verified"
+      : `not verified (weak ${sp.weak_stretches.join(", ")})`).className = sp.verified_by_map === false ? "unverified" : "";
     const del = document.createElement("button");
     del.textContent = "Delete";
     del.dataset.role = "reviewer";

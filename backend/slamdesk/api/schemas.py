@@ -159,6 +159,34 @@ class Decision(Body):
         "pending", description="the status the reviewer saw: a candidate that changed since is a conflict")
 
 
+class WeakStretchOut(BaseModel):
+    """A stretch of the trajectory the scans did not fix: a review item."""
+
+    id: int
+    recording_id: int
+    first_scan: int
+    last_scan: int
+    reasons: list[str]
+    explanation: list[str] = Field(description="each reason in words")
+    length_m: float
+    direction_deg: float | None = Field(description="the axis (mod 180, map frame) the scans left unfixed")
+    information: float | None
+    failed_fraction: float
+    spread_m: float
+    status: str
+    decided_by: str | None
+    decided_at: datetime | None
+    note: str | None
+    advice: str
+    path: list[list[float]] = Field(description="the rig's path through it in the current map, [x, y] in m")
+
+
+class StretchDecision(Body):
+    status: Literal["checked", "open"] = Field(description="checked: tied down or found harmless; open: again")
+    note: str = Field("", max_length=2000)
+    expected_status: Literal["checked", "open"] = Field("open", description="the status the reviewer saw")
+
+
 class ObservationIn(Body):
     """A click in a sub-map at map coordinates (x, y); or a position in a node's frame."""
     submap_index: int | None = Field(None, ge=0, le=MAX_ID)
@@ -310,3 +338,5 @@ class SpanOut(BaseModel):
     error_pct: float | None
     passed: bool | None
     graph_version: int
+    weak_stretches: list[int] = Field(default_factory=list, description="the open weak stretches the span crosses")
+    verified_by_map: bool | None = Field(None, description="False: the span crosses a weak stretch")

@@ -12,6 +12,7 @@ from ..config import PipelineConfig
 from ..export.pointcloud import write_cloud
 from ..export import write_g2o, write_pgm_yaml, write_tum
 from ..slam.submaps import fuse, grid_spec
+from ..slam.uncertainty import REASONS
 from ..store import Store
 from ..store import models as m
 from ..store import repo
@@ -96,6 +97,12 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
                                "method": c.method if c else None, "decided_by": c.decided_by if c else None,
                                "residual": e.residual})
         submaps = repo.load_submaps(s, recording_id)
+        weak = [{"id": w.id, "first_scan": w.first_scan, "last_scan": w.last_scan, "reasons": list(w.reasons),
+                 "explanation": [REASONS.get(r, r) for r in w.reasons], "length_m": w.length_m,
+                 "direction_deg": w.direction_deg, "status": w.status, "decided_by": w.decided_by,
+                 "path": path.path.tolist() if path is not None else []}
+                for w, path in _with_paths(repo.load_weak_stretches(s, recording_id),
+                                           repo.stretch_paths(s, recording_id, include_checked=True))]
     # with two or more control points the map is in the survey frame: check points compare directly
     frame = "survey" if controls >= 2 else "map"
     if frame == "survey":
@@ -106,5 +113,10 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
     if submaps:
         img, origin = occupancy_image(fuse(submaps, grid_spec(config.map)), config.map.occupied_threshold)
     inputs = ReportInputs(project, rec.name, recording_id, traj.version, utcnow().isoformat(timespec="seconds"),
-                          targets, spans, loops, loop_edges, img, origin, config.map.resolution, frame)
+                          targets, spans, loops, loop_edges, img, origin, config.map.resolution, frame, weak)
     return build_report(inputs), draw_targets(inputs)
+
+
+def _with_paths(rows, paths):
+    by_id = {p.id: p for p in paths}
+    return [(r, by_id.get(r.id)) for r in rows]

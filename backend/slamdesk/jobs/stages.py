@@ -104,10 +104,11 @@ def stage_loops(ctx: "StageContext") -> None:
     cfg = ctx.config
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
+        weak = [(w.first_scan, w.last_scan) for w in repo.load_weak_stretches(s, ctx.recording_id)]
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     ctx.progress(0.01, "preparing the loop search")
-    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map)
+    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map, weak)
     visual, image_matches, vectors = [], [], None
     cam = rec.cameras[0] if rec.cameras and rec.cameras[0].image_paths else None
     if cam is not None and cfg.loops.visual:

@@ -20,6 +20,7 @@ import open3d as o3d
 from ..config import LoopConfig, MapConfig, SlamConfig
 from ..recording.model import ScanStream
 from ..slam import se2
+from ..slam.information import scan_information, weakest_direction
 from ..slam.matcher import ScanMatcher
 from ..slam.result import Node
 
@@ -67,8 +68,15 @@ def scan_points(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, sensor
 
 
 class LoopVerifier:
-    def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, slam: SlamConfig, map_cfg: MapConfig):
+    def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, slam: SlamConfig, map_cfg: MapConfig,
+                 weak_ranges: list[tuple[int, int]] | None = None):
+        """`weak_ranges`: the (first, last) scans of the weak stretches (slam/uncertainty.py): a
+        loop with an end in one is never accepted automatically."""
         self.scans, self.nodes, self.cfg = scans, nodes, cfg
+        self.weak_ranges = list(weak_ranges or [])
+        self.weak_information = slam.weak_information
+        self.match_beams = scans.match_beams(slam.match_max_beams)
+        self.max_free = min(map_cfg.max_free_range, scans.range_max)
         self.mount = se2.from_matrix(scans.T_base_sensor)
         self.angles = scans.angles()
         self.cos_a, self.sin_a = np.cos(self.angles), np.sin(self.angles)
@@ -113,6 +121,29 @@ class LoopVerifier:
         cloud.normals = o3d.utility.Vector3dVector(np.c_[Nn, np.zeros(len(Nn))])
         self._target = cloud.voxel_down_sample(self.cfg.icp_voxel)
         self._map_of = key
+
+    def ambiguity(self, a: int, b: int) -> str | None:
+        """Why a match of node b's scan against the map around node a could be right in more than
+        one place, or None: both ends in weak stretches (the map is loose at both), or b's scan
+        leaves a direction of motion unfixed (a corridor's scan fits anywhere along the
+        corridor, a row of identical bays at every bay)."""
+        hits = []
+        for i in (a, b):
+            k = self.nodes[i].scan_index
+            hits.append(next(((f, lst) for f, lst in self.weak_ranges if f <= k <= lst), None))
+        if hits[0] is not None and hits[1] is not None:
+            return (f"both ends lie in weak stretches of the map (scans {hits[0][0]}-{hits[0][1]} and "
+                    f"{hits[1][0]}-{hits[1][1]})")
+        r = self.scans.ranges[self.nodes[b].scan_index]
+        r = np.where(r <= self.max_free, r, np.nan)
+        if np.isfinite(r[self.match_beams]).sum() < 3:
+            return "node b's scan has almost no returns"
+        w = weakest_direction(scan_information(r, self.cos_a, self.sin_a, self.match_beams))
+        if w.information < self.weak_information:
+            along = self.nodes[b].pose[2] + self.mount[2] + math.atan2(w.direction[1], w.direction[0])
+            return (f"node b's scan does not fix the position along {math.degrees(along) % 180:.0f} degrees "
+                    f"({w.information:.2f} beams): the match could slide along it")
+        return None
 
     def unverified(self, a: int, b: int, method: str, image_score: float | None = None) -> LoopCandidate:
         """A candidate that scan matching could not confirm, for review: the relative pose of the
@@ -177,6 +208,8 @@ class LoopVerifier:
         auto = (m.matched_fraction >= cfg.accept_matched and icp.fitness >= cfg.accept_icp_fitness
                 and icp.inlier_rmse <= cfg.accept_icp_rmse and agrees and sig <= cfg.accept_max_sigma
                 and constraint >= cfg.accept_min_constraint)
+        ambiguous = self.ambiguity(a, b) if auto else None
+        auto = auto and ambiguous is None
         return LoopCandidate(
             a, b, delta, 0.5 * (info + info.T), method, "accepted" if auto else "pending",
             float(m.score), float(m.matched_fraction), float(icp.fitness), float(icp.inlier_rmse),
@@ -186,4 +219,5 @@ class LoopVerifier:
              "icp_agrees": bool(agrees), "icp_jump": float(math.hypot(d_icp[0], d_icp[1])),
              "rotation_change_deg": float(math.degrees(abs(moved[2]))),
              "travelled_between_m": float(self.travelled[b] - self.travelled[a]),
-             "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": self._map_nodes})
+             "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": self._map_nodes,
+             **({"held_for_review": f"ambiguous: {ambiguous}", "ambiguous": ambiguous} if ambiguous else {})})

@@ -42,6 +42,109 @@ def _slot2(T, t0, ti, tj):
     return T[u, v]
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl):
+    """The surface that the hits in the (2k+1)^2 window around the endpoint (hx, hy) make, and
+    the endpoint's squared distance to it (1e30: no surface). Returns (distance^2, ex, ey, ux,
+    uy, kind, lti, ltj, lsl): the endpoint's offset (ex, ey) from the surface's centre, the
+    surface's direction (ux, uy; not unit) and kind 1 (a point: the distance is to the centre)
+    or 2 (a line: the distance is across it), 0 for no surface; lti, ltj, lsl: the last tile
+    looked up, carried from one beam to the next."""
+    hi = int(math.floor(hx * inv_res)) + half
+    hj = int(math.floor(hy * inv_res)) + half
+    sw = 0.0
+    sm = 0.0
+    sx = 0.0
+    sy = 0.0
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    cells = 0
+    ox = hx - (hi - half) * res  # the endpoint from its cell's corner, as the hit means
+    oy = hy - (hj - half) * res
+    sv = 0.0  # the hits' counts weighed by closeness to the endpoint
+    for xx in range(-kernel, kernel + 1):
+        ci = hi + xx
+        ti = ci >> shift
+        a = ci & mask
+        for yy in range(-kernel, kernel + 1):
+            cj = hj + yy
+            tj = cj >> shift
+            if ti != lti or tj != ltj:
+                lti = ti
+                ltj = tj
+                lsl = _slot2(T, t0, ti, tj)
+            if lsl < 0:
+                continue
+            b = cj & mask
+            h = C[lsl, a, b, 0]
+            if h == 0:
+                continue
+            # the cell's mean hit point, relative to the endpoint's cell corner
+            mx = (ci - hi) * res + C[lsl, a, b, 2] / h
+            my = (cj - hj) * res + C[lsl, a, b, 3] / h
+            sw += h
+            sm += C[lsl, a, b, 1]
+            dd = (mx - ox) * (mx - ox) + (my - oy) * (my - oy)
+            wv = h * math.exp(-dd * inv_w2)
+            sv += wv
+            sx += wv * mx
+            sy += wv * my
+            sxx += wv * mx * mx
+            sxy += wv * mx * my
+            syy += wv * my * my
+            cells += 1
+    best = 1e30
+    ex = 0.0
+    ey = 0.0
+    ux = 0.0
+    uy = 0.0
+    kind = 0
+    if cells > 0 and sw > occ_thr * (sw + sm):
+        # The surface near the endpoint: the mean and the spread of all the hits in the
+        # window, weighed by their counts (an NDT cell centred on the endpoint). All of
+        # them: the cells in front of a wall fail an occupancy test (the beams that pass
+        # them), so the occupied cells' hits alone lie behind it, and matches come out
+        # ahead of the truth. Where the hits lie along a line, the distance is to that
+        # line (point to plane): to the nearest hit point the score would peak where a
+        # beam repeats an earlier scan's beam, i.e. at the earlier pose, and matches along
+        # a wall would be pulled back. The hits are also weighed by their closeness to the
+        # endpoint (SURFACE_SIGMA_CELLS): on a curved surface the mean of a window's hits
+        # lies inside it (by the window's half-width squared over six radii: 5 mm on a
+        # post of 20 cm), which pulled every match towards the posts and pillars in view,
+        # most of them ahead of the rig (a scan matched against the scans behind it along
+        # a wall with posts: 7.0 mm ahead; weighed: 0.4 mm).
+        cx = sx / sv
+        cy = sy / sv
+        ex = hx - ((hi - half) * res + cx)
+        ey = hy - ((hj - half) * res + cy)
+        best = ex * ex + ey * ey
+        kind = 1
+        if cells > 1:
+            vxx = sxx / sv - cx * cx
+            vxy = sxy / sv - cx * cy
+            vyy = syy / sv - cy * cy
+            tr = 0.5 * (vxx + vyy)
+            dt = math.sqrt(max(0.25 * (vxx - vyy) ** 2 + vxy * vxy, 0.0))
+            l1 = tr + dt
+            l2 = tr - dt
+            if l1 > 4.0 * max(l2, 0.0) and l1 > 0.04 * res * res:
+                # the minor axis: perpendicular to the major eigenvector
+                if abs(vxy) > 1e-12:
+                    ux = l1 - vyy
+                    uy = vxy
+                elif vxx >= vyy:
+                    ux = 1.0
+                    uy = 0.0
+                else:
+                    ux = 0.0
+                    uy = 1.0
+                cr = ex * uy - ey * ux
+                best = cr * cr / (ux * ux + uy * uy)
+                kind = 2
+    return best, ex, ey, ux, uy, kind, lti, ltj, lsl
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
                occ_thr, kernel, sigma2_score, sigma2_lik, null_lik):
@@ -49,7 +152,7 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
     table T). Tiles are 2**shift cells wide.
 
     For each beam: its distance to the surface that the hits in the (2k+1)^2 window around
-    its endpoint make (below). Returns (score, loglik, matched).
+    its endpoint make (_surface_near). Returns (score, loglik, matched).
     """
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
@@ -66,95 +169,10 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
         r = ranges[k]
         if not (r == r):  # NaN: no return
             continue
-        dx = c * cosa[k] - s * sina[k]
-        dy = s * cosa[k] + c * sina[k]
-        hx = px + r * dx
-        hy = py + r * dy
-        hi = int(math.floor(hx * inv_res)) + half
-        hj = int(math.floor(hy * inv_res)) + half
-        sw = 0.0
-        sm = 0.0
-        sx = 0.0
-        sy = 0.0
-        sxx = 0.0
-        sxy = 0.0
-        syy = 0.0
-        cells = 0
-        ox = hx - (hi - half) * res  # the endpoint from its cell's corner, as the hit means
-        oy = hy - (hj - half) * res
-        sv = 0.0  # the hits' counts weighed by closeness to the endpoint
-        for xx in range(-kernel, kernel + 1):
-            ci = hi + xx
-            ti = ci >> shift
-            a = ci & mask
-            for yy in range(-kernel, kernel + 1):
-                cj = hj + yy
-                tj = cj >> shift
-                if ti != lti or tj != ltj:
-                    lti = ti
-                    ltj = tj
-                    lsl = _slot2(T, t0, ti, tj)
-                if lsl < 0:
-                    continue
-                b = cj & mask
-                h = C[lsl, a, b, 0]
-                if h == 0:
-                    continue
-                # the cell's mean hit point, relative to the endpoint's cell corner
-                mx = (ci - hi) * res + C[lsl, a, b, 2] / h
-                my = (cj - hj) * res + C[lsl, a, b, 3] / h
-                sw += h
-                sm += C[lsl, a, b, 1]
-                dd = (mx - ox) * (mx - ox) + (my - oy) * (my - oy)
-                wv = h * math.exp(-dd * inv_w2)
-                sv += wv
-                sx += wv * mx
-                sy += wv * my
-                sxx += wv * mx * mx
-                sxy += wv * mx * my
-                syy += wv * my * my
-                cells += 1
-        best = 1e30
-        if cells > 0 and sw > occ_thr * (sw + sm):
-            # The surface near the endpoint: the mean and the spread of all the hits in the
-            # window, weighed by their counts (an NDT cell centred on the endpoint). All of
-            # them: the cells in front of a wall fail an occupancy test (the beams that pass
-            # them), so the occupied cells' hits alone lie behind it, and matches come out
-            # ahead of the truth. Where the hits lie along a line, the distance is to that
-            # line (point to plane): to the nearest hit point the score would peak where a
-            # beam repeats an earlier scan's beam, i.e. at the earlier pose, and matches along
-            # a wall would be pulled back. The hits are also weighed by their closeness to the
-            # endpoint (SURFACE_SIGMA_CELLS): on a curved surface the mean of a window's hits
-            # lies inside it (by the window's half-width squared over six radii: 5 mm on a
-            # post of 20 cm), which pulled every match towards the posts and pillars in view,
-            # most of them ahead of the rig (a scan matched against the scans behind it along
-            # a wall with posts: 7.0 mm ahead; weighed: 0.4 mm).
-            cx = sx / sv
-            cy = sy / sv
-            ex = hx - ((hi - half) * res + cx)
-            ey = hy - ((hj - half) * res + cy)
-            best = ex * ex + ey * ey
-            if cells > 1:
-                vxx = sxx / sv - cx * cx
-                vxy = sxy / sv - cx * cy
-                vyy = syy / sv - cy * cy
-                tr = 0.5 * (vxx + vyy)
-                dt = math.sqrt(max(0.25 * (vxx - vyy) ** 2 + vxy * vxy, 0.0))
-                l1 = tr + dt
-                l2 = tr - dt
-                if l1 > 4.0 * max(l2, 0.0) and l1 > 0.04 * res * res:
-                    # the minor axis: perpendicular to the major eigenvector
-                    if abs(vxy) > 1e-12:
-                        ux = l1 - vyy
-                        uy = vxy
-                    elif vxx >= vyy:
-                        ux = 1.0
-                        uy = 0.0
-                    else:
-                        ux = 0.0
-                        uy = 1.0
-                    cr = ex * uy - ey * ux
-                    best = cr * cr / (ux * ux + uy * uy)
+        hx = px + r * (c * cosa[k] - s * sina[k])
+        hy = py + r * (s * cosa[k] + c * sina[k])
+        best, _, _, _, _, _, lti, ltj, lsl = _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy,
+                                                         occ_thr, kernel, lti, ltj, lsl)
         if best < 1e29:
             score += math.exp(-best / sigma2_score)
             loglik += -best / sigma2_lik
@@ -674,3 +692,74 @@ def surface_at_hits(ranges, cosa, sina, min_chord, max_step):
             a -= math.pi
         direction[k] = a
     return out, direction
+
+
+@njit(cache=True)
+def scan_normals(ranges, cosa, sina, radius, max_step, min_points):
+    """The surface at each hit from the scan's own hits around it: the principal axes of the
+    hits within `radius` (consecutive beams, at most `max_step` either side, the run stopping
+    at the first hit further away). Returns (normals [n, 2], the minor over the major variance
+    [n]) in the sensor frame; NaN where no return or fewer than `min_points` hits.
+
+    A fit over ~0.25 m of hits tilts by ~2 degrees under 3 cm of range noise, where a chord
+    between two hits (surface_at_hits) tilts by ~10: along a plain wall the chords' tilts
+    add up to as much information along the wall as a door frame gives."""
+    n = ranges.shape[0]
+    normals = np.full((n, 2), np.nan)
+    flatness = np.full(n, np.nan)
+    r2 = radius * radius
+    for k in range(n):
+        r = ranges[k]
+        if not (r == r):
+            continue
+        px = r * cosa[k]
+        py = r * sina[k]
+        sx = 0.0
+        sy = 0.0
+        sxx = 0.0
+        sxy = 0.0
+        syy = 0.0
+        m = 0
+        for side in (-1, 1):
+            for j in range(1 if side == 1 else 0, max_step + 1):
+                q = k + side * j
+                if q < 0 or q >= n:
+                    break
+                rq = ranges[q]
+                if not (rq == rq):
+                    continue
+                x = rq * cosa[q]
+                y = rq * sina[q]
+                if (x - px) * (x - px) + (y - py) * (y - py) > r2:
+                    break
+                sx += x
+                sy += y
+                sxx += x * x
+                sxy += x * y
+                syy += y * y
+                m += 1
+        if m < min_points:
+            continue
+        cx = sx / m
+        cy = sy / m
+        vxx = sxx / m - cx * cx
+        vxy = sxy / m - cx * cy
+        vyy = syy / m - cy * cy
+        tr = 0.5 * (vxx + vyy)
+        dt = math.sqrt(max(0.25 * (vxx - vyy) ** 2 + vxy * vxy, 0.0))
+        l1 = tr + dt
+        l2 = tr - dt
+        if abs(vxy) > 1e-15:  # the minor axis
+            ux = l2 - vyy
+            uy = vxy
+        elif vxx <= vyy:
+            ux = 1.0
+            uy = 0.0
+        else:
+            ux = 0.0
+            uy = 1.0
+        nn = math.sqrt(ux * ux + uy * uy)
+        normals[k, 0] = ux / nn
+        normals[k, 1] = uy / nn
+        flatness[k] = max(l2, 0.0) / max(l1, 1e-12)
+    return normals, flatness

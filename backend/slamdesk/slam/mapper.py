@@ -14,6 +14,7 @@ from .passthrough import odometry_passthrough
 from .rbpf import run_filter
 from .result import SlamResult
 from .submaps import build_submaps
+from .uncertainty import scan_weakness, weak_stretches
 
 Progress = Callable[[float, str], None]
 
@@ -67,6 +68,11 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
         edge_stats["edges_from_the_filter"] = int((~agree).sum())
     edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
-    res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.85 + 0.15 * f, m))
-    res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__}
+    report(0.85, "finding where the scans leave the map unsure")
+    weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)
+    res.weak_stretches = weak_stretches(poses, mount, weakness, pf.doubts, cfg.slam)
+    res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
+    res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__,
+                 "weak_stretches": len(res.weak_stretches),
+                 "weak_length_m": round(sum(w.length_m for w in res.weak_stretches), 2)}
     return res

@@ -39,6 +39,12 @@ class FilterStats:
     blocks_exhausted: int = 0
 
 
+def _spread(xy: np.ndarray, w: np.ndarray) -> float:
+    """The larger standard deviation (m) of points xy [P, 2] under weights w."""
+    d = xy - w @ xy
+    return float(math.sqrt(max(np.linalg.eigvalsh((w[:, None] * d).T @ d)[-1], 0.0)))
+
+
 class TileMaps:
     """The particles' maps: a pool of tiles and one table per particle (see kernels.py)."""
 
@@ -147,6 +153,9 @@ class ParticleFilter:
         self.X = np.zeros((self.P, 3))
         self.logw = np.zeros(self.P)
         self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
+        # each update's scan, the fraction of particles whose match failed, and the particles'
+        # spread (m, the weighted positions' larger standard deviation): where the map is unsure
+        self.doubts: list[tuple[int, float, float]] = []
         self.stats = FilterStats()
         self.kernel = 1
         r = self.res
@@ -261,6 +270,7 @@ class ParticleFilter:
             self.mount)
         newX = np.empty_like(self.X)
         noise_sd = np.stack([sx, sy, sth], axis=1)
+        n_failed = 0
         for p in range(self.P):
             if valid > 0 and matched[p] >= cfg.min_matched_fraction * valid:
                 L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
@@ -268,6 +278,7 @@ class ParticleFilter:
                 self.logw[p] += self.gain * log_eta[p]
             else:  # the match failed: sample the motion model, weigh by the likelihood there
                 self.stats.match_failures += 1
+                n_failed += 1
                 noise = self.rng.standard_normal(3) * noise_sd[p]
                 newX[p] = se2.compose(self.X[p], U[p] + noise)
                 sensor = se2.compose(newX[p], self.mount)
@@ -280,6 +291,7 @@ class ParticleFilter:
         self.X = newX
         parents = np.arange(self.P)
         w = self._normalised()
+        self.doubts.append((scan_index, n_failed / self.P, _spread(self.X[:, :2], w)))
         if 1.0 / np.sum(w * w) < cfg.resample_threshold * self.P:
             parents = self._low_variance(w)
             maps.TAB, maps.nfree = kernels.adopt_tables(maps.TAB, parents, maps.REF, maps.FREE, maps.nfree)

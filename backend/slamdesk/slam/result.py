@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .grid import CountGrid
+from .uncertainty import WeakStretch
 
 
 @dataclass
@@ -44,3 +45,4 @@ class SlamResult:
     edges: list[OdometryEdge] = field(default_factory=list)
     submaps: list[Submap] = field(default_factory=list)
     stats: dict = field(default_factory=dict)  # e.g. the filter's updates and resamples
+    weak_stretches: list[WeakStretch] = field(default_factory=list)  # where the scans did not fix the map

@@ -173,6 +173,28 @@ class LoopCandidate(Base):
     reason: Mapped[str | None] = mapped_column(Text)
 
 
+class WeakStretch(Base):
+    """A stretch of the trajectory the scans did not fix (slam/uncertainty.py), by scan index:
+    it outlives re-optimisations and is drawn at the current trajectory's poses. A reviewer
+    marks it checked once it is tied down (a landmark, a control point) or found harmless."""
+
+    __tablename__ = "weak_stretch"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), index=True)
+    first_scan: Mapped[int] = mapped_column(Integer)
+    last_scan: Mapped[int] = mapped_column(Integer)
+    reasons: Mapped[list] = mapped_column(JSON)
+    length_m: Mapped[float] = mapped_column(Float)
+    direction_deg: Mapped[float | None] = mapped_column(Float)
+    information: Mapped[float | None] = mapped_column(Float)
+    failed_fraction: Mapped[float] = mapped_column(Float, default=0.0)
+    spread_m: Mapped[float] = mapped_column(Float, default=0.0)
+    status: Mapped[str] = mapped_column(String(20), default="open")  # open | checked
+    decided_by: Mapped[str | None] = mapped_column(String(100))
+    decided_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    note: Mapped[str | None] = mapped_column(Text)
+
+
 class Landmark(Base):
     __tablename__ = "landmark"
     id: Mapped[int] = mapped_column(primary_key=True)

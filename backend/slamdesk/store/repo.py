@@ -13,6 +13,7 @@ from ..errors import NotFound
 from ..graph import ControlPoint, GraphEdge, GraphResult, LandmarkObservation
 from ..slam.grid import CountGrid, GridSpec
 from ..slam.result import Node, OdometryEdge, SlamResult, Submap
+from ..slam.uncertainty import WeakStretch
 from . import models as m
 from .arrays import pack_array, unpack_array
 
@@ -58,6 +59,50 @@ def save_slam_result(s: Session, recording_id: int, res: SlamResult, job_id: int
                      dx=float(e.delta[0]), dy=float(e.delta[1]), dtheta=float(e.delta[2]),
                      information=np.asarray(e.information).tolist())
               for e in res.edges)
+    save_weak_stretches(s, recording_id, res.weak_stretches)
+
+
+def save_weak_stretches(s: Session, recording_id: int, stretches: list[WeakStretch]) -> None:
+    """Replace the machine's weak stretches. A reviewer's decision stays, and a new stretch
+    that overlaps a decided one is left out: the decision covers it."""
+    s.execute(delete(m.WeakStretch).where(m.WeakStretch.recording_id == recording_id,
+                                          m.WeakStretch.decided_by.is_(None)))
+    decided = s.scalars(select(m.WeakStretch).where(m.WeakStretch.recording_id == recording_id)).all()
+    s.add_all(m.WeakStretch(recording_id=recording_id, first_scan=w.first_scan, last_scan=w.last_scan,
+                            reasons=list(w.reasons), length_m=w.length_m, direction_deg=w.direction_deg,
+                            information=w.information, failed_fraction=w.failed_fraction, spread_m=w.spread_m,
+                            status="open")
+              for w in stretches
+              if not any(d.first_scan <= w.last_scan and w.first_scan <= d.last_scan for d in decided))
+
+
+def load_weak_stretches(s: Session, recording_id: int) -> list[m.WeakStretch]:
+    return list(s.scalars(select(m.WeakStretch).where(m.WeakStretch.recording_id == recording_id)
+                          .order_by(m.WeakStretch.first_scan)).all())
+
+
+def stretch_paths(s: Session, recording_id: int, max_points: int = 200, include_checked: bool = False):
+    """The recording's open weak stretches as survey.StretchPath: the base's path through each in
+    the current trajectory. A stretch a reviewer marked checked no longer counts against a span."""
+    from ..survey import StretchPath
+
+    rows = [r for r in load_weak_stretches(s, recording_id) if include_checked or r.status == "open"]
+    if not rows:
+        return []
+    _, _, poses = latest_trajectory(s, recording_id)
+    out = []
+    for r in rows:
+        idx = np.arange(r.first_scan, min(r.last_scan, len(poses) - 1) + 1)
+        if len(idx) > max_points:
+            idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
+        if len(idx):
+            out.append(StretchPath(r.id, poses[idx, :2], r.direction_deg if r.reasons == ["unconstrained"] else None))
+    return out
+
+
+def weak_stretch_of_row(row: m.WeakStretch) -> WeakStretch:
+    return WeakStretch(row.first_scan, row.last_scan, list(row.reasons), row.length_m, row.direction_deg,
+                       row.information, row.failed_fraction, row.spread_m)
 
 
 def latest_trajectory(s: Session, recording_id: int) -> tuple[m.Trajectory, np.ndarray, np.ndarray]:
@@ -164,9 +209,10 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
     """[(measurement row, SpanResult, reference source)] in the current map. A span without a
     typed reference takes the distance between its targets' surveyed coordinates, if both have
     them."""
-    from ..survey import measure
+    from ..survey import measure, stretches_across
 
     pos = target_positions(s, recording_id, nodes)
+    paths = stretch_paths(s, recording_id)
     targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
     out = []
     for row in s.scalars(select(m.Measurement).where(m.Measurement.recording_id == recording_id)
@@ -181,6 +227,8 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
                 ref = float(np.linalg.norm(d) if row.reference_kind == "3d" else np.hypot(d[0], d[1]))
                 source = "surveyed"
         res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
+        if res.distance_3d_m is not None and paths:
+            res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths)
         out.append((row, res, source))
     return out
 

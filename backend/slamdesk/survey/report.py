@@ -42,6 +42,9 @@ class ReportInputs:
     map_origin: tuple[float, float] = (0.0, 0.0)  # world (x, y) of its lower-left corner
     map_resolution: float = 0.05
     frame: str = "map"  # "survey" when >= 2 control points put the map in the survey frame
+    # where the map is unsure: {id, first_scan, last_scan, reasons, explanation, length_m,
+    # direction_deg, status, path [[x, y], ...]}
+    weak_stretches: list[dict] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
 
 
@@ -62,12 +65,13 @@ def build_report(r: ReportInputs) -> dict:
                          "max_m": float(np.max(checks)) if checks else None},
         "loops": r.loops,
         "loop_edges": r.loop_edges,
+        "weak_stretches": [{k: v for k, v in w.items() if k != "path"} for w in r.weak_stretches],
         **r.meta,
     }
 
 
 SPAN_COLUMNS = ["name", "target_a", "target_b", "reference_kind", "reference_m", "horizontal_m", "distance_3d_m",
-                "error_m", "error_pct", "tolerance_m", "passed"]
+                "error_m", "error_pct", "tolerance_m", "passed", "verified_by_map"]
 
 
 def report_csv(report: dict) -> str:
@@ -84,6 +88,9 @@ def report_csv(report: dict) -> str:
         if sm[k] is not None:
             buf.write(f"# {k} {sm[k]:.4f}\n")
     buf.write(f"# passed {sm['passed']} of {sm['with_reference']} within {sm['tolerance_m']} m\n")
+    for w in report.get("weak_stretches", []):
+        buf.write(f"# weak stretch {w['id']} ({w['status']}): scans {w['first_scan']}-{w['last_scan']}, "
+                  f"{w['length_m']:.1f} m, {', '.join(w['reasons'])}\n")
     return buf.getvalue()
 
 
@@ -99,6 +106,13 @@ def draw_targets(r: ReportInputs, max_px: int = 1400) -> np.ndarray | None:
         return (int(round((xy[0] - r.map_origin[0]) / r.map_resolution)),
                 int(round(h - 1 - (xy[1] - r.map_origin[1]) / r.map_resolution)))
 
+    for w in r.weak_stretches:
+        pts = np.array([px(q) for q in w.get("path", [])], np.int32)
+        if len(pts) >= 2:
+            cv2.polylines(img, [pts], False, (0, 165, 255), 4, cv2.LINE_AA)
+        if len(pts):
+            cv2.putText(img, f"weak {w['id']}", (int(pts[0][0]) + 6, int(pts[0][1]) + 14), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.45, (0, 120, 230), 1, cv2.LINE_AA)
     where = {t.name: t.map_xyz for t in r.targets if t.map_xyz is not None}
     for s in r.spans:
         if s.target_a in where and s.target_b in where:
@@ -135,6 +149,14 @@ def _fmt(v, digits=3, pct=False) -> str:
     return _plain(v, digits, pct)
 
 
+def _verified(span: dict) -> str:
+    """'not verified' with the stretches a span crosses, 'verified', or '-' if not located."""
+    v = span.get("verified_by_map")
+    if v is None:
+        return "-"
+    return "verified" if v else "not verified (weak " + ", ".join(str(i) for i in span["weak_stretches"]) + ")"
+
+
 def report_html(report: dict, map_bgr: np.ndarray | None) -> str:
     """A self-contained page: everything inline (the map as a data: PNG), no network needed."""
     e = html.escape
@@ -143,7 +165,17 @@ def report_html(report: dict, map_bgr: np.ndarray | None) -> str:
         f"<tr class='{'fail' if s['passed'] is False else ''}'><td>{e(s['name'])}</td><td>{e(s['target_a'])}&ndash;"
         f"{e(s['target_b'])}</td><td>{_fmt(s['reference_m'], 4)}</td><td>{_fmt(s['distance_3d_m'], 4)}</td>"
         f"<td>{_fmt(s['horizontal_m'], 4)}</td><td>{e(s['reference_kind'])}</td><td>{_fmt(s['error_m'], 4, True)}</td>"
-        f"<td>{_fmt(s['error_pct'], 2, True)}</td><td>{_fmt(s['passed'])}</td></tr>" for s in report["spans"])
+        f"<td>{_fmt(s['error_pct'], 2, True)}</td><td>{_fmt(s['passed'])}</td><td>{_verified(s)}</td></tr>"
+        for s in report["spans"])
+    weak = report.get("weak_stretches", [])
+    weak_rows = "".join(
+        f"<tr><td>{w['id']}</td><td>{w['first_scan']}&ndash;{w['last_scan']}</td><td>{w['length_m']:.1f}</td>"
+        f"<td>{e('; '.join(w.get('explanation') or w['reasons']))}</td><td>{e(w['status'])}</td></tr>" for w in weak)
+    weak_html = ("<p>The scans fixed the whole trajectory: no weak stretch.</p>" if not weak else
+                 f"<p>{len(weak)} stretch(es) of the trajectory the scans did not fix; a span across an open one is "
+                 "<b>not verified by the map</b>: tie it down with a landmark or a control point.</p>"
+                 "<table><tr><th>stretch</th><th>scans</th><th>length (m)</th><th>why</th><th>status</th></tr>"
+                 f"{weak_rows}</table>")
     img = ""
     if map_bgr is not None:
         ok, png = cv2.imencode(".png", map_bgr)
@@ -173,7 +205,8 @@ graph version <b>{report['graph_version']}</b>, made {e(report['created_at'])}; 
 {sm['within_2cm']} within 2 cm)</p>
 <p>Mean error {num('mean_error_m')}, RMSE {num('rmse_m')}, largest {num('max_abs_error_m')}.</p>
 <table><tr><th>span</th><th>targets</th><th>reference (m)</th><th>3D (m)</th><th>horizontal (m)</th><th>kind</th>
-<th>error (m)</th><th>error (%)</th><th>&plusmn;{sm['tolerance_m'] * 100:.0f} cm</th></tr>{rows}</table>
+<th>error (m)</th><th>error (%)</th><th>&plusmn;{sm['tolerance_m'] * 100:.0f} cm</th><th>map</th></tr>{rows}</table>
+<h2>Where the map is unsure</h2>{weak_html}
 <h2>Map</h2>{img}
 <h2>Loops</h2>
 <p>{lp.get('auto_accepted', 0)} accepted automatically, {lp.get('approved', 0)} approved and {lp.get('rejected', 0)}
@@ -228,8 +261,8 @@ def report_pdf(report: dict, map_bgr: np.ndarray | None) -> bytes:
     pdf.set_font("Helvetica", size=8)
     fail = FontFace(fill_color=(253, 226, 226))
     head = ("span", "targets", "reference (m)", "3D (m)", "horizontal (m)", "kind", "error (m)", "error (%)",
-            f"+-{sm['tolerance_m'] * 100:.0f} cm")
-    with pdf.table(col_widths=(30, 22, 20, 18, 20, 16, 18, 16, 14), text_align="RIGHT",
+            f"+-{sm['tolerance_m'] * 100:.0f} cm", "map")
+    with pdf.table(col_widths=(26, 20, 18, 16, 18, 12, 17, 15, 12, 26), text_align="RIGHT",
                    headings_style=FontFace(emphasis="BOLD", fill_color=(235, 235, 235))) as table:
         row = table.row()
         for h in head:
@@ -239,8 +272,28 @@ def report_pdf(report: dict, map_bgr: np.ndarray | None) -> bytes:
             row = table.row()
             for v in (_latin1(s["name"]), _latin1(f"{s['target_a']}-{s['target_b']}"), f(s["reference_m"]),
                       f(s["distance_3d_m"]), f(s["horizontal_m"]), s["reference_kind"], f(s["error_m"], 4, True),
-                      f(s["error_pct"], 2, True), f(s["passed"])):
+                      f(s["error_pct"], 2, True), f(s["passed"]), _verified(s)):
                 row.cell(v, style=style)
+    weak = report.get("weak_stretches", [])
+    pdf.ln(3)
+    pdf.set_font("Helvetica", "B", 12)
+    pdf.cell(0, 8, "Where the map is unsure", new_x="LMARGIN", new_y="NEXT")
+    pdf.set_font("Helvetica", size=10)
+    pdf.multi_cell(0, 5, "The scans fixed the whole trajectory: no weak stretch." if not weak else
+                   f"{len(weak)} stretch(es) the scans did not fix; a span across an open one is not verified by "
+                   "the map: tie it down with a landmark or a control point.", new_x="LMARGIN", new_y="NEXT")
+    if weak:
+        pdf.set_font("Helvetica", size=8)
+        with pdf.table(col_widths=(15, 25, 20, 100, 20), text_align="LEFT",
+                       headings_style=FontFace(emphasis="BOLD", fill_color=(235, 235, 235))) as table:
+            row = table.row()
+            for h in ("stretch", "scans", "length (m)", "why", "status"):
+                row.cell(h)
+            for w in weak:
+                row = table.row()
+                for v in (str(w["id"]), f"{w['first_scan']}-{w['last_scan']}", f"{w['length_m']:.1f}",
+                          _latin1("; ".join(w.get("explanation") or w["reasons"])), w["status"]):
+                    row.cell(v)
     if map_bgr is not None:
         ok, png = cv2.imencode(".png", map_bgr)
         h, w = map_bgr.shape[:2]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -29,9 +29,53 @@ class SpanResult:
     error_m: float | None  # measured - reference (signed)
     error_pct: float | None
     passed: bool | None  # None: nothing to compare
+    # the weak stretches (their ids) the span runs across: the map does not vouch for its length
+    weak_stretches: list[int] = field(default_factory=list)
+
+    @property
+    def verified_by_map(self) -> bool | None:
+        """False where the span runs across a weak stretch; None where it is not located."""
+        return None if self.distance_3d_m is None else not self.weak_stretches
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "verified_by_map": self.verified_by_map}
+
+
+@dataclass(frozen=True)
+class StretchPath:
+    """A weak stretch as the survey sees it: its id, the path through it [M, 2] (map frame) and,
+    where the scans left one direction unfixed, that axis (degrees, mod 180)."""
+
+    id: int
+    path: np.ndarray
+    direction_deg: float | None = None
+
+
+def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.5, min_band_m: float = 1.5,
+                     min_cos: float = 0.5) -> list[int]:
+    """The stretches that lie between two targets: some of the path's points project inside
+    the segment a-b and lie within `band` of its length (at least `min_band_m`) of it. A stretch
+    that is loose along one axis only counts if the span runs along that axis within 60 degrees
+    (|cos| >= `min_cos`): a corridor that may slide along itself does not change a span across it."""
+    a = np.asarray(pa, float)[:2]
+    d = np.asarray(pb, float)[:2] - a
+    length = float(np.hypot(*d))
+    if length <= 0:
+        return []
+    u = d / length
+    reach = max(band * length, min_band_m)
+    out = []
+    for st in stretches:
+        if st.direction_deg is not None:
+            t = math.radians(st.direction_deg)
+            if abs(u[0] * math.cos(t) + u[1] * math.sin(t)) < min_cos:
+                continue
+        q = np.asarray(st.path, float)[:, :2] - a
+        along = q @ u
+        across = np.abs(q[:, 0] * u[1] - q[:, 1] * u[0])
+        if np.any((along > 0) & (along < length) & (across <= reach)):
+            out.append(st.id)
+    return out
 
 
 def measure(name: str, a: str, b: str, pa, pb, reference: float | None, reference_kind: str = "3d",
@@ -63,7 +107,8 @@ def summarise(results: list[SpanResult]) -> dict:
             "rmse_m": float(np.sqrt(np.mean(errs ** 2))) if errs.size else None,
             "max_abs_error_m": float(np.abs(errs).max()) if errs.size else None,
             "passed": sum(1 for r in results if r.passed), "failed": sum(1 for r in results if r.passed is False),
-            "not_located": sum(1 for r in results if r.distance_3d_m is None)}
+            "not_located": sum(1 for r in results if r.distance_3d_m is None),
+            "not_verified_by_map": sum(1 for r in results if r.verified_by_map is False)}
 
 
 def read_references_csv(text: str, name: str = "references.csv") -> list[tuple[str, str, float, str, float]]:

@@ -21,8 +21,9 @@ from ...store import repo
 from ...store.models import utcnow
 from ..deps import get_session, get_store
 from ..security import as_reviewer, as_viewer
+from ...slam.uncertainty import REASONS
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
-                       LandmarkUpdate, LoopCandidateOut, ObservationIn)
+                       LandmarkUpdate, LoopCandidateOut, ObservationIn, StretchDecision, WeakStretchOut)
 
 router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
 STATUSES = ("pending", "accepted", "rejected")
@@ -137,6 +138,70 @@ def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session),
     s.flush()
     s.refresh(cand)
     return cand
+
+
+# -- weak stretches: where the map is unsure ----------------------------------------------------------
+
+def _stretch_out(row: m.WeakStretch, poses: np.ndarray | None) -> WeakStretchOut:
+    path = []
+    if poses is not None and len(poses):
+        idx = np.arange(row.first_scan, min(row.last_scan, len(poses) - 1) + 1)
+        if len(idx) > 200:
+            idx = idx[np.linspace(0, len(idx) - 1, 200).round().astype(int)]
+        path = [[round(float(x), 3), round(float(y), 3)] for x, y in poses[idx, :2]]
+    if row.reasons == ["unconstrained"] and row.direction_deg is not None:
+        advice = (f"the scans leave the position along {row.direction_deg:.0f} degrees unfixed over {row.length_m:.1f} m: "
+                  "place a landmark seen from both ends of it, or a control point inside it, then re-optimise")
+    else:
+        advice = ("the map may be distorted here: place a landmark or a control point in this stretch and check "
+                  "the spans that cross it, then re-optimise")
+    return WeakStretchOut(
+        id=row.id, recording_id=row.recording_id, first_scan=row.first_scan, last_scan=row.last_scan,
+        reasons=list(row.reasons), explanation=[REASONS.get(r, r) for r in row.reasons], length_m=row.length_m,
+        direction_deg=row.direction_deg, information=row.information, failed_fraction=row.failed_fraction,
+        spread_m=row.spread_m, status=row.status, decided_by=row.decided_by, decided_at=row.decided_at,
+        note=row.note, advice=advice, path=path)
+
+
+@router.get("/api/recordings/{recording_id}/weak-stretches", response_model=list[WeakStretchOut])
+def list_weak_stretches(recording_id: int, s: Session = Depends(get_session)):
+    """The stretches the scans did not fix (open ones first, then along the trajectory), each
+    with its path in the current map and what to do about it: the review queue's second kind of item."""
+    repo.get_or_404(s, m.Recording, recording_id)
+    rows = repo.load_weak_stretches(s, recording_id)
+    poses = None
+    if rows:
+        try:
+            _, _, poses = repo.latest_trajectory(s, recording_id)
+        except NotFound:
+            poses = None
+    return sorted((_stretch_out(r, poses) for r in rows), key=lambda w: (w.status != "open", w.first_scan))
+
+
+@router.post("/api/weak-stretches/{stretch_id}/decision", response_model=WeakStretchOut)
+def decide_weak_stretch(stretch_id: int, body: StretchDecision, s: Session = Depends(get_session),
+                        actor: str = Depends(as_reviewer)):
+    """Mark a stretch checked (tied down by a landmark or control point, or found harmless) or
+    open again. Conditional on the status the reviewer saw: 409 if it changed meanwhile."""
+    row = repo.get_or_404(s, m.WeakStretch, stretch_id)
+    res = s.execute(update(m.WeakStretch)
+                    .where(m.WeakStretch.id == stretch_id, m.WeakStretch.status == body.expected_status)
+                    .values(status=body.status, decided_by=actor, decided_at=utcnow(), note=body.note.strip() or None))
+    if res.rowcount != 1:
+        s.rollback()
+        row = s.get(m.WeakStretch, stretch_id)
+        who = f" by {row.decided_by}" if row.decided_by else ""
+        raise Conflict(f"weak stretch {stretch_id} is {row.status}{who}, not {body.expected_status} as expected: "
+                       "reload it and decide again")
+    repo.log_event(s, actor, f"stretch_{body.status}", "weak_stretch", stretch_id, _project_of(s, row.recording_id),
+                   note=body.note, previous=body.expected_status)
+    s.flush()
+    s.refresh(row)
+    try:
+        _, _, poses = repo.latest_trajectory(s, row.recording_id)
+    except NotFound:
+        poses = None
+    return _stretch_out(row, poses)
 
 
 # -- landmarks ------------------------------------------------------------------------------------

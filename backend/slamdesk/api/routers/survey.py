@@ -161,7 +161,8 @@ def _span_outs(s: Session, recording_id: int) -> list[SpanOut]:
     return [SpanOut(id=row.id, name=res.name, target_a=res.target_a, target_b=res.target_b,
                     horizontal_m=res.horizontal_m, distance_3d_m=res.distance_3d_m, reference_m=res.reference_m,
                     reference_source=src, reference_kind=res.reference_kind, tolerance_m=res.tolerance_m,
-                    error_m=res.error_m, error_pct=res.error_pct, passed=res.passed, graph_version=version)
+                    error_m=res.error_m, error_pct=res.error_pct, passed=res.passed, graph_version=version,
+                    weak_stretches=res.weak_stretches, verified_by_map=res.verified_by_map)
             for row, res, src in repo.span_results(s, recording_id)]
 
 
