@@ -91,10 +91,12 @@ def main() -> None:
                   f"({r['report']['recording']['duration_s'] / r['slam_s']:.0f}x real time), whole `slamdesk map` "
                   f"{r['wall']:.1f} s, peak RSS {r['peak_mib']:.0f} MiB; {s['method']}, {s['particles']} particles, "
                   f"{s['updates']} updates, {s['resamples']} resamples, {s['match_failures']} match failures, "
-                  f"{s['nodes']} nodes, {s['submaps']} sub-maps")
+                  f"{s['nodes']} nodes, {s['submaps']} sub-maps; {s.get('weak_stretches', 0)} weak stretches "
+                  f"({s.get('weak_length_m', 0):.1f} m)")
             lo, op = r["report"]["stages"].get("loops", {}), r["report"]["stages"].get("optimise", {})
             print(f"   loops stage {r['loops_s']:.1f} s: {lo.get('lidar', 0)} LiDAR + {lo.get('visual', 0)} visual "
-                  f"candidates, {lo.get('auto_accepted', 0)} accepted automatically; optimise stage "
+                  f"candidates, {lo.get('auto_accepted', 0)} accepted automatically, {lo.get('pending', 0)} for review; "
+                  f"optimise stage "
                   f"{r['optimise_s']:.1f} s: graph {op.get('graph_seconds', 0):.2f} s, {op.get('loops_down_weighted', 0)} "
                   f"loops down-weighted, {op.get('refined_scans', 0)} scans refined")
             if rel:

@@ -84,8 +84,17 @@ def test_the_viewer_scene_and_a_measured_span(office_data):
         assert got["horizontal_m"] == pytest.approx(5.0) and got["distance_3d_m"] == pytest.approx(np.hypot(5, 1.2))
         span = v.save_measurement("door to pillar")
         assert span["name"] == "door to pillar" and span["distance_3d_m"] == pytest.approx(got["distance_3d_m"])
+        # a weak stretch in the store: a refresh draws it along the trajectory, in its own layer
+        from slamdesk.slam.uncertainty import WeakStretch
+        from slamdesk.store import repo
+
+        with store.session() as s:
+            repo.save_weak_stretches(s, 1, [WeakStretch(100, 300, ["unconstrained"], 6.0, 0.0, 0.1)])
+            s.commit()
         v.show(1)  # a refresh shows the two new targets
         assert len(v.handles["targets"]) == 4  # a marker and a label each
+        assert len(v.handles["weak stretches"]) == 1 and len(v.scene.weak[0][2]) == 201
+        np.testing.assert_allclose(v.scene.weak[0][2], v.scene.trajectory[100:301, :2])
         walls = v.scene.submaps[1].rgba[..., 3] == 255
         assert walls.any() and (v.scene.submaps[1].rgba[walls, :3] != 0).any()  # the sub-map's colour
         v.submap_colours.value = False  # occupancy grey: walls black

@@ -146,3 +146,39 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
 
     obs = "select node_index, round(x_local, 9), round(y_local, 9) from observation order by id"
     wait_db(db, obs, [(n, round(x, 9), round(y, 9)) for n, x, y in before])
+
+
+def test_a_weak_stretch_is_drawn_and_marked_checked(office_server, page):
+    """A stretch the scans did not fix (put in the database as the slam stage would): the survey
+    map draws it over the map, the review queue lists it with its advice, and "Mark checked"
+    records the reviewer's decision in the database."""
+    db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    db.execute("insert into weak_stretch (recording_id, first_scan, last_scan, reasons, length_m, direction_deg, "
+               "information, failed_fraction, spread_m, status) values (1, 200, 500, '[\"unconstrained\"]', 8.5, "
+               "90.0, 0.12, 0.0, 0.02, 'open')")
+    db.commit()
+    sid = db.execute("select id from weak_stretch").fetchone()[0]
+    page.goto(office_server["url"])
+    page.fill("#user", "ana")
+    page.dispatch_event("#user", "change")
+    page.click("#recordings button.open-survey")
+    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
+    line = page.locator(f"#survey-markers polyline.stretch[data-stretch-id='{sid}']")
+    expect(line).to_have_count(1)
+    # the path lies on the map image (its points inside the picture)
+    inside = page.evaluate("""() => {
+        const img = document.querySelector('#survey-map-img');
+        const pts = document.querySelector('#survey-markers polyline.stretch').getAttribute('points').split(' ')
+            .map(p => p.split(',').map(Number));
+        return pts.length > 100 && pts.every(([x, y]) => x >= 0 && y >= 0 && x <= img.clientWidth && y <= img.clientHeight);
+    }""")
+    assert inside
+    page.click("#recordings button.review-loops")
+    row = page.locator(f"#weak-stretches tr[data-stretch-id='{sid}']")
+    expect(row).to_have_attribute("data-status", "open")
+    expect(row.locator("td").nth(4)).to_contain_text("place a landmark")
+    page.fill("#reason", "control point CP3 placed in it")
+    row.locator("button").click()
+    expect(row).to_have_attribute("data-status", "checked")
+    wait_db(db, f"select status, decided_by, note from weak_stretch where id = {sid}",
+            [("checked", "ana", "control point CP3 placed in it")])

@@ -23,7 +23,8 @@ from ..store.models import utcnow
 from .scene import EDGE_COLOURS, SceneData, allocate_points, load_scene, pick
 
 LAYERS = ("sub-maps", "trajectory", "previous trajectory", "nodes", "odometry", "accepted loops", "pending loops",
-          "rejected loops", "landmarks", "targets", "cameras", "cloud")
+          "rejected loops", "weak stretches", "landmarks", "targets", "cameras", "cloud")
+WEAK_COLOURS = {"open": (255, 150, 0), "checked": (150, 150, 150)}
 BEFORE_COLOUR = (255, 140, 0)
 
 
@@ -256,6 +257,12 @@ class MapViewer:
                     self.handles[layer].append(sc.add_line_segments(
                         f"/edges/{kind}", seg + np.array([0, 0, 0.05]), EDGE_COLOURS[kind],
                         thickness=0.02 if kind == "odometry" else 0.04))
+            for wid, status, path in scene.weak:  # under the trajectory's line, wider: a band along it
+                if len(path) > 1:
+                    tr = np.c_[path, np.full(len(path), 0.015)]
+                    self.handles["weak stretches"].append(sc.add_line_segments(
+                        f"/weak/{wid}", np.stack([tr[:-1], tr[1:]], axis=1), WEAK_COLOURS.get(status, (255, 150, 0)),
+                        thickness=0.12 if status == "open" else 0.06))
             for lid, name, kind, xyz in scene.landmarks:
                 self._marker("landmarks", f"/landmarks/{lid}", xyz, (200, 30, 30) if kind == "control" else (160, 0, 160),
                              name)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import colorsys
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from sqlalchemy import select
@@ -48,6 +48,8 @@ class SceneData:
     cloud_tiles: "CloudTiles | None" = None  # the cloud for display, with level of detail
     cloud_total: int = 0
     cloud_full: Cloud | None = None  # for picking: every point, float64
+    # the stretches the scans did not fix: (id, status, [M, 2] path in the current map)
+    weak: list[tuple[int, str, np.ndarray]] = field(default_factory=list)
 
 
 def submap_colour(k: int) -> tuple[int, int, int]:
@@ -101,6 +103,8 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
         pos = repo.target_positions(s, recording_id, nodes)
         tgs = [(tg.name, tg.role, pos[tg.id]) for tg in
                s.scalars(select(m.Target).where(m.Target.recording_id == recording_id)) if pos[tg.id] is not None]
+        weak = [(w.id, w.status, poses[w.first_scan:min(w.last_scan, len(poses) - 1) + 1, :2])
+                for w in repo.load_weak_stretches(s, recording_id)]
         cloud_row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)
                               .order_by(m.Cloud.id.desc())).first()
         cloud_path = store.path(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
@@ -117,7 +121,7 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
                      base[:, 1] + np.sin(base[:, 2]) * T[0, 3] + np.cos(base[:, 2]) * T[1, 3],
                      np.full(len(base), T[2, 3])]
     scene = SceneData(recording_id, traj.version, subs, t, poses, np.stack([n.pose for n in nodes]) if nodes
-                      else np.zeros((0, 3)), seg, lms, tgs, cams, previous)
+                      else np.zeros((0, 3)), seg, lms, tgs, cams, previous, weak=weak)
     if cloud_path is not None and cloud_path.is_file():
         cloud, scene.cloud_tiles = _cloud_and_tiles(str(cloud_path), cloud_path.stat().st_mtime_ns, seed)
         scene.cloud_full, scene.cloud_total = cloud, len(cloud)
