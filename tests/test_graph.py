@@ -198,3 +198,38 @@ def test_trajectory_change_between_two_versions():
     c2 = trajectory_change(t[::2], before[::2], t, after)
     np.testing.assert_allclose(c2.displacement[:3], 0.03, atol=1e-9)
     assert trajectory_change(t[:0], before[:0], t, after).summary()["scans"] == 0
+
+
+def test_control_points_stretch_a_corridor_where_the_scans_did_not_fix_it():
+    """40 edges of 0.25 m along x; in the middle 20 the scans left x unfixed (LiDAR odometry
+    stalled there: they were really 0.275 m). Two control points 10.5 m apart say so. With the
+    weak axis on those edges (keyframes.odometry_edges) the graph puts the missing 0.5 m where
+    the odometry was never measured and keeps the measured edges as they were; without it the
+    error is spread over every edge."""
+    from slamdesk.config import SlamConfig
+    from slamdesk.slam.keyframes import odometry_edges
+    from slamdesk.slam.result import Node
+
+    cfg = SlamConfig()
+    n = 41
+    nodes = [Node(i, i, float(i), np.array([0.25 * i, 0.0, 0.0])) for i in range(n)]
+    weak = [np.array([1.0, 0.0]) if 10 <= i < 30 else None for i in range(n - 1)]
+    obs = [LandmarkObservation(0, 0, np.zeros(2)), LandmarkObservation(1, n - 1, np.zeros(2))]
+    controls = [ControlPoint(0, np.zeros(2), 0.005), ControlPoint(1, np.array([10.5, 0.0]), 0.005)]
+    lengths = {}
+    for name, axes in (("weak", weak), ("isotropic", None)):
+        edges = [GraphEdge(e.node_from, e.node_to, e.delta, e.information)
+                 for e in odometry_edges(nodes, cfg, weak_axes=axes)]
+        res = optimise({nd.index: nd.pose for nd in nodes}, edges, obs, controls)
+        xs = np.array([res.poses[i][0] for i in range(n)])
+        lengths[name] = np.diff(xs)
+        if axes is not None:  # the stiffer isotropic chain pulls the clicks in by 5 cm
+            assert xs[-1] - xs[0] == pytest.approx(10.5, abs=0.02)
+    measured = np.r_[0:10, 30:40]
+    stretch = {k: (v[10:30].mean() - 0.25, v[measured].mean() - 0.25) for k, v in lengths.items()}
+    # weak axes: the unmeasured edges take ~9 times what the measured ones do (their variances'
+    # ratio), close to the 2.5 cm each they really missed
+    assert stretch["weak"][0] > 0.021 and stretch["weak"][0] > 6 * stretch["weak"][1], stretch
+    # isotropic edges: every edge the same, the measured ones 1.2 cm too long each
+    assert stretch["isotropic"][0] == pytest.approx(stretch["isotropic"][1], abs=1e-4), stretch
+    assert stretch["isotropic"][1] > 0.01

@@ -102,6 +102,8 @@ class SlamConfig(_Section):
     odom_sigma_xy_per_m: float = 0.05
     odom_sigma_theta_base_deg: float = 0.5
     odom_sigma_theta_per_rad: float = 0.05
+    weak_edge_sigma_per_m: float = Field(0.3, ge=0, description="an edge whose scans left an axis unfixed: its "
+                                         "sigma along it per metre moved (LiDAR odometry can stall there)")
 
 
 class MapConfig(_Section):

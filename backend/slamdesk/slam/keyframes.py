@@ -46,12 +46,15 @@ def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.
 
 
 def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None = None,
-                   mean_where: np.ndarray | None = None) -> list[OdometryEdge]:
+                   mean_where: np.ndarray | None = None,
+                   weak_axes: list[np.ndarray | None] | None = None) -> list[OdometryEdge]:
     """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
     [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
     (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
     elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
-    local map can slide). Covariance grows with the motion."""
+    local map can slide). Covariance grows with the motion; along `weak_axes[i]` (a unit vector
+    in the first node's frame: the scans did not fix the motion along it) by
+    `weak_edge_sigma_per_m` of it."""
     edges = []
     for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
@@ -65,5 +68,10 @@ def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None
         s_xy = cfg.odom_sigma_xy_base + cfg.odom_sigma_xy_per_m * dist
         s_th = math.radians(cfg.odom_sigma_theta_base_deg) + cfg.odom_sigma_theta_per_rad * abs(d[2])
         info = np.diag([1 / s_xy**2, 1 / s_xy**2, 1 / s_th**2])
+        if weak_axes is not None and weak_axes[i] is not None:
+            v = np.asarray(weak_axes[i], float)
+            s_weak = cfg.odom_sigma_xy_base + cfg.weak_edge_sigma_per_m * dist
+            R = np.array([[v[0], -v[1]], [v[1], v[0]]])
+            info[:2, :2] = R @ np.diag([1 / s_weak**2, 1 / s_xy**2]) @ R.T
         edges.append(OdometryEdge(a.index, b.index, d, info))
     return edges

@@ -14,7 +14,7 @@ from .passthrough import odometry_passthrough
 from .rbpf import run_filter
 from .result import SlamResult
 from .submaps import build_submaps
-from .uncertainty import scan_weakness, weak_stretches
+from .uncertainty import scan_weakness, weak_axes_of_edges, weak_stretches
 
 Progress = Callable[[float, str], None]
 
@@ -51,6 +51,9 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
                            lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams)
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
+    report(0.85, "finding where the scans leave the map unsure")
+    weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)
+    weak_axes = weak_axes_of_edges([n.scan_index for n in nodes], poses, mount, weakness, cfg.slam)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
     # and is locally more accurate than the filter, whose maps hold every earlier pass
@@ -66,10 +69,9 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     if source == "mean":
         agree = motion_agrees(nodes, odo, cfg.slam)
         edge_stats["edges_from_the_filter"] = int((~agree).sum())
-    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree)
+    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes)
+    edge_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
-    report(0.85, "finding where the scans leave the map unsure")
-    weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)
     res.weak_stretches = weak_stretches(poses, mount, weakness, pf.doubts, cfg.slam)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
     res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__,

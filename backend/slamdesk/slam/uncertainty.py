@@ -120,6 +120,27 @@ def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
     return out
 
 
+def weak_axes_of_edges(scan_of_nodes: list[int], poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
+                       cfg: SlamConfig) -> list[np.ndarray | None]:
+    """For the edge between each pair of consecutive nodes (their scans `scan_of_nodes`): the
+    axis (a unit vector in the first node's frame) along which most of its scans were
+    unconstrained, or None. The edge then says little along that axis (keyframes.odometry_edges),
+    so a landmark, a control point or a loop can move its nodes along a corridor without
+    fighting odometry that was never measured there."""
+    out: list[np.ndarray | None] = []
+    info = weakness[:, 0]
+    for a, b in zip(scan_of_nodes[:-1], scan_of_nodes[1:]):
+        ks = np.arange(a + 1, b + 1)
+        weak = ks[np.isfinite(info[ks]) & (info[ks] < cfg.weak_information)]
+        if len(ks) == 0 or len(weak) < 0.5 * len(ks):
+            out.append(None)
+            continue
+        ang = np.arctan2(weakness[weak, 2], weakness[weak, 1]) + poses[weak, 2] + mount[2] - poses[a, 2]
+        t = 0.5 * math.atan2(np.sin(2 * ang).sum(), np.cos(2 * ang).sum())
+        out.append(np.array([math.cos(t), math.sin(t)]))
+    return out
+
+
 def stretch_polyline(poses: np.ndarray, mount: np.ndarray, stretch: WeakStretch, max_points: int = 200) -> np.ndarray:
     """The sensor's path through a stretch [M, 2], at most `max_points` points."""
     idx = np.arange(stretch.first_scan, stretch.last_scan + 1)
