@@ -6,7 +6,7 @@ to refresh the figures docs/benchmarks.md shows).
     .venv/bin/python bench/slam_benchmark.py [--quick] [--only NAME] [--docs-figures]
 
 --quick: Intel with its odometry only; --only: the runs whose name starts with NAME (intel,
-fr079, mit, fr-clinic).
+fr079, mit, fr-clinic); --default-only: only the runs with the default config.
 
 Each run is `slamdesk map` in a subprocess, so the numbers are those of the product."""
 
@@ -81,6 +81,8 @@ def main() -> None:
                       RADISH / "fr-clinic_robotlaser.clf.bz2", "--line-odometry", None)]
         only = sys.argv[sys.argv.index("--only") + 1].lower() if "--only" in sys.argv else None
         runs = [r for r in runs if only is None or r[1].name.lower().startswith(only)]
+        if "--default-only" in sys.argv:
+            runs = [r for r in runs if r[2] is None]
         for name, log, config, rel in runs:
             flag = config if config and config.startswith("--") else None
             config = None if flag else config
