@@ -54,6 +54,23 @@ def test_references_csv_and_span_arithmetic():
     assert sm["rmse_m"] == pytest.approx(np.sqrt((0.03 ** 2 + 0.06 ** 2) / 2))
 
 
+def test_which_weak_stretches_a_span_runs_across():
+    from slamdesk.survey import StretchPath, stretches_across
+
+    corridor = np.stack([np.linspace(2, 8, 30), np.full(30, 0.5)], 1)  # a path along x at y = 0.5
+    st = [StretchPath(1, corridor, None, (100, 200)), StretchPath(2, corridor, 0.0, (100, 200)),
+          StretchPath(3, corridor + [0, 9], None, (100, 200))]
+    # a span along the corridor: the two stretches on it (loose in every direction, and along x)
+    assert stretches_across([0, 0], [10, 0], st) == [1, 2]
+    # across the corridor: a stretch loose only along x does not change it
+    assert stretches_across([5, -1], [5, 2], st) == [1]
+    # the rig walked through them before either target was anchored: not between them
+    assert stretches_across([0, 0], [10, 0], st, between_scans=(300, 250)) == []
+    assert stretches_across([0, 0], [10, 0], st, between_scans=(250, 150)) == [1, 2]
+    # a short span far from the path, or a path that projects outside the span
+    assert stretches_across([0, 5], [1, 5], st) == [] and stretches_across([20, 0], [30, 0], st) == []
+
+
 def test_an_anchored_target_follows_its_node():
     nodes = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, np.pi / 2]])
     a = anchor_point([5.0, 1.0, 1.5], np.array([10, 11]), nodes)

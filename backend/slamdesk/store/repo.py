@@ -96,7 +96,8 @@ def stretch_paths(s: Session, recording_id: int, max_points: int = 200, include_
         if len(idx) > max_points:
             idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
         if len(idx):
-            out.append(StretchPath(r.id, poses[idx, :2], r.direction_deg if r.reasons == ["unconstrained"] else None))
+            out.append(StretchPath(r.id, poses[idx, :2], r.direction_deg if r.reasons == ["unconstrained"] else None,
+                                   (r.first_scan, r.last_scan)))
     return out
 
 
@@ -211,6 +212,8 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
     them."""
     from ..survey import measure, stretches_across
 
+    nodes = load_nodes(s, recording_id) if nodes is None else nodes
+    scan_of = {n.index: n.scan_index for n in nodes}
     pos = target_positions(s, recording_id, nodes)
     paths = stretch_paths(s, recording_id)
     targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
@@ -228,7 +231,9 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
                 source = "surveyed"
         res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
         if res.distance_3d_m is not None and paths:
-            res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths)
+            anchors = (scan_of.get(a.node_index), scan_of.get(b.node_index))
+            res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths,
+                                                  between_scans=None if None in anchors else anchors)
         out.append((row, res, source))
     return out
 

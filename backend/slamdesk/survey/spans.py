@@ -49,14 +49,17 @@ class StretchPath:
     id: int
     path: np.ndarray
     direction_deg: float | None = None
+    scans: tuple[int, int] | None = None  # its first and last scan
 
 
-def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.5, min_band_m: float = 1.5,
-                     min_cos: float = 0.5) -> list[int]:
+def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.25, min_band_m: float = 1.5,
+                     min_cos: float = 0.5, between_scans: tuple[int, int] | None = None) -> list[int]:
     """The stretches that lie between two targets: some of the path's points project inside
-    the segment a-b and lie within `band` of its length (at least `min_band_m`) of it. A stretch
-    that is loose along one axis only counts if the span runs along that axis within 60 degrees
-    (|cos| >= `min_cos`): a corridor that may slide along itself does not change a span across it."""
+    the segment a-b and lie within `band` of its length (at least `min_band_m`) of it, and, given
+    the scans the two targets are anchored to (`between_scans`), the rig walked through it between
+    them (the map between the targets was built through it). A stretch that is loose along one
+    axis only counts if the span runs along that axis within 60 degrees (|cos| >= `min_cos`): a
+    corridor that may slide along itself does not change a span across it."""
     a = np.asarray(pa, float)[:2]
     d = np.asarray(pb, float)[:2] - a
     length = float(np.hypot(*d))
@@ -65,7 +68,10 @@ def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.5, mi
     u = d / length
     reach = max(band * length, min_band_m)
     out = []
+    lo_hi = None if between_scans is None else (min(between_scans), max(between_scans))
     for st in stretches:
+        if lo_hi is not None and st.scans is not None and (st.scans[1] < lo_hi[0] or st.scans[0] > lo_hi[1]):
+            continue
         if st.direction_deg is not None:
             t = math.radians(st.direction_deg)
             if abs(u[0] * math.cos(t) + u[1] * math.sin(t)) < min_cos:
