@@ -16,7 +16,6 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..config import SlamConfig
-from . import se2
 from .information import scan_information, weakest_direction
 
 REASONS = {
@@ -139,11 +138,3 @@ def weak_axes_of_edges(scan_of_nodes: list[int], poses: np.ndarray, mount: np.nd
         t = 0.5 * math.atan2(np.sin(2 * ang).sum(), np.cos(2 * ang).sum())
         out.append(np.array([math.cos(t), math.sin(t)]))
     return out
-
-
-def stretch_polyline(poses: np.ndarray, mount: np.ndarray, stretch: WeakStretch, max_points: int = 200) -> np.ndarray:
-    """The sensor's path through a stretch [M, 2], at most `max_points` points."""
-    idx = np.arange(stretch.first_scan, stretch.last_scan + 1)
-    if len(idx) > max_points:
-        idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
-    return se2.compose(poses[idx], mount)[:, :2]

@@ -101,11 +101,6 @@ def stretch_paths(s: Session, recording_id: int, max_points: int = 200, include_
     return out
 
 
-def weak_stretch_of_row(row: m.WeakStretch) -> WeakStretch:
-    return WeakStretch(row.first_scan, row.last_scan, list(row.reasons), row.length_m, row.direction_deg,
-                       row.information, row.failed_fraction, row.spread_m)
-
-
 def latest_trajectory(s: Session, recording_id: int) -> tuple[m.Trajectory, np.ndarray, np.ndarray]:
     row = s.scalars(select(m.Trajectory).where(m.Trajectory.recording_id == recording_id)
                     .order_by(m.Trajectory.version.desc(), m.Trajectory.id.desc())).first()

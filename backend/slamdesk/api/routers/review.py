@@ -142,13 +142,8 @@ def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session),
 
 # -- weak stretches: where the map is unsure ----------------------------------------------------------
 
-def _stretch_out(row: m.WeakStretch, poses: np.ndarray | None) -> WeakStretchOut:
-    path = []
-    if poses is not None and len(poses):
-        idx = np.arange(row.first_scan, min(row.last_scan, len(poses) - 1) + 1)
-        if len(idx) > 200:
-            idx = idx[np.linspace(0, len(idx) - 1, 200).round().astype(int)]
-        path = [[round(float(x), 3), round(float(y), 3)] for x, y in poses[idx, :2]]
+def _stretch_out(row: m.WeakStretch, path: np.ndarray | None) -> WeakStretchOut:
+    path = [] if path is None else [[round(float(x), 3), round(float(y), 3)] for x, y in path]
     if row.reasons == ["unconstrained"] and row.direction_deg is not None:
         advice = (f"the scans leave the position along {row.direction_deg:.0f} degrees unfixed over {row.length_m:.1f} m: "
                   "place a landmark seen from both ends of it, or a control point inside it, then re-optimise")
@@ -168,14 +163,16 @@ def list_weak_stretches(recording_id: int, s: Session = Depends(get_session)):
     """The stretches the scans did not fix (open ones first, then along the trajectory), each
     with its path in the current map and what to do about it: the review queue's second kind of item."""
     repo.get_or_404(s, m.Recording, recording_id)
-    rows = repo.load_weak_stretches(s, recording_id)
-    poses = None
-    if rows:
-        try:
-            _, _, poses = repo.latest_trajectory(s, recording_id)
-        except NotFound:
-            poses = None
-    return sorted((_stretch_out(r, poses) for r in rows), key=lambda w: (w.status != "open", w.first_scan))
+    paths = _stretch_paths(s, recording_id)
+    return sorted((_stretch_out(r, paths.get(r.id)) for r in repo.load_weak_stretches(s, recording_id)),
+                  key=lambda w: (w.status != "open", w.first_scan))
+
+
+def _stretch_paths(s: Session, recording_id: int) -> dict[int, np.ndarray]:
+    try:
+        return {p.id: p.path for p in repo.stretch_paths(s, recording_id, include_checked=True)}
+    except NotFound:  # no trajectory yet
+        return {}
 
 
 @router.post("/api/weak-stretches/{stretch_id}/decision", response_model=WeakStretchOut)
@@ -197,11 +194,7 @@ def decide_weak_stretch(stretch_id: int, body: StretchDecision, s: Session = Dep
                    note=body.note, previous=body.expected_status)
     s.flush()
     s.refresh(row)
-    try:
-        _, _, poses = repo.latest_trajectory(s, row.recording_id)
-    except NotFound:
-        poses = None
-    return _stretch_out(row, poses)
+    return _stretch_out(row, _stretch_paths(s, row.recording_id).get(row.id))
 
 
 # -- landmarks ------------------------------------------------------------------------------------
