@@ -32,6 +32,10 @@ def main() -> None:
     ap.add_argument("--kernel", type=int, default=1, help="cells each side of the scoring window")
     ap.add_argument("--symmetric", action="store_true", help="the local map from scans before and after")
     ap.add_argument("--no-extra-beams", action="store_true", help="without the beams that hold a weak direction")
+    ap.add_argument("--seen-only", type=float, default=0.0, metavar="M",
+                    help="match only the beams that find a surface at the start pose and at it moved by M either "
+                         "way in x and y (the same beams at every pose the climb tries)")
+    ap.add_argument("--every", type=int, default=60, help="scans between the scans tried")
     a = ap.parse_args()
     L = 100.0
     lower = [(0.0, 0.0)]
@@ -54,7 +58,7 @@ def main() -> None:
     sig2_lik = 2 * sc.likelihood_sigma ** 2
     lik = (sc.occupied_threshold, a.kernel, sig2_score, sig2_lik, -sc.null_distance ** 2 / sig2_lik)
     ends = []
-    for K in range(240, 900, 60):
+    for K in range(240, 900, a.every):
         maps = TileMaps(1, spec, slots=1024)
         last = None
         for k in (range(K - 45, K + 45) if a.symmetric else range(K - 90, K)):
@@ -76,13 +80,22 @@ def main() -> None:
                                        len(even))
         rr = np.where(r[use] <= 30, r[use], np.nan)
         s0 = se2.compose(gt[K], mount)
+        if a.seen_only > 0:
+            T = (maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
+            m = a.seen_only
+            for i in np.flatnonzero(np.isfinite(rr)):
+                one = (rr[i:i + 1], ca[use][i:i + 1], sa[use][i:i + 1])
+                if not all(kernels.score_pose(*T, s0[0] + dx, s0[1] + dy, s0[2], *one, *lik)[2]
+                           for dx, dy in ((0, 0), (m, 0), (-m, 0), (0, m), (0, -m))):
+                    rr[i] = np.nan
         x, _, _, _ = kernels.hill_climb(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half, *s0, rr, ca[use],
                                         sa[use], *lik, sc.match_linear_step, sc.match_angular_step, sc.match_iterations)
         ends.append(x - s0[0])
     ends = np.array(ends)
     print(f"kernel {a.kernel}, map {'before and after' if a.symmetric else 'before'}, "
           f"{'even beams only' if a.no_extra_beams else 'even beams and the weak-direction ones'}: the climb from the "
-          f"true pose ends {100 * ends.mean():+.1f} +- {100 * ends.std():.1f} cm along the corridor ({len(ends)} scans)")
+          f"true pose ends {100 * ends.mean():+.1f} +- {100 * ends.std():.1f} cm along the corridor ({len(ends)} scans; "
+          f"the mean's standard error {100 * ends.std() / np.sqrt(len(ends)):.1f} cm)")
 
 
 if __name__ == "__main__":
