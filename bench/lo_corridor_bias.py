@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--seen-only", type=float, default=0.0, metavar="M",
                     help="match only the beams that find a surface at the start pose and at it moved by M either "
                          "way in x and y (the same beams at every pose the climb tries)")
+    ap.add_argument("--no-turn", action="store_true", help="the climb keeps the true heading")
     ap.add_argument("--every", type=int, default=60, help="scans between the scans tried")
     a = ap.parse_args()
     L = 100.0
@@ -89,7 +90,8 @@ def main() -> None:
                            for dx, dy in ((0, 0), (m, 0), (-m, 0), (0, m), (0, -m))):
                     rr[i] = np.nan
         x, _, _, _ = kernels.hill_climb(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half, *s0, rr, ca[use],
-                                        sa[use], *lik, sc.match_linear_step, sc.match_angular_step, sc.match_iterations)
+                                        sa[use], *lik, sc.match_linear_step, 0.0 if a.no_turn else sc.match_angular_step,
+                                        sc.match_iterations)
         ends.append(x - s0[0])
     ends = np.array(ends)
     print(f"kernel {a.kernel}, map {'before and after' if a.symmetric else 'before'}, "
