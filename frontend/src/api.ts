@@ -13,7 +13,7 @@ export interface Job {
 export interface LoopCandidate {
   id: number; recording_id: number; node_a: number; node_b: number; method: string; status: string;
   image_score: number | null; match_score: number | null; icp_fitness: number | null; icp_rmse: number | null;
-  time_gap: number | null; evidence: { matched_fraction?: number; correction_m?: number; [k: string]: unknown };
+  time_gap: number | null; evidence: { matched_fraction?: number; correction_m?: number; held_for_review?: string; [k: string]: unknown };
   decided_by: string | null; decided_at: string | null; reason: string | null;
 }
 export interface SubmapInfo { index: number; resolution: number; origin: [number, number]; width: number; height: number }

@@ -446,7 +446,9 @@ async function loadLoops(untick: Iterable<number> = []) {
     cell(row, fmt(c.icp_fitness));
     cell(row, fmt(c.icp_rmse, 3));
     cell(row, c.evidence.correction_m === undefined ? "" : `${fmt(c.evidence.correction_m, 3)} m`);
-    cell(row, c.status).className = `status ${c.status}`;
+    const st = cell(row, c.status);
+    st.className = `status ${c.status}`;
+    if (c.evidence.held_for_review) st.title = `held for review: ${c.evidence.held_for_review}`;
     cell(row, c.decided_by ? `${c.decided_by}${c.reason ? `: ${c.reason}` : ""}` : "");
     const actions = document.createElement("span");
     for (const [label, decision] of [["Approve", "approve"], ["Reject", "reject"]] as const) {
@@ -475,6 +477,9 @@ function select(k: number) {
   (fig.querySelector("figcaption") as HTMLElement).textContent =
     `candidate ${c.id}: node ${c.node_a} (left) and node ${c.node_b} (right), ${fmt(c.time_gap, 0)} s apart; ` +
     "below, their scans (red: node a, blue: node b) at the graph's estimate and at the match";
+  const held = $<HTMLElement>("#loop-held");
+  held.textContent = c.evidence.held_for_review ? `Held for review: ${c.evidence.held_for_review}` : "";
+  held.hidden = !c.evidence.held_for_review;
   fig.hidden = false;
 }
 

@@ -151,11 +151,15 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
 def test_a_weak_stretch_is_drawn_and_marked_checked(office_server, page):
     """A stretch the scans did not fix (put in the database as the slam stage would): the survey
     map draws it over the map, the review queue lists it with its advice, and "Mark checked"
-    records the reviewer's decision in the database."""
+    records the reviewer's decision in the database. A loop held as ambiguous shows why."""
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
     db.execute("insert into weak_stretch (recording_id, first_scan, last_scan, reasons, length_m, direction_deg, "
                "information, failed_fraction, spread_m, status) values (1, 200, 500, '[\"unconstrained\"]', 8.5, "
                "90.0, 0.12, 0.0, 0.02, 'open')")
+    # and a loop held for review as the verifier holds an ambiguous one, with its reason
+    cid = db.execute("select min(id) from loop_candidate where status = 'pending'").fetchone()[0]
+    db.execute("update loop_candidate set evidence = json_set(evidence, '$.held_for_review', "
+               "'ambiguous: both ends lie in weak stretches of the map') where id = ?", (cid,))
     db.commit()
     sid = db.execute("select id from weak_stretch").fetchone()[0]
     page.goto(office_server["url"])
@@ -174,6 +178,8 @@ def test_a_weak_stretch_is_drawn_and_marked_checked(office_server, page):
     }""")
     assert inside
     page.click("#recordings button.review-loops")
+    page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(1).click()
+    expect(page.locator("#loop-held")).to_have_text("Held for review: ambiguous: both ends lie in weak stretches of the map")
     row = page.locator(f"#weak-stretches tr[data-stretch-id='{sid}']")
     expect(row).to_have_attribute("data-status", "open")
     expect(row.locator("td").nth(4)).to_contain_text("place a landmark")
