@@ -31,6 +31,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--kernel", type=int, default=1, help="cells each side of the scoring window")
     ap.add_argument("--symmetric", action="store_true", help="the local map from scans before and after")
+    ap.add_argument("--ahead", action="store_true", help="the local map from the scans after it only")
     ap.add_argument("--no-extra-beams", action="store_true", help="without the beams that hold a weak direction")
     ap.add_argument("--seen-only", type=float, default=0.0, metavar="M",
                     help="match only the beams that find a surface at the start pose and at it moved by M either "
@@ -62,7 +63,7 @@ def main() -> None:
     for K in range(240, 900, a.every):
         maps = TileMaps(1, spec, slots=1024)
         last = None
-        for k in (range(K - 45, K + 45) if a.symmetric else range(K - 90, K)):
+        for k in (range(K - 45, K + 45) if a.symmetric else range(K + 1, K + 91) if a.ahead else range(K - 90, K)):
             if k == K or (last is not None and math.hypot(*(gt[k][:2] - gt[last][:2])) < sc.lo_integrate_translation):
                 continue
             s = se2.compose(gt[k], mount)
@@ -94,7 +95,7 @@ def main() -> None:
                                         sc.match_iterations)
         ends.append(x - s0[0])
     ends = np.array(ends)
-    print(f"kernel {a.kernel}, map {'before and after' if a.symmetric else 'before'}, "
+    print(f"kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "
           f"{'even beams only' if a.no_extra_beams else 'even beams and the weak-direction ones'}: the climb from the "
           f"true pose ends {100 * ends.mean():+.1f} +- {100 * ends.std():.1f} cm along the corridor ({len(ends)} scans; "
           f"the mean's standard error {100 * ends.std() / np.sqrt(len(ends)):.1f} cm)")
