@@ -20,7 +20,7 @@ import numpy as np
 
 from slamdesk.config import PipelineConfig
 from slamdesk.recording.simulator.sim import simulate
-from slamdesk.recording.simulator.world import Rig, RigPath, Wall, World
+from slamdesk.recording.simulator.world import LidarModel, Rig, RigPath, Wall, World
 from slamdesk.slam import kernels, se2
 from slamdesk.slam.grid import GridSpec
 from slamdesk.slam.lidar_odometry import GRAZING_CHORD_M, GRAZING_MAX_STEP, with_weak_direction_held
@@ -37,6 +37,7 @@ def main() -> None:
                     help="match only the beams that find a surface at the start pose and at it moved by M either "
                          "way in x and y (the same beams at every pose the climb tries)")
     ap.add_argument("--no-turn", action="store_true", help="the climb keeps the true heading")
+    ap.add_argument("--noise", type=float, default=0.03, help="m: the laser's range noise")
     ap.add_argument("--every", type=int, default=60, help="scans between the scans tried")
     a = ap.parse_args()
     L = 100.0
@@ -46,7 +47,7 @@ def main() -> None:
     lower += [(L, 0.0)]
     world = World(name="corridor", walls=[Wall(points=lower), Wall(points=[(L, 0), (L, 2.4)]),
                                           Wall(points=[(L, 2.4), (0, 2.4)]), Wall(points=[(0, 2.4), (0, 0)])],
-                  path=RigPath(waypoints=[(5, 1.2), (40, 1.2)], speed=1.0), rig=Rig(vertical=None, camera=None))
+                  path=RigPath(waypoints=[(5, 1.2), (40, 1.2)], speed=1.0), rig=Rig(horizontal=LidarModel(range_noise=a.noise), vertical=None, camera=None))
     rec = simulate(world, seed=0)
     h = rec.horizontal
     cfg = PipelineConfig()
@@ -95,7 +96,7 @@ def main() -> None:
                                         sc.match_iterations)
         ends.append(x - s0[0])
     ends = np.array(ends)
-    print(f"kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "
+    print(f"range noise {100 * a.noise:.0f} cm, kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "
           f"{'even beams only' if a.no_extra_beams else 'even beams and the weak-direction ones'}: the climb from the "
           f"true pose ends {100 * ends.mean():+.1f} +- {100 * ends.std():.1f} cm along the corridor ({len(ends)} scans; "
           f"the mean's standard error {100 * ends.std() / np.sqrt(len(ends)):.1f} cm)")
