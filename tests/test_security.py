@@ -164,7 +164,7 @@ def test_3_with_users_every_route_needs_a_sign_in_and_the_right_role(client, sto
             continue
         url = path.replace("{name}", "nobody").replace("{side}", "a")
         for key in ("project_id", "recording_id", "job_id", "candidate_id", "landmark_id", "target_id", "span_id",
-                    "index"):
+                    "stretch_id", "index"):
             url = url.replace("{" + key + "}", "1")
         for meth in ops:
             (reads if meth == "get" else mutations).append((meth.upper(), url))
