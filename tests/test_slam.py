@@ -470,13 +470,6 @@ def test_a_door_frame_is_more_than_the_noise_of_a_plain_wall():
     assert info["plain"] < 0.3 and info["door"] > 3 * info["plain"]
 
 
-def test_holding_a_match_along_its_weak_direction_keeps_the_prediction_there():
-    from slamdesk.slam.information import hold_along
-
-    held = hold_along(np.array([1.0, 2.0, 0.1]), np.array([1.5, 1.9, 0.0]), np.array([1.0, 0.0]))
-    assert np.allclose(held, [1.5, 2.0, 0.1])
-
-
 def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     from slamdesk.config import SlamConfig
     from slamdesk.slam.uncertainty import weak_stretches

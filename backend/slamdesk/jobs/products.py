@@ -97,12 +97,12 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
                                "method": c.method if c else None, "decided_by": c.decided_by if c else None,
                                "residual": e.residual})
         submaps = repo.load_submaps(s, recording_id)
+        paths = {p.id: p.path for p in repo.stretch_paths(s, recording_id, include_checked=True)}
         weak = [{"id": w.id, "first_scan": w.first_scan, "last_scan": w.last_scan, "reasons": list(w.reasons),
                  "explanation": [REASONS.get(r, r) for r in w.reasons], "length_m": w.length_m,
                  "direction_deg": w.direction_deg, "status": w.status, "decided_by": w.decided_by,
-                 "path": path.path.tolist() if path is not None else []}
-                for w, path in _with_paths(repo.load_weak_stretches(s, recording_id),
-                                           repo.stretch_paths(s, recording_id, include_checked=True))]
+                 "path": paths[w.id].tolist() if w.id in paths else []}
+                for w in repo.load_weak_stretches(s, recording_id)]
     # with two or more control points the map is in the survey frame: check points compare directly
     frame = "survey" if controls >= 2 else "map"
     if frame == "survey":
@@ -116,7 +116,3 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
                           targets, spans, loops, loop_edges, img, origin, config.map.resolution, frame, weak)
     return build_report(inputs), draw_targets(inputs)
 
-
-def _with_paths(rows, paths):
-    by_id = {p.id: p for p in paths}
-    return [(r, by_id.get(r.id)) for r in rows]

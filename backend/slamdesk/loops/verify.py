@@ -20,9 +20,9 @@ import open3d as o3d
 from ..config import LoopConfig, MapConfig, SlamConfig
 from ..recording.model import ScanStream
 from ..slam import se2
-from ..slam.information import scan_information, weakest_direction
 from ..slam.matcher import ScanMatcher
 from ..slam.result import Node
+from ..slam.uncertainty import scan_weak_direction
 
 
 @dataclass
@@ -71,7 +71,7 @@ class LoopVerifier:
     def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, slam: SlamConfig, map_cfg: MapConfig,
                  weak_ranges: list[tuple[int, int]] | None = None):
         """`weak_ranges`: the (first, last) scans of the weak stretches (slam/uncertainty.py): a
-        loop with an end in one is never accepted automatically."""
+        loop with both ends in them is never accepted automatically (ambiguity)."""
         self.scans, self.nodes, self.cfg = scans, nodes, cfg
         self.weak_ranges = list(weak_ranges or [])
         self.weak_information = slam.weak_information
@@ -134,11 +134,10 @@ class LoopVerifier:
         if hits[0] is not None and hits[1] is not None:
             return (f"both ends lie in weak stretches of the map (scans {hits[0][0]}-{hits[0][1]} and "
                     f"{hits[1][0]}-{hits[1][1]})")
-        r = self.scans.ranges[self.nodes[b].scan_index]
-        r = np.where(r <= self.max_free, r, np.nan)
-        if np.isfinite(r[self.match_beams]).sum() < 3:
+        w = scan_weak_direction(self.scans.ranges[self.nodes[b].scan_index], self.cos_a, self.sin_a,
+                                self.match_beams, self.max_free)
+        if w is None:
             return "node b's scan has almost no returns"
-        w = weakest_direction(scan_information(r, self.cos_a, self.sin_a, self.match_beams))
         if w.information < self.weak_information:
             along = self.nodes[b].pose[2] + self.mount[2] + math.atan2(w.direction[1], w.direction[0])
             return (f"node b's scan does not fix the position along {math.degrees(along) % 180:.0f} degrees "

@@ -6,8 +6,8 @@ A hit on a flat surface fixes the pose only across the surface (its normal n): t
 post, a door frame's edge) fixes both directions. Summed over the beams matched, J^T J is the
 Gauss-Newton information in beams (each beam one unit of range noise); its translational part
 with the rotation left free (the Schur complement) has an eigenvalue near zero along a plain
-corridor: the scan says nothing about how far along the rig is, and a match there slides to
-wherever the map's hits happen to repeat the scan's, mostly back to the previous pose."""
+corridor: the scan says nothing about how far along the rig is, and a match there is pulled
+towards where the map's scans were taken (bench/lo_corridor_bias.py)."""
 
 from __future__ import annotations
 
@@ -62,12 +62,3 @@ def weakest_direction(H: np.ndarray) -> WeakDirection:
     Htt = H[:2, :2] - np.outer(H[:2, 2], H[2, :2]) / H[2, 2] if H[2, 2] > 1e-9 else H[:2, :2]
     w, v = np.linalg.eigh(Htt)
     return WeakDirection(float(max(w[0], 0.0)), float(w[1]), v[:, 0])
-
-
-def hold_along(matched: np.ndarray, predicted: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """The matched pose [x, y, theta] with its translation along the unit `direction` (map
-    frame) taken from the prediction: the match's correction kept only where the scan fixes it."""
-    d = np.asarray(direction, float)
-    out = np.array(matched, float)
-    out[:2] -= d * float(np.dot(out[:2] - predicted[:2], d))
-    return out

@@ -701,9 +701,9 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points):
     at the first hit further away). Returns (normals [n, 2], the minor over the major variance
     [n]) in the sensor frame; NaN where no return or fewer than `min_points` hits.
 
-    A fit over ~0.25 m of hits tilts by ~2 degrees under 3 cm of range noise, where a chord
-    between two hits (surface_at_hits) tilts by ~10: along a plain wall the chords' tilts
-    add up to as much information along the wall as a door frame gives."""
+    A fit over all the hits within ~0.25 m averages out the range noise that tilts a chord
+    between two hits (surface_at_hits): along a plain wall the chords' tilts add up to as much
+    information along the wall as a door frame gives."""
     n = ranges.shape[0]
     normals = np.full((n, 2), np.nan)
     flatness = np.full(n, np.nan)

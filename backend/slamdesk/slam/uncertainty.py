@@ -11,12 +11,12 @@ lie in one for review."""
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import SlamConfig
-from .information import scan_information, weakest_direction
+from .information import WeakDirection, scan_information, weakest_direction
 
 REASONS = {
     "unconstrained": "the scans do not fix the motion along one direction (a plain corridor, one wall in range)",
@@ -35,24 +35,34 @@ class WeakStretch:
     information: float | None = None  # beams: the least any of its scans gave along its weak direction
     failed_fraction: float = 0.0  # the most particles whose match failed at one update
     spread_m: float = 0.0  # the particles' largest spread
-    extra: dict = field(default_factory=dict)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+
+def scan_weak_direction(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, beams: np.ndarray,
+                        max_free: float) -> WeakDirection | None:
+    """One scan's weakest direction (sensor frame) over its matched `beams`, returns beyond
+    `max_free` left out as the matchers leave them; None with fewer than 3 returns."""
+    r = np.where(ranges <= max_free, ranges, np.nan)
+    if np.isfinite(r[beams]).sum() < 3:
+        return None
+    return weakest_direction(scan_information(r, cosa, sina, beams))
 
 
 def scan_weakness(ranges: np.ndarray, angles: np.ndarray, beams: np.ndarray, max_free: float) -> np.ndarray:
     """Every scan's information along its weakest direction and that direction in the sensor
-    frame: [N, 3] (beams, dx, dy); NaN where a scan has fewer than 3 surfaces."""
+    frame: [N, 3] (beams, dx, dy); NaN where a scan has fewer than 3 returns."""
     cosa, sina = np.cos(angles), np.sin(angles)
     out = np.full((ranges.shape[0], 3), np.nan)
     for k in range(ranges.shape[0]):
-        r = np.where(ranges[k] <= max_free, ranges[k], np.nan)
-        if np.isfinite(r[beams]).sum() < 3:
-            continue
-        w = weakest_direction(scan_information(r, cosa, sina, beams))
-        out[k] = w.information, w.direction[0], w.direction[1]
+        w = scan_weak_direction(ranges[k], cosa, sina, beams, max_free)
+        if w is not None:
+            out[k] = w.information, w.direction[0], w.direction[1]
     return out
+
+
+def _mean_axis(angles: np.ndarray) -> float:
+    """The mean of axes (an angle and its opposite are the same axis): half the mean of the
+    doubled angles, radians."""
+    return 0.5 * math.atan2(np.sin(2 * angles).sum(), np.cos(2 * angles).sum())
 
 
 def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
@@ -111,8 +121,7 @@ def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
         if u.any():
             ks = np.arange(a, b + 1)[u]
             ang = np.arctan2(weakness[ks, 2], weakness[ks, 1]) + heading[ks]
-            # an axis, not a heading: the mean of the doubled angles
-            direction = float(np.degrees(0.5 * math.atan2(np.sin(2 * ang).sum(), np.cos(2 * ang).sum())) % 180.0)
+            direction = float(np.degrees(_mean_axis(ang)) % 180.0)
             least = float(np.nanmin(info[ks]))
         out.append(WeakStretch(int(a), int(b), reasons, round(length, 3), direction, least,
                                float(failed[sl].max()), float(spread[sl].max())))
@@ -135,6 +144,6 @@ def weak_axes_of_edges(scan_of_nodes: list[int], poses: np.ndarray, mount: np.nd
             out.append(None)
             continue
         ang = np.arctan2(weakness[weak, 2], weakness[weak, 1]) + poses[weak, 2] + mount[2] - poses[a, 2]
-        t = 0.5 * math.atan2(np.sin(2 * ang).sum(), np.cos(2 * ang).sum())
+        t = _mean_axis(ang)
         out.append(np.array([math.cos(t), math.sin(t)]))
     return out

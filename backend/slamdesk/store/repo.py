@@ -82,8 +82,9 @@ def load_weak_stretches(s: Session, recording_id: int) -> list[m.WeakStretch]:
 
 
 def stretch_paths(s: Session, recording_id: int, max_points: int = 200, include_checked: bool = False):
-    """The recording's open weak stretches as survey.StretchPath: the base's path through each in
-    the current trajectory. A stretch a reviewer marked checked no longer counts against a span."""
+    """The recording's open weak stretches (and the checked ones too, with `include_checked`) as
+    survey.StretchPath: the base's path through each in the current trajectory, at most
+    `max_points` points. A stretch a reviewer marked checked no longer counts against a span."""
     from ..survey import StretchPath
 
     rows = [r for r in load_weak_stretches(s, recording_id) if include_checked or r.status == "open"]
