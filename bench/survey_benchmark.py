@@ -59,6 +59,32 @@ def main() -> None:
         t0 = time.perf_counter()
         run("map", rec_dir, "--out", map_dir, "--seed", args.seed)
         print(f"slamdesk map: {time.perf_counter() - t0:.1f} s")
+    report, rec, checks = span_report(rec_dir, map_dir, controls)
+    out = args.out or Path("out") / f"survey-{rec.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.csv").write_text(report.pop("_csv"))
+    (out / "report.html").write_text(report.pop("_html"))
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    print(f"{rec.name}: graph version {report['graph_version']}, {len(report['spans'])} spans between "
+          f"{len(checks)} check points" + (f"; {len(controls)} control points" if controls else "")
+          + (f"; check points vs surveyed: RMSE {100 * report['check_points']['rmse_m']:.1f} cm, max "
+             f"{100 * report['check_points']['max_m']:.1f} cm" if report["check_points"]["count"] else ""))
+    print(f"{'span':<10}{'reference':>11}{'measured':>11}{'error':>10}")
+    for sp in sorted(report["spans"], key=lambda x: -abs(x["error_m"]))[:10]:
+        print(f"{sp['name']:<10}{sp['reference_m']:>11.4f}{sp['distance_3d_m']:>11.4f}{100 * sp['error_m']:>+8.1f} cm")
+    sm = report["summary"]
+    print(f"(the 10 largest of {len(report['spans'])}) mean {100 * sm['mean_error_m']:+.2f} cm, RMSE "
+          f"{100 * sm['rmse_m']:.2f} cm, max {100 * sm['max_abs_error_m']:.2f} cm; {sm['passed']} of "
+          f"{sm['with_reference']} within 5 cm ({'meets' if sm['all_within_tolerance'] else 'misses'} the bar), "
+          f"{sm['within_2cm']} within 2 cm; report in {out}")
+
+
+def span_report(rec_dir: Path, map_dir: Path, controls: set[str] = frozenset()) -> tuple[dict, object, list[str]]:
+    """The accuracy report of a `slamdesk map` output folder: the recording's ground-truth
+    targets imported through the API, each located where the map puts it, every pair of check
+    points a span. Returns the report (with its CSV and HTML under `_csv`, `_html`), the
+    recording and the check points' names. The map's own database is left as it was."""
+    tmp = Path(tempfile.mkdtemp())
     # work on a copy of the database: the benchmark's targets stay out of the map's own
     data = tmp / "data"
     data.mkdir()
@@ -67,8 +93,6 @@ def main() -> None:
     store = Store(data)
     rec = read_recording(rec_dir)
     gt = rec.ground_truth
-    out = args.out or Path("out") / f"survey-{rec.name}"
-    out.mkdir(parents=True, exist_ok=True)
     # as the dashboard reaches the API: on loopback, with the header that marks its requests
     with TestClient(create_app(store, worker=True), base_url="http://127.0.0.1",
                     headers={"X-Requested-With": "slamdesk"}) as c:
@@ -95,21 +119,11 @@ def main() -> None:
         for a, b in itertools.combinations(checks, 2):
             c.post(f"/api/recordings/{rid}/spans", json={"a": a, "b": b}).raise_for_status()
         report = c.get(f"/api/recordings/{rid}/report").json()
-        (out / "report.json").write_text(json.dumps(report, indent=2))
-        (out / "report.csv").write_text(c.get(f"/api/recordings/{rid}/report.csv").text)
-        (out / "report.html").write_text(c.get(f"/api/recordings/{rid}/report.html").text)
-    print(f"{rec.name}: graph version {report['graph_version']}, {len(report['spans'])} spans between "
-          f"{len(checks)} check points" + (f"; {len(controls)} control points" if controls else "")
-          + (f"; check points vs surveyed: RMSE {100 * report['check_points']['rmse_m']:.1f} cm, max "
-             f"{100 * report['check_points']['max_m']:.1f} cm" if report["check_points"]["count"] else ""))
-    print(f"{'span':<10}{'reference':>11}{'measured':>11}{'error':>10}")
-    for sp in sorted(report["spans"], key=lambda x: -abs(x["error_m"]))[:10]:
-        print(f"{sp['name']:<10}{sp['reference_m']:>11.4f}{sp['distance_3d_m']:>11.4f}{100 * sp['error_m']:>+8.1f} cm")
-    sm = report["summary"]
-    print(f"(the 10 largest of {len(report['spans'])}) mean {100 * sm['mean_error_m']:+.2f} cm, RMSE "
-          f"{100 * sm['rmse_m']:.2f} cm, max {100 * sm['max_abs_error_m']:.2f} cm; {sm['passed']} of "
-          f"{sm['with_reference']} within 5 cm ({'meets' if sm['all_within_tolerance'] else 'misses'} the bar), "
-          f"{sm['within_2cm']} within 2 cm; report in {out}")
+        report["_csv"] = c.get(f"/api/recordings/{rid}/report.csv").text
+        report["_html"] = c.get(f"/api/recordings/{rid}/report.html").text
+    store.close()
+    shutil.rmtree(tmp, ignore_errors=True)
+    return report, rec, checks
 
 
 if __name__ == "__main__":

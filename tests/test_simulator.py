@@ -10,7 +10,7 @@ import pytest
 
 from slamdesk.errors import InputError
 from slamdesk.recording import read_recording
-from slamdesk.recording.simulator import compile_world, load_world, render_panorama, simulate
+from slamdesk.recording.simulator import compile_world, generate_world, load_world, render_panorama, simulate
 from slamdesk.recording.simulator.sim import R_BASE_VERTICAL, cast, mount, scan_lidar, world_from_base
 from slamdesk.recording.simulator.textures import make_texture
 from slamdesk.recording.simulator.world import Appearance, LidarModel, RigPath, Wall, World
@@ -265,3 +265,53 @@ def test_the_optional_pinhole_front_view(tmp_path):
     # front view sees the walls obliquely, the panorama square on)
     ga, gb = a.rgb[both].astype(float).mean(axis=1), b.rgb[both].astype(float).mean(axis=1)
     assert np.corrcoef(ga, gb)[0, 1] > 0.8
+
+
+# -- generated buildings (builtin:random) ---------------------------------------------------------
+
+def test_generated_buildings_are_closed_walkable_and_cover_the_grammar():
+    """Seeds 0-39 (tuning seeds; the benchmark's are 1000-1019): every building is closed (no
+    ray from the path escapes), the path keeps clear of walls, boxes and pillars, the targets lie
+    beside the path, and over the seeds every element of the grammar and every laser occurs."""
+    from slamdesk.recording.simulator.generator import CLEARANCE, LASERS, point_segment_distance, path_clearance
+
+    seen, lasers, odometry = set(), set(), set()
+    rng = np.random.default_rng(0)
+    for seed in range(40):
+        w = generate_world(seed)
+        assert path_clearance(w) >= CLEARANCE, f"seed {seed}: the path comes within {path_clearance(w):.2f} m"
+        assert len(w.targets) >= 6 and len({t.id for t in w.targets}) == len(w.targets)
+        cw = compile_world(w)
+        wp = np.array(w.path.waypoints, float)
+        origins = np.column_stack([wp, np.full(len(wp), 1.0)])
+        ang = rng.uniform(0, 2 * np.pi, (len(wp), 16))
+        dirs = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], -1).reshape(-1, 3)
+        t, *_ = cast(cw, np.repeat(origins, 16, axis=0), dirs)
+        assert np.all(t < 200.0), f"seed {seed}: a ray from the path leaves the building"
+        for tg in w.targets:
+            d = min(point_segment_distance((tg.x, tg.y), a, b) for a, b in zip(wp[:-1], wp[1:]))
+            assert d < 4.5, f"seed {seed}: target {tg.id} is {d:.1f} m from the path"
+        text = w.description
+        seen |= {k for k in ("cross corridor", "offices", "with", "open floor", "dead-end", "plain to the LiDAR",
+                             "longer than 30 m") if k in text.split("; rig")[0]}
+        lasers.add(text.split("rig: ")[1].split(",")[0])
+        odometry.add("with wheel odometry" in text)
+        assert any(t.id.startswith("P") for t in w.targets) or "0 entered" in text and "hall" not in text
+    assert seen == {"cross corridor", "offices", "with", "open floor", "dead-end", "plain to the LiDAR",
+                    "longer than 30 m"}
+    assert lasers == {name for name, _, _ in LASERS} and odometry == {True, False}
+
+
+def test_builtin_random_is_the_seeds_building(tmp_path):
+    assert generate_world(7) == generate_world(7) and generate_world(7) != generate_world(8)
+    assert load_world("builtin:random:7")[0] == generate_world(7)
+    assert load_world("builtin:random", seed=7)[0] == generate_world(7)
+    with pytest.raises(InputError, match="builtin:random:N"):
+        load_world("builtin:random:seven")
+    # written as a world file it reads back as the same world, and a short survey of it simulates
+    p = tmp_path / "w.json"
+    p.write_text(generate_world(3).model_dump_json())
+    w, _ = load_world(str(p))
+    assert w == generate_world(3)
+    rec = simulate(w.model_copy(update={"rig": w.rig.model_copy(update={"camera": None})}), seed=3, duration=1.0)
+    assert rec.horizontal.ranges.shape[1] == w.rig.horizontal.beams and np.isfinite(rec.horizontal.ranges).mean() > 0.9

@@ -287,7 +287,7 @@ def cmd_map(args) -> int:
 def cmd_simulate(args) -> int:
     from .recording.simulator import load_world, write_simulation
 
-    world, base = load_world(args.world)
+    world, base = load_world(args.world, seed=args.seed)
     bar = _Bar(sys.stderr.isatty())
     t0 = time.perf_counter()
     try:
@@ -296,6 +296,18 @@ def cmd_simulate(args) -> int:
     finally:
         bar.close()
     print(f"simulated {world.name} (seed {args.seed}) into {out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_generate_world(args) -> int:
+    from .recording.simulator import generate_world
+
+    world = generate_world(args.seed)
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise SlamdeskError(f"{out}: exists; choose a new file or pass --force")
+    out.write_text(world.model_dump_json(indent=2))
+    print(f"wrote {world.name} to {out}: {world.description}")
     return 0
 
 
@@ -478,12 +490,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_map)
 
     sp = sub.add_parser("simulate", help="simulate a survey of a world (builtin:office-loop, builtin:walking-street, "
-                        "or a world JSON file) into a recording folder with ground truth")
-    sp.add_argument("world", help="builtin:NAME or a world file (docs/world-format.md)")
+                        "builtin:random, or a world JSON file) into a recording folder with ground truth")
+    sp.add_argument("world", help="builtin:NAME, builtin:random (a building generated from --seed) or a world file "
+                    "(docs/world-format.md)")
     sp.add_argument("--out", required=True, help="the recording folder to write (must not exist)")
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--seed", type=int, default=0, help="the sensors' noise, and for builtin:random the building")
     sp.add_argument("--duration", type=float, default=None, help="stop after this many seconds of the path")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("generate-world", help="write the building builtin:random draws from a seed as a world "
+                        "file, to look at or edit")
+    sp.add_argument("--seed", type=int, required=True, help="seeds below 1000 are for tuning; 1000-1019 are "
+                    "bench/generalisation.py's")
+    sp.add_argument("--out", required=True, help="the world JSON file to write")
+    sp.add_argument("--force", action="store_true", help="overwrite --out")
+    sp.set_defaults(func=cmd_generate_world)
 
     sp = sub.add_parser("simulate-calibration", help="simulate checkerboard captures for the LiDAR-camera "
                         "calibration, with a known extrinsic")

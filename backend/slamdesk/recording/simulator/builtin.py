@@ -1,12 +1,15 @@
-"""Built-in worlds, chosen as `builtin:NAME`."""
+"""Built-in worlds, chosen as `builtin:NAME`, and `load_world`, which reads any world spec."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from ...errors import InputError
+from .generator import generate_world
 from .world import Appearance, Box, Cylinder, LightingChange, Pause, RigPath, Roof, SurveyTarget, Wall, World
-
-
-def _rect(x0, y0, x1, y1):
-    return [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]
 
 
 def office_loop() -> World:
@@ -128,3 +131,31 @@ def walking_street() -> World:
 
 
 BUILTIN = {"office-loop": office_loop, "walking-street": walking_street}
+
+
+def load_world(spec: str, seed: int = 0) -> tuple[World, Path | None]:
+    """`builtin:NAME`, `builtin:random` (the building drawn from `seed`), `builtin:random:N`, or
+    a JSON file. Returns the world and the folder image paths are relative to."""
+    if spec.startswith("builtin:"):
+        name = spec.split(":", 1)[1]
+        if name == "random" or name.startswith("random:"):
+            n = name.split(":", 1)[1] if ":" in name else str(seed)
+            if not n.lstrip("-").isdigit():
+                raise InputError(spec, f"expected builtin:random:N with N a whole number, got {n!r}")
+            return generate_world(int(n)), None
+        if name not in BUILTIN:
+            raise InputError(spec, f"no built-in world {name!r}; there are: "
+                             f"{', '.join(sorted(BUILTIN))}, random (a generated building: --seed N)")
+        return BUILTIN[name](), None
+    path = Path(spec)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as e:
+        raise InputError(path, f"cannot be read: {e.strerror}") from None
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"is not valid JSON: {e.msg}", line=e.lineno) from None
+    try:
+        return World.model_validate(data), path.parent
+    except ValidationError as e:
+        err = e.errors()[0]
+        raise InputError(path, err["msg"], field=".".join(str(x) for x in err["loc"]) or None) from None

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-
-from ...errors import InputError
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 XY = tuple[float, float]
 
@@ -169,26 +165,3 @@ class World(_M):
                     "floor": Appearance(style="tiles", seed=4, colour=(120, 120, 125), tile_size=(1.0, 1.0)),
                     "ceiling": Appearance(style="plain", seed=5, colour=(230, 230, 228))}
         return self.appearances.get(name) or defaults[name]
-
-
-def load_world(spec: str) -> tuple[World, Path | None]:
-    """`builtin:NAME` or a JSON file. Returns the world and the folder image paths are relative to."""
-    from .builtin import BUILTIN
-
-    if spec.startswith("builtin:"):
-        name = spec.split(":", 1)[1]
-        if name not in BUILTIN:
-            raise InputError(spec, f"no built-in world {name!r}; there are: {', '.join(sorted(BUILTIN))}")
-        return BUILTIN[name](), None
-    path = Path(spec)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as e:
-        raise InputError(path, f"cannot be read: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        raise InputError(path, f"is not valid JSON: {e.msg}", line=e.lineno) from None
-    try:
-        return World.model_validate(data), path.parent
-    except ValidationError as e:
-        err = e.errors()[0]
-        raise InputError(path, err["msg"], field=".".join(str(x) for x in err["loc"]) or None) from None
