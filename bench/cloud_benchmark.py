@@ -29,7 +29,7 @@ from slamdesk.recording.simulator.sim import _brightness, cast, compile_world, w
 from slamdesk.recording.simulator.truth import seen_colour, surface_distance
 from slamdesk.recording.simulator.world import World
 from slamdesk.recording.tum import read_tum
-from slamdesk.slam import se2
+from slamdesk import se2
 
 
 def calibration_numbers(seeds: int) -> None:

@@ -31,7 +31,7 @@ from survey_benchmark import span_report  # noqa: E402
 from slamdesk.metrics.alignment import rigid_fit_2d  # noqa: E402
 from slamdesk.recording.model import interpolate_poses  # noqa: E402
 from slamdesk.recording.simulator import generate_world  # noqa: E402
-from slamdesk.slam import se2  # noqa: E402
+from slamdesk import se2  # noqa: E402
 from slamdesk.store import Store, repo  # noqa: E402
 from slamdesk.store import models as m  # noqa: E402
 

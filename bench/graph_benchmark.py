@@ -13,7 +13,7 @@ import numpy as np
 
 from slamdesk.config import PipelineConfig
 from slamdesk.graph import GraphEdge, GraphOptions, optimise
-from slamdesk.slam import se2
+from slamdesk import se2
 
 
 def main(n: int = 10_000, loops: int = 500, wrong: float = 0.1, seed: int = 0) -> None:

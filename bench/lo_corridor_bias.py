@@ -21,7 +21,8 @@ import numpy as np
 from slamdesk.config import PipelineConfig
 from slamdesk.recording.simulator.sim import simulate
 from slamdesk.recording.simulator.world import LidarModel, Rig, RigPath, Wall, World
-from slamdesk.slam import kernels, se2
+from slamdesk import se2
+from slamdesk.slam import kernels
 from slamdesk.slam.grid import GridSpec
 from slamdesk.slam.lidar_odometry import GRAZING_CHORD_M, GRAZING_MAX_STEP, with_weak_direction_held
 from slamdesk.slam.rbpf import TileMaps

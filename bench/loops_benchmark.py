@@ -27,7 +27,7 @@ from slamdesk.loops.visual import describe_camera, image_matches
 from slamdesk.loops.vocabulary import ImageDatabase, Vocabulary
 from slamdesk.recording import read_recording
 from slamdesk.recording.model import interpolate_poses
-from slamdesk.slam import se2
+from slamdesk import se2
 from slamdesk.store import Store, repo
 from slamdesk.store import models as m
 

@@ -17,7 +17,8 @@ import numpy as np
 from slamdesk.config import PipelineConfig
 from slamdesk.recording import read_recording
 from slamdesk.recording.model import odometry_at_scans
-from slamdesk.slam import rbpf, se2
+from slamdesk import se2
+from slamdesk.slam import rbpf
 from slamdesk.slam.lidar_odometry import lidar_odometry
 
 

@@ -19,7 +19,7 @@ from slamdesk.config import load_config
 from slamdesk.metrics.alignment import rigid_fit_2d
 from slamdesk.recording import read_recording
 from slamdesk.recording.model import interpolate_poses
-from slamdesk.slam import se2
+from slamdesk import se2
 from slamdesk.slam.lidar_odometry import lidar_odometry
 from slamdesk.slam.rbpf import run_filter
 

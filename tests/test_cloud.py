@@ -198,7 +198,7 @@ def test_the_cloud_stage_on_the_office_loop(office, office_map):
     from slamdesk.metrics.alignment import rigid_fit_2d
     from slamdesk.recording.model import interpolate_poses
     from slamdesk.recording.tum import read_tum
-    from slamdesk.slam import se2
+    from slamdesk import se2
 
     world = World.model_validate_json((office / "ground_truth" / "world.json").read_text())
     gt = read_recording(office).ground_truth

@@ -11,7 +11,7 @@ from sqlalchemy import select
 
 from slamdesk.graph import ControlPoint, GraphEdge, GraphOptions, LandmarkObservation, correct_scan_poses, optimise
 from slamdesk.recording import read_recording
-from slamdesk.slam import se2
+from slamdesk import se2
 from slamdesk.store import Store, repo
 from slamdesk.store import models as m
 

@@ -13,7 +13,7 @@ from slamdesk.config import PipelineConfig
 from slamdesk.loops.lidar import lidar_candidates
 from slamdesk.loops.verify import LoopVerifier
 from slamdesk.recording import read_recording
-from slamdesk.slam import se2
+from slamdesk import se2
 from slamdesk.slam.keyframes import select_nodes
 from slamdesk.store import Store, repo
 from slamdesk.store import models as m

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from slamdesk.metrics.relations import evaluate_relations
-from slamdesk.slam import se2
+from slamdesk import se2
 from slamdesk.slam.grid import GridSpec, integrate_scans, occupancy
 
 

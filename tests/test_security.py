@@ -20,7 +20,8 @@ from sqlalchemy import select, text
 from apitools import BROWSER_HEADERS, api_client, wait_job
 from slamdesk.errors import InputError
 from slamdesk.jobs import create_job, run_job
-from slamdesk.jobs.pipeline import JobLost, StageContext, claim, fence
+from slamdesk.jobs.context import JobLost, StageContext, fence
+from slamdesk.jobs.pipeline import claim
 from slamdesk.recording import Camera, CameraModel, Recording, ScanStream, read_recording
 from slamdesk.recording.folder import read_recording_folder, write_recording_folder
 from slamdesk.store import Store

@@ -14,7 +14,7 @@ from slamdesk.recording.simulator import compile_world, generate_world, load_wor
 from slamdesk.recording.simulator.sim import R_BASE_VERTICAL, cast, mount, scan_lidar, world_from_base
 from slamdesk.recording.simulator.textures import make_texture
 from slamdesk.recording.simulator.world import Appearance, LidarModel, RigPath, Wall, World
-from slamdesk.slam import se2
+from slamdesk import se2
 
 
 def box_room(ceiling=2.5, **kw) -> World:

@@ -9,7 +9,8 @@ from datapaths import FR079, FR079_RELATIONS, HOSPITAL, INTEL, INTEL_RELATIONS, 
 from slamdesk.config import PipelineConfig
 from slamdesk.metrics.relations import evaluate_relations, read_relations
 from slamdesk.recording import odometry_at_scans, read_recording
-from slamdesk.slam import kernels, se2
+from slamdesk import se2
+from slamdesk.slam import kernels
 from slamdesk.slam.keyframes import select_nodes
 from slamdesk.slam.matcher import ScanMatcher
 from slamdesk.slam.lidar_odometry import lidar_odometry

@@ -1,8 +1,8 @@
 """The 3D coloured cloud: vertical scans placed along the trajectory (assembly), coloured from
 the panoramas with occlusion (colour), and the LiDAR-camera calibration (calibration)."""
 
-from .assembly import Cloud, assemble, planar_transform, remove_outliers, voxel_downsample
+from .assembly import Cloud, assemble, remove_outliers, voxel_downsample
 from .colour import ColourOptions, camera_poses, colour_cloud
 
-__all__ = ["Cloud", "ColourOptions", "assemble", "camera_poses", "colour_cloud", "planar_transform",
+__all__ = ["Cloud", "ColourOptions", "assemble", "camera_poses", "colour_cloud",
            "remove_outliers", "voxel_downsample"]

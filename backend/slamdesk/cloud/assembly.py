@@ -39,15 +39,6 @@ class Cloud:
             return cls(z["xyz"], z["rgb"], z["coloured"], z["scan_index"], z["image_index"])
 
 
-def planar_transform(pose) -> np.ndarray:
-    """4x4 of a planar pose (x, y, theta) with z = 0."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[0, 3], T[1, 3] = pose[0], pose[1]
-    return T
-
-
 def assemble(stream: ScanStream, traj_t: np.ndarray, traj_poses: np.ndarray, max_range: float | None = None,
              min_range: float | None = None) -> Cloud:
     """Every valid beam of `stream` in the map frame. A scan's base pose is the trajectory

@@ -19,7 +19,8 @@ import numpy as np
 
 from ..recording.model import Camera, interpolate_poses
 from . import kernels
-from .assembly import Cloud, planar_transform
+from .. import se2
+from .assembly import Cloud
 
 
 @dataclass
@@ -38,7 +39,7 @@ def camera_poses(camera: Camera, traj_t: np.ndarray, traj_poses: np.ndarray) -> 
     t = np.asarray(camera.timestamps, np.float64)
     inside = np.flatnonzero((t >= traj_t.min()) & (t <= traj_t.max()))
     base = interpolate_poses(traj_t, traj_poses, t[inside])
-    T = np.stack([planar_transform(p) @ camera.T_base_camera for p in base]) if len(inside) else np.zeros((0, 4, 4))
+    T = np.stack([se2.to_matrix(p) @ camera.T_base_camera for p in base]) if len(inside) else np.zeros((0, 4, 4))
     return T, inside
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import se2
 from ..recording.model import interpolate_poses
 
 
@@ -43,7 +44,7 @@ def trajectory_change(t_before: np.ndarray, p_before: np.ndarray, t_after: np.nd
         return TrajectoryChange(z, np.zeros((0, 3)), np.zeros((0, 3)), z, z)
     before = interpolate_poses(np.asarray(t_before, float), np.asarray(p_before, float), t_after)
     d = np.hypot(*(p_after[:, :2] - before[:, :2]).T)
-    rot = (p_after[:, 2] - before[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    rot = se2.wrap(p_after[:, 2] - before[:, 2])
     return TrajectoryChange(t_after, before, p_after, d, rot)
 
 

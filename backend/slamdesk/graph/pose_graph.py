@@ -23,7 +23,7 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from ..slam import se2
+from .. import se2
 
 
 def X(i: int) -> int:

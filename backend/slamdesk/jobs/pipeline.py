@@ -17,6 +17,7 @@ from ..store import models as m
 from ..store import repo
 from ..store.models import utcnow
 from . import stages
+from .context import JobCancelled, JobLost, StageContext, fence, owned
 
 # The whole pipeline, in order.
 PIPELINE_ORDER = ("import", "slam", "loops", "optimise", "render", "cloud")
@@ -33,14 +34,6 @@ STAGES: dict[str, Callable] = {
 DEFAULT_STAGES = ["import", "slam", "loops", "optimise", "cloud"]
 HEARTBEAT_S = 2.0
 log = logging.getLogger("slamdesk.jobs")
-
-
-class JobCancelled(Exception):
-    pass
-
-
-class JobLost(Exception):
-    """Another worker took the job over (this one's heartbeat went stale): stop without writing."""
 
 
 def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
@@ -106,77 +99,11 @@ def request_cancel(store: Store, job_id: int, actor: str = "cli") -> str:
         return job.status
 
 
-def _owned(job_id: int, worker: str, attempt: int):
-    """The job row as long as this worker's attempt still owns it."""
-    return (m.Job.id == job_id, m.Job.worker == worker, m.Job.attempts == attempt, m.Job.status == "running")
-
-
-def fence(s, job_id: int, worker: str, attempt: int) -> None:
-    """Inside a write transaction: take the job's row for this worker's attempt, or raise
-    JobLost. The conditional update holds the row (SQLite: the database) until the commit, so a
-    stage's outputs are committed only by the attempt that owns the job, and at most once."""
-    res = s.execute(update(m.Job).where(*_owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
-    if res.rowcount != 1:
-        raise JobLost(f"job {job_id} is no longer run by {worker} (attempt {attempt})")
-
-
-class StageContext:
-    def __init__(self, store: Store, job: m.Job, stage: str, on_progress: Callable | None, actor: str,
-                 worker: str = "inline", attempt: int = 0):
-        self.store = store
-        self.worker, self.attempt = worker, attempt
-        self.job_id = job.id
-        self.project_id = job.project_id
-        self.recording_id = job.recording_id
-        self.config = PipelineConfig.model_validate(job.config)
-        self.seed = job.seed
-        self.stage = stage
-        self.actor = actor
-        self._on_progress = on_progress
-        self._last_write = 0.0
-        self._recording = None
-        self.finished = False
-
-    def recording(self):
-        if self._recording is None:
-            self._recording = stages.load_recording_of(self.store, self.recording_id)
-        return self._recording
-
-    def progress(self, fraction: float, message: str = "") -> None:
-        """Report progress of this stage (0..1); raises JobCancelled if a cancel was asked for."""
-        if self._on_progress:
-            self._on_progress(self.stage, fraction, message)
-        now = time.monotonic()
-        if now - self._last_write < 0.25 and fraction < 1.0:
-            return
-        self._last_write = now
-        with self.store.session() as s:
-            fence(s, self.job_id, self.worker, self.attempt)
-            job = s.get(m.Job, self.job_id)
-            if job.cancel_requested:
-                raise JobCancelled()
-            job.fraction, job.message = float(fraction), message
-
-    def finish(self, commit: Callable) -> None:
-        """Write the stage's outputs and mark it finished, in one transaction, fenced to this
-        worker's attempt."""
-        with self.store.session() as s:
-            fence(s, self.job_id, self.worker, self.attempt)
-            job = s.get(m.Job, self.job_id)
-            if job.cancel_requested:
-                raise JobCancelled()
-            out = commit(s) or {}
-            job = s.get(m.Job, self.job_id)
-            job.finished_stages = [*job.finished_stages, self.stage]
-            job.report = {**job.report, self.stage: {**job.report.get(self.stage, {}), **out}}
-        self.finished = True
-
-
 def _heartbeat(store: Store, job_id: int, worker: str, attempt: int, stop: threading.Event) -> None:
     while not stop.wait(HEARTBEAT_S):
         try:
             with store.session() as s:
-                res = s.execute(update(m.Job).where(*_owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
+                res = s.execute(update(m.Job).where(*owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
             if res.rowcount != 1:
                 return  # taken over: the stage finds out at its next progress or commit
         except Exception as e:  # a busy database must not kill the job; the next beat retries

@@ -5,10 +5,8 @@ was interrupted leaves nothing behind and simply runs again."""
 from __future__ import annotations
 
 import shutil
-import threading
 import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,17 +14,16 @@ from ..errors import InputError
 from ..recording import read_recording
 from ..recording.paths import slug
 from ..recording.readers import detect_format
-from ..recording.folder import read_recording_folder, write_recording_folder
+from ..recording.folder import write_recording_folder
 from ..slam.mapper import run_slam
 from ..slam.submaps import build_submaps
 from ..store import models as m
 from ..store import repo
-
-if TYPE_CHECKING:
-    from .pipeline import StageContext
+from .context import StageContext
 
 
-def stage_import(ctx: "StageContext") -> None:
+
+def stage_import(ctx: StageContext) -> None:
     """Read the input (any supported format) and keep it as a native recording folder."""
     with ctx.store.session() as s:
         job = s.get(m.Job, ctx.job_id)
@@ -78,7 +75,7 @@ def discard_upload(store, path: Path) -> None:
         shutil.rmtree(uploads / p.relative_to(uploads).parts[0], ignore_errors=True)
 
 
-def stage_slam(ctx: "StageContext") -> None:
+def stage_slam(ctx: StageContext) -> None:
     """2D SLAM (the particle filter): a pose for every scan, nodes, odometry edges, sub-maps."""
     rec = ctx.recording()
     res = run_slam(rec, ctx.config, ctx.seed, progress=lambda f, msg: ctx.progress(0.95 * f, msg))
@@ -93,7 +90,7 @@ def stage_slam(ctx: "StageContext") -> None:
     ctx.finish(commit)
 
 
-def stage_loops(ctx: "StageContext") -> None:
+def stage_loops(ctx: StageContext) -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
     from ..loops.lidar import lidar_candidates
     from ..loops.verify import LoopVerifier
@@ -144,7 +141,7 @@ def stage_loops(ctx: "StageContext") -> None:
     ctx.finish(commit)
 
 
-def stage_optimise(ctx: "StageContext") -> None:
+def stage_optimise(ctx: StageContext) -> None:
     """The pose graph with the accepted loops and the landmarks, optimised; every scan's pose
     corrected and refined against the new map; the sub-maps re-rendered; a new graph version."""
     from ..graph import GraphOptions, correct_scan_poses, optimise
@@ -198,7 +195,7 @@ def stage_optimise(ctx: "StageContext") -> None:
     ctx.finish(commit)
 
 
-def stage_render(ctx: "StageContext") -> None:
+def stage_render(ctx: StageContext) -> None:
     """(Re-)render the sub-maps from the node scans at the current node poses."""
     rec = ctx.recording()
     with ctx.store.session() as s:
@@ -219,7 +216,7 @@ def stage_render(ctx: "StageContext") -> None:
     ctx.finish(commit)
 
 
-def stage_cloud(ctx: "StageContext") -> None:
+def stage_cloud(ctx: StageContext) -> None:
     """The 3D cloud: the vertical scans along the latest trajectory, coloured from the panoramas,
     thinned and cleaned as configured, kept as a file the database points to."""
     from ..cloud import ColourOptions, assemble, colour_cloud, remove_outliers, voxel_downsample
@@ -271,33 +268,3 @@ def stage_cloud(ctx: "StageContext") -> None:
         raise
     for old in stale:
         ctx.store.path(old).unlink(missing_ok=True)
-
-
-def load_recording_of(store, recording_id: int):
-    with store.session() as s:
-        row = repo.get_or_404(s, m.Recording, recording_id)
-        folder = store.path(row.folder)
-    return read_recording_folder(folder)
-
-
-_recordings: dict[tuple[str, float], object] = {}
-_recordings_lock = threading.Lock()
-
-
-def cached_recording(store, recording_id: int):
-    """A recording read once and kept (the last two), for the readers that ask again and again:
-    the review endpoints (once per image or overlay) and the viewer. Reading a large recording
-    folder takes seconds. Keyed by the folder and its recording.json's mtime, so a re-imported
-    folder is read again. The stages read their own (`load_recording_of`)."""
-    with store.session() as s:
-        folder = store.path(repo.get_or_404(s, m.Recording, recording_id).folder)
-    meta = folder / "recording.json"
-    key = (str(folder), meta.stat().st_mtime if meta.exists() else 0.0)
-    with _recordings_lock:  # requests run in a thread pool: one reads, the others wait for it
-        rec = _recordings.get(key)
-        if rec is None:
-            rec = read_recording_folder(folder)
-            while len(_recordings) >= 2:
-                _recordings.pop(next(iter(_recordings)))
-            _recordings[key] = rec
-    return rec

@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from ..config import LoopConfig
-from ..slam import se2
+from .. import se2
 from .verify import LoopCandidate, LoopVerifier
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..slam import se2
+from .. import se2
 
 
 def scan_in_base(stream, index: int) -> np.ndarray:

@@ -19,7 +19,7 @@ import open3d as o3d
 
 from ..config import LoopConfig, MapConfig, SlamConfig
 from ..recording.model import ScanStream
-from ..slam import se2
+from .. import se2
 from ..slam.matcher import ScanMatcher
 from ..slam.result import Node
 from ..slam.uncertainty import scan_weak_direction

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import se2
 from ..errors import InputError
 
 
@@ -71,17 +72,6 @@ def _key(t: float) -> int:
     return int(round(t * 1e6))
 
 
-def _compose_inv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a^-1 ⊕ b for SE(2) poses [.., 3]."""
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    out = np.empty(np.broadcast(a, b).shape)
-    out[..., 0] = c * dx + s * dy
-    out[..., 1] = -s * dx + c * dy
-    out[..., 2] = np.arctan2(np.sin(b[..., 2] - a[..., 2]), np.cos(b[..., 2] - a[..., 2]))
-    return out
-
-
 def evaluate_relations(timestamps: np.ndarray, poses: np.ndarray, relations: np.ndarray) -> RelationsResult:
     index = {}
     for i, t in enumerate(timestamps):
@@ -98,8 +88,8 @@ def evaluate_relations(timestamps: np.ndarray, poses: np.ndarray, relations: np.
         raise InputError("relations", "no relation timestamp matches a pose of the trajectory "
                                       "(are the trajectory's timestamps the log's ipc timestamps?)")
     ref = relations[keep][:, [2, 3, 7]]
-    est = _compose_inv(poses[i1], poses[i2])
-    err = _compose_inv(ref, est)
+    est = se2.between(poses[i1], poses[i2])
+    err = se2.between(ref, est)
     te = np.hypot(err[:, 0], err[:, 1])
     re = np.degrees(np.abs(err[:, 2]))
     return RelationsResult(len(keep), missing, float(te.mean()), float(te.std()),

@@ -12,6 +12,8 @@ from typing import Literal
 
 import numpy as np
 
+from .. import se2
+
 
 def identity4() -> np.ndarray:
     return np.eye(4, dtype=np.float64)
@@ -169,5 +171,5 @@ def interpolate_poses(t_src: np.ndarray, poses: np.ndarray, t_query: np.ndarray)
     out[:, 0] = np.interp(t_query, ts, p[:, 0])
     out[:, 1] = np.interp(t_query, ts, p[:, 1])
     out[:, 2] = np.interp(t_query, ts, th)
-    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    out[:, 2] = se2.wrap(out[:, 2])
     return out

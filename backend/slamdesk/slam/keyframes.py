@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..config import SlamConfig
-from . import se2
+from .. import se2
 from .result import Node, OdometryEdge
 
 

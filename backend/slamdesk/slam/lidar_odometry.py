@@ -12,7 +12,8 @@ from typing import Callable
 import numpy as np
 
 from ..config import MapConfig, SlamConfig
-from . import kernels, se2
+from .. import se2
+from . import kernels
 from .grid import GridSpec
 from .rbpf import TileMaps
 

@@ -7,7 +7,7 @@ from typing import Callable
 from ..config import PipelineConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
-from . import se2
+from .. import se2
 from .keyframes import motion_agrees, odometry_edges, select_nodes
 from .lidar_odometry import lidar_odometry
 from .passthrough import odometry_passthrough

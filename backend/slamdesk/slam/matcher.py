@@ -15,7 +15,8 @@ import cv2
 import numpy as np
 
 from ..config import MapConfig, SlamConfig
-from . import kernels, se2
+from .. import se2
+from . import kernels
 from .rbpf import ParticleFilter
 
 

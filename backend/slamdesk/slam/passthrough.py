@@ -11,7 +11,7 @@ from __future__ import annotations
 from ..config import SlamConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
-from . import se2
+from .. import se2
 from .keyframes import odometry_edges, select_nodes
 from .result import SlamResult
 

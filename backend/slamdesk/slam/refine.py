@@ -15,7 +15,7 @@ import numpy as np
 
 from ..config import MapConfig, SlamConfig
 from ..recording.model import ScanStream
-from . import se2
+from .. import se2
 from .matcher import ScanMatcher
 from .result import Node
 

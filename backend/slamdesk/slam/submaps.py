@@ -9,7 +9,7 @@ import numpy as np
 
 from ..config import MapConfig
 from ..recording.model import ScanStream
-from . import se2
+from .. import se2
 from .grid import CountGrid, GridSpec, integrate_scans
 from .result import Node, Submap
 

@@ -16,7 +16,7 @@ import numpy as np
 from sqlalchemy import select
 
 from ..errors import NotFound
-from ..jobs.stages import cached_recording
+from ..store.recordings import cached_recording
 from ..store import Store
 from ..store import models as m
 from ..store.models import utcnow

@@ -14,7 +14,7 @@ from sqlalchemy import select
 from ..cloud import Cloud
 from ..errors import NotFound
 from ..export.occupancy import OCCUPIED, UNKNOWN, occupancy_image
-from ..jobs.stages import cached_recording
+from ..store.recordings import cached_recording
 from ..recording.model import interpolate_poses
 from ..store import Store
 from ..store import models as m

@@ -12,9 +12,9 @@ from sqlalchemy.orm import Session
 
 from ...errors import Conflict, InputError, NotFound
 from ...jobs import queue_reoptimisation
-from ...jobs.stages import cached_recording
+from ...store.recordings import cached_recording
 from ...loops.overlay import end_image
-from ...slam import se2
+from ... import se2
 from ...store import Store
 from ...store import models as m
 from ...store import repo

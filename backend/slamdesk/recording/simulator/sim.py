@@ -13,6 +13,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from ... import se2
 from ..model import Camera, CameraModel, GroundTruth, Odometry, Recording, ScanStream, Target
 from . import raycast
 from .textures import make_texture
@@ -118,7 +119,7 @@ class Motion:
         span = np.maximum(self.ends[k] - self.starts[k], 1e-12)
         f = np.clip((t - self.starts[k]) / span, 0.0, 1.0)[:, None]
         p = self.p0[k] + f * (self.p1[k] - self.p0[k])
-        p[:, 2] = (p[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        p[:, 2] = se2.wrap(p[:, 2])
         return p
 
 
@@ -148,7 +149,7 @@ def plan_motion(world: World) -> Motion:
             break
         d = wp[i + 1] - wp[i]
         new_heading = math.atan2(d[1], d[0])
-        turn = (new_heading - heading + math.pi) % (2 * math.pi) - math.pi
+        turn = float(se2.wrap(new_heading - heading))
         if abs(turn) > 1e-9:
             add(abs(turn) / TURN_RATE, np.array([wp[i][0], wp[i][1], heading]),
                 np.array([wp[i][0], wp[i][1], heading + turn]))
@@ -364,8 +365,6 @@ def simulate(world: World, seed: int = 0, image_dir: Path | None = None, base_di
 
 
 def _drifting_odometry(poses: np.ndarray, rig, rng) -> np.ndarray:
-    from ...slam import se2
-
     d = se2.between(poses[:-1], poses[1:])
     dist = np.hypot(d[:, 0], d[:, 1])
     s_t, s_r = rig.odometry_noise

@@ -37,24 +37,24 @@ def target_in_map(target_xyz, stream, truth_t: np.ndarray, truth_poses: np.ndarr
     `stream` that passed nearest to it (by the true trajectory), and out again through that
     scan's estimated pose. What a perfect click on the target in the cloud gives; returns the
     map xyz and the scan's index."""
+    from ... import se2
     from ..model import interpolate_poses
-    from ...cloud.assembly import planar_transform
 
     p = np.asarray(target_xyz, np.float64)
     t = np.asarray(stream.timestamps, np.float64)
     inside = (t >= max(truth_t.min(), est_t.min())) & (t <= min(truth_t.max(), est_t.max()))
     idx = np.flatnonzero(inside)
     true_at = interpolate_poses(truth_t, truth_poses, t[idx])
-    sensor = np.einsum("nij,j->ni", np.stack([planar_transform(q) for q in true_at]) @ stream.T_base_sensor,
+    sensor = np.einsum("nij,j->ni", np.stack([se2.to_matrix(q) for q in true_at]) @ stream.T_base_sensor,
                        np.array([0.0, 0.0, 0.0, 1.0]))[:, :3]
     # the scans whose plane passes through the point (its plane: normal = the sensor's z axis),
     # and of those the one that saw it from nearest (a place passed twice)
-    normals = np.stack([planar_transform(q)[:3, :3] @ stream.T_base_sensor[:3, 2] for q in true_at])
+    normals = np.stack([se2.to_matrix(q)[:3, :3] @ stream.T_base_sensor[:3, 2] for q in true_at])
     off_plane = np.abs(np.einsum("ni,ni->n", p - sensor, normals))
     rng = np.linalg.norm(p - sensor, axis=1)
     through = off_plane < 0.05
     k = int(np.flatnonzero(through)[np.argmin(rng[through])]) if through.any() else int(np.argmin(off_plane))
-    T_true = planar_transform(true_at[k])
-    T_est = planar_transform(interpolate_poses(est_t, est_poses, t[idx[k:k + 1]])[0])
+    T_true = se2.to_matrix(true_at[k])
+    T_est = se2.to_matrix(interpolate_poses(est_t, est_poses, t[idx[k:k + 1]])[0])
     q = T_est @ np.linalg.inv(T_true) @ np.append(p, 1.0)
     return q[:3], int(idx[k])

@@ -1,4 +1,6 @@
-"""SE(2) pose algebra on arrays [..., 3] = (x, y, theta)."""
+"""SE(2) pose algebra on arrays [..., 3] = (x, y, theta): the one place poses are composed,
+inverted and angles wrapped, for every layer (readers, simulator, SLAM, loops, graph, cloud,
+metrics). The numba kernels (slam/kernels.py) inline the same formulas."""
 
 from __future__ import annotations
 
@@ -38,3 +40,12 @@ def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def from_matrix(T: np.ndarray) -> np.ndarray:
     """The planar part (x, y, yaw) of a 4x4 transform."""
     return np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
+
+
+def to_matrix(pose) -> np.ndarray:
+    """The 4x4 transform of a planar pose (x, y, theta) with z = 0."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3], T[1, 3] = pose[0], pose[1]
+    return T

@@ -1,0 +1,40 @@
+"""Reading a stored recording's folder: once per stage (`load_recording_of`), or through a
+small cache for the readers that ask again and again (`cached_recording`)."""
+
+from __future__ import annotations
+
+import threading
+
+from ..recording.folder import read_recording_folder
+from . import models as m
+from . import repo
+
+
+def load_recording_of(store, recording_id: int):
+    with store.session() as s:
+        row = repo.get_or_404(s, m.Recording, recording_id)
+        folder = store.path(row.folder)
+    return read_recording_folder(folder)
+
+
+_recordings: dict[tuple[str, float], object] = {}
+_recordings_lock = threading.Lock()
+
+
+def cached_recording(store, recording_id: int):
+    """A recording read once and kept (the last two), for the readers that ask again and again:
+    the review endpoints (once per image or overlay) and the viewer. Reading a large recording
+    folder takes seconds. Keyed by the folder and its recording.json's mtime, so a re-imported
+    folder is read again. The stages read their own (`load_recording_of`)."""
+    with store.session() as s:
+        folder = store.path(repo.get_or_404(s, m.Recording, recording_id).folder)
+    meta = folder / "recording.json"
+    key = (str(folder), meta.stat().st_mtime if meta.exists() else 0.0)
+    with _recordings_lock:  # requests run in a thread pool: one reads, the others wait for it
+        rec = _recordings.get(key)
+        if rec is None:
+            rec = read_recording_folder(folder)
+            while len(_recordings) >= 2:
+                _recordings.pop(next(iter(_recordings)))
+            _recordings[key] = rec
+    return rec
