@@ -64,6 +64,26 @@ def test_verification_recovers_the_true_relative_pose(office_truth):
     assert one.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar").status == "accepted"
 
 
+def test_a_loop_that_moves_the_map_further_than_it_can_drift_goes_to_review(office_truth):
+    """The right match, but the map has node b 10 m away from it after some 100 m walked (a map
+    drifts by a fraction of a percent of that): held for review with the reason, not accepted."""
+    rec, truth = office_truth
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    a, b = _revisit(nodes, truth)
+    right = nodes[b].pose.copy()
+    nodes[b].pose = se2.compose(nodes[b].pose, [10.0, 0.0, 0.0])
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    cand = ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual", initial=right)
+    assert cand is not None and cand.status == "pending", cand.evidence
+    assert cand.evidence["held_for_review"].startswith("implausible") and "10.0" in cand.evidence["implausible"]
+    want = se2.between(truth[nodes[a].scan_index], truth[nodes[b].scan_index])
+    assert math.hypot(*se2.between(want, cand.delta)[:2]) < 0.03  # the match itself is right: a reviewer approves it
+    # within what the map can drift, the same match is accepted
+    nodes[b].pose = se2.compose(right, [0.6, 0.0, 0.0])
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    assert ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual", initial=right).status == "accepted"
+
+
 def test_a_wrong_place_is_not_accepted(office_truth):
     """Node b taken to be where node a is, though it is 10 m away: no candidate, or one for review."""
     rec, truth = office_truth

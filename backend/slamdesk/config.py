@@ -157,6 +157,12 @@ class LoopConfig(_Section):
     accept_max_sigma: float = Field(0.05, gt=0, description="m: the match's largest positional sigma")
     accept_min_constraint: float = Field(0.1, ge=0, le=1, description="the scan's walls: smallest / largest "
                                          "eigenvalue of sum(n n^T) of their normals (a corridor: near 0)")
+    accept_max_drift_per_m: float = Field(
+        0.05, ge=0, description="a loop that moves its later node further from where the map has it than this "
+        "fraction of the trajectory walked between the two (plus accept_max_drift_floor_m) goes to review: no "
+        "working map drifts that much (Intel at most 0.0095, FR079 0.006), a match at another place that looks "
+        "the same does")
+    accept_max_drift_floor_m: float = Field(0.5, ge=0)
 
 
 class GraphConfig(_Section):

@@ -144,6 +144,18 @@ class LoopVerifier:
                     f"({w.information:.2f} beams): the match could slide along it")
         return None
 
+    def implausible(self, a: int, b: int, correction: float) -> str | None:
+        """Why a loop moves node b further than the map can have drifted, or None. The filter's
+        map drifts by a small fraction of the distance walked; a loop that asks for more is a
+        match at another place that looks the same (a second T junction, an identical office),
+        or a map that has broken, and either way a reviewer should see it before it is used."""
+        walked = float(self.travelled[b] - self.travelled[a])
+        limit = self.cfg.accept_max_drift_floor_m + self.cfg.accept_max_drift_per_m * walked
+        if correction <= limit:
+            return None
+        return (f"it would move node b {correction:.2f} m from where the map has it, more than the {limit:.2f} m "
+                f"the map can have drifted over the {walked:.0f} m walked between the two")
+
     def unverified(self, a: int, b: int, method: str, image_score: float | None = None) -> LoopCandidate:
         """A candidate that scan matching could not confirm, for review: the relative pose of the
         current estimate, a weak information, no automatic acceptance."""
@@ -208,7 +220,8 @@ class LoopVerifier:
                 and icp.inlier_rmse <= cfg.accept_icp_rmse and agrees and sig <= cfg.accept_max_sigma
                 and constraint >= cfg.accept_min_constraint)
         ambiguous = self.ambiguity(a, b) if auto else None
-        auto = auto and ambiguous is None
+        implausible = self.implausible(a, b, math.hypot(moved[0], moved[1])) if auto and ambiguous is None else None
+        auto = auto and ambiguous is None and implausible is None
         return LoopCandidate(
             a, b, delta, 0.5 * (info + info.T), method, "accepted" if auto else "pending",
             float(m.score), float(m.matched_fraction), float(icp.fitness), float(icp.inlier_rmse),
@@ -219,4 +232,5 @@ class LoopVerifier:
              "rotation_change_deg": float(math.degrees(abs(moved[2]))),
              "travelled_between_m": float(self.travelled[b] - self.travelled[a]),
              "search_score": float(m.search_score), "match_pose": m.pose.tolist(), "local_map_nodes": self._map_nodes,
-             **({"held_for_review": f"ambiguous: {ambiguous}", "ambiguous": ambiguous} if ambiguous else {})})
+             **({"held_for_review": f"ambiguous: {ambiguous}", "ambiguous": ambiguous} if ambiguous else {}),
+             **({"held_for_review": f"implausible: {implausible}", "implausible": implausible} if implausible else {})})
