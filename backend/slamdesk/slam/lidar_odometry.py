@@ -56,151 +56,186 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
                    restarts: list[int] | None = None) -> np.ndarray:
     """A base pose for every scan [N, 3], in the frame of the first. `beams`: those to match
     (ScanStream.match_beams; None: every beam, evenly subsampled). `restarts`, if given, gets the
-    scans where the local maps started again (lo_restart_after).
+    scans where the local maps started again (lo_restart_after)."""
+    lo = LidarOdometry(angles, mount, range_max, cfg, map_cfg, beams)
+    poses = lo.run(timestamps, ranges, progress)
+    if restarts is not None:
+        restarts.extend(lo.restarts)
+    return poses
+
+
+class LidarOdometry:
+    """Scan-to-local-map odometry over one scan stream.
 
     Guards against the failure of scan-to-local-map odometry, a runaway: a match that slides
     feeds the velocity that predicts the next one, and the local map, built at the wrong
     poses, agrees with it. So the motion per scan is capped by the rig's top speed
     (`lo_max_speed`), a match past the cap is searched again around the standstill pose, and
     only well-matched scans are added to the local map."""
-    restarts = [] if restarts is None else restarts
-    res = map_cfg.resolution
-    spec = GridSpec(res, map_cfg.grid_size, cfg.filter_tile_size)
-    maps = TileMaps(2, spec, slots=1024)
-    max_free = min(map_cfg.max_free_range, range_max)
-    cos_all, sin_all = np.cos(angles), np.sin(angles)
-    idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))) \
-        if beams is None else np.asarray(beams, np.int64)
-    sig2_score = (cfg.score_sigma_cells * res) ** 2
-    sig2_lik = 2 * cfg.likelihood_sigma ** 2
-    null_lik = -cfg.null_distance ** 2 / sig2_lik
-    N = ranges.shape[0]
-    poses = np.zeros((N, 3))
-    scans_in = [0, 0]  # scans integrated into each local map
-    started = [True, False]
-    active = 0  # the map matched against: the one with more scans
-    last_integrated = np.zeros(3)
-    velocity = np.zeros(3)  # per scan, in the previous pose's frame
-    good_velocity = np.zeros(3)  # ... at the last well-matched scan
-    lost = 0  # well-matched scans missed in a row
-    min_rot = math.radians(cfg.lo_integrate_rotation_deg)
-    min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
 
-    def integrate(k: int, pose: np.ndarray) -> None:
-        nonlocal active
-        sensor = se2.compose(pose, mount)
-        c = spec.cell_of(sensor[None, :2])[0]
-        reach = int(max_free / res) + 2
+    def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, cfg: SlamConfig,
+                 map_cfg: MapConfig, beams: np.ndarray | None = None):
+        self.cfg, self.mount = cfg, mount
+        self.res = res = map_cfg.resolution
+        self.spec = GridSpec(res, map_cfg.grid_size, cfg.filter_tile_size)
+        self.maps = TileMaps(2, self.spec, slots=1024)
+        self.max_free = min(map_cfg.max_free_range, range_max)
+        self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
+        self.idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.match_max_beams)))) \
+            if beams is None else np.asarray(beams, np.int64)
+        sig2_lik = 2 * cfg.likelihood_sigma ** 2
+        null_lik = -cfg.null_distance ** 2 / sig2_lik
+        self.lik = (cfg.occupied_threshold, 1, (cfg.score_sigma_cells * res) ** 2, sig2_lik, null_lik)
+        self.lik_coarse = (cfg.occupied_threshold, cfg.lo_coarse_kernel, (cfg.lo_coarse_kernel * res) ** 2, sig2_lik,
+                           null_lik)
+        self.min_rot = math.radians(cfg.lo_integrate_rotation_deg)
+        self.min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
+        self.restarts: list[int] = []
+        self._reset_local_maps()
+
+    def _reset_local_maps(self) -> None:
+        self.scans_in = [0, 0]  # scans integrated into each local map
+        self.started = [True, False]
+        self.active = 0  # the map matched against: the one with more scans
+
+    def _integrate(self, ranges: np.ndarray, pose: np.ndarray) -> None:
+        maps, res = self.maps, self.res
+        sensor = se2.compose(pose, self.mount)
+        c = self.spec.cell_of(sensor[None, :2])[0]
+        reach = int(self.max_free / res) + 2
         maps.ensure_covers(c[0] - reach, c[1] - reach, c[0] + reach, c[1] + reach)
         maps.ensure_free(2 * 2048)
-        live = 2 if started[1] else 1  # integrate into map 0, and into map 1 once it has started
+        live = 2 if self.started[1] else 1  # integrate into map 0, and into map 1 once it has started
         sensors = np.repeat(sensor[None], live, axis=0)
         maps.FREE, maps.nfree, _ = kernels.integrate_particles(
             maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift,
-            res, maps.half, sensors, ranges[k], cos_all, sin_all, max_free)
+            res, maps.half, sensors, ranges, self.cos_all, self.sin_all, self.max_free)
         for m in range(live):
-            scans_in[m] += 1
-        if not started[1] and scans_in[0] >= cfg.lo_local_map_scans // 2:
-            started[1] = True  # the two maps are staggered by half a map
+            self.scans_in[m] += 1
+        if not self.started[1] and self.scans_in[0] >= self.cfg.lo_local_map_scans // 2:
+            self.started[1] = True  # the two maps are staggered by half a map
         # the older map has seen enough: restart it; the other one becomes the one matched against
-        if scans_in[active] >= cfg.lo_local_map_scans:
-            maps.nfree = kernels.clear_table(maps.TAB, active, maps.REF, maps.FREE, maps.nfree)
-            scans_in[active] = 0
-            active = 1 - active
+        if self.scans_in[self.active] >= self.cfg.lo_local_map_scans:
+            maps.nfree = kernels.clear_table(maps.TAB, self.active, maps.REF, maps.FREE, maps.nfree)
+            self.scans_in[self.active] = 0
+            self.active = 1 - self.active
 
-    first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
-    integrate(first, poses[first])
-    period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
-    step = max(1, N // 100)
-    for k in range(first + 1, N):
-        prev = poses[k - 1]
-        # logger clocks jitter (CARMEN's step back): no gap counts as shorter than the usual one
-        dt = min(max(abs(float(timestamps[k] - timestamps[k - 1])), period), 1.0)
-        reach = cfg.lo_max_speed * dt + 2 * res
-        turn = math.radians(cfg.lo_max_turn_rate_deg) * dt + math.radians(1.0)
-        if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
-            velocity = np.zeros(3)
-        pred = se2.compose(prev, velocity)
-        # beams grazing their surface are left out: a wall seen at a grazing angle is hit at
-        # points far apart, and matched against a map of earlier scans' hits such beams score
-        # best where they repeat an earlier scan's beams, i.e. at the earlier pose: along a long
-        # wall that pulls the match back and stalls the odometry
-        sin_inc, direction = kernels.surface_at_hits(ranges[k], cos_all, sin_all, GRAZING_CHORD_M, GRAZING_MAX_STEP)
-        direction[sin_inc < min_sin_inc] = np.nan
-        use = with_weak_direction_held(idx, direction, cfg.lo_weak_direction_ratio, len(idx))
-        r, cos_m, sin_m = ranges[k][use], cos_all[use], sin_all[use]
-        r = np.where(r <= max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
-        valid = int(np.isfinite(r).sum())
-        if valid < 3:
-            poses[k] = pred
-            continue
-        sensor = se2.compose(pred, mount)
-        T = maps.TAB[active]
-        args = (T, maps.t0, maps.C, maps.shift, res, maps.half)
-        lik = (cfg.occupied_threshold, 1, sig2_score, sig2_lik, null_lik)
-        lik_coarse = (cfg.occupied_threshold, cfg.lo_coarse_kernel, (cfg.lo_coarse_kernel * res) ** 2, sig2_lik,
-                      null_lik)
+    def _matchable(self, ranges: np.ndarray):
+        """The beams to match and their ranges. Beams grazing their surface are left out: a wall
+        seen at a grazing angle is hit at points far apart, and matched against a map of earlier
+        scans' hits such beams score best where they repeat an earlier scan's beams, i.e. at the
+        earlier pose: along a long wall that pulls the match back and stalls the odometry."""
+        sin_inc, direction = kernels.surface_at_hits(ranges, self.cos_all, self.sin_all, GRAZING_CHORD_M,
+                                                     GRAZING_MAX_STEP)
+        direction[sin_inc < self.min_sin_inc] = np.nan
+        use = with_weak_direction_held(self.idx, direction, self.cfg.lo_weak_direction_ratio, len(self.idx))
+        r = ranges[use]
+        r = np.where(r <= self.max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
+        return r, self.cos_all[use], self.sin_all[use]
 
-        def climb(start, lstep=cfg.match_linear_step, astep=cfg.match_angular_step, coarse=False):
-            x, y, th = start
-            if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
-                x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik_coarse, 2 * lstep, astep,
-                                                 cfg.match_iterations - 1)
-            x, y, th, sc = kernels.hill_climb(*args, x, y, th, r, cos_m, sin_m, *lik,
-                                              lstep, astep, cfg.match_iterations)
-            _, _, mt = kernels.score_pose(*args, x, y, th, r, cos_m, sin_m, *lik)
-            b = se2.compose(np.array([x, y, th]), se2.inverse(mount))
-            d = se2.between(prev, b)
-            plausible = math.hypot(d[0], d[1]) <= reach and abs(d[2]) <= turn
-            return sc, mt, b, plausible
+    def _climb(self, beams, prev, reach, turn, start, lstep=None, astep=None, coarse=False):
+        """Hill climb from sensor pose `start`: (score, matched beams, base pose, plausible)."""
+        cfg, maps = self.cfg, self.maps
+        lstep = cfg.match_linear_step if lstep is None else lstep
+        astep = cfg.match_angular_step if astep is None else astep
+        args = (maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
+        x, y, th = start
+        if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
+            x, y, th, _ = kernels.hill_climb(*args, x, y, th, *beams, *self.lik_coarse, 2 * lstep, astep,
+                                             cfg.match_iterations - 1)
+        x, y, th, sc = kernels.hill_climb(*args, x, y, th, *beams, *self.lik, lstep, astep, cfg.match_iterations)
+        _, _, mt = kernels.score_pose(*args, x, y, th, *beams, *self.lik)
+        b = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
+        d = se2.between(prev, b)
+        return sc, mt, b, math.hypot(d[0], d[1]) <= reach and abs(d[2]) <= turn
 
-        def best_climb(start):
-            """The fine climb, and the coarse-to-fine one: the better of the plausible two."""
-            cands = [climb(start)]
-            if cfg.lo_coarse_kernel > 1:
-                cands.append(climb(start, coarse=True))
-            ok = [c for c in cands if c[3]]
-            return max(ok, key=lambda c: c[0]) if ok else cands[0]
+    def _best_climb(self, beams, prev, reach, turn, start):
+        """The fine climb, and the coarse-to-fine one: the better of the plausible two."""
+        cands = [self._climb(beams, prev, reach, turn, start)]
+        if self.cfg.lo_coarse_kernel > 1:
+            cands.append(self._climb(beams, prev, reach, turn, start, coarse=True))
+        ok = [c for c in cands if c[3]]
+        return max(ok, key=lambda c: c[0]) if ok else cands[0]
 
-        score, matched, base, plausible = best_climb(sensor)
+    def _match(self, beams, prev, pred, reach, turn):
+        """The scan's base pose and its matched beams, from the prediction `pred`."""
+        cfg, maps = self.cfg, self.maps
+        sensor = se2.compose(pred, self.mount)
+        score, matched, base, plausible = self._best_climb(beams, prev, reach, turn, sensor)
         if not plausible:  # a runaway: start again from standing still
-            score, matched, base, plausible = best_climb(se2.compose(prev, mount))
+            score, matched, base, plausible = self._best_climb(beams, prev, reach, turn, se2.compose(prev, self.mount))
             if not plausible:  # no match to trust: keep moving as before
                 score, matched, base = 0.0, 0, pred.copy()
+        valid = int(np.isfinite(beams[0]).sum())
         if matched < cfg.lo_good_match_fraction * valid:
             # a poor match: search a window around the prediction, no wider than the rig can
             # have moved; take its answer only if it is clearly better
-            x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], r, cos_m, sin_m, *lik,
-                                                     min(cfg.lo_search_window, reach), 2 * res,
+            args = (maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
+            x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], *beams, *self.lik,
+                                                     min(cfg.lo_search_window, reach), 2 * self.res,
                                                      min(math.radians(cfg.lo_search_window_deg), turn),
                                                      math.radians(1.0))
-            sc2, mt2, b2, ok2 = climb(np.array([x, y, th]), res, 0.02)
+            sc2, mt2, b2, ok2 = self._climb(beams, prev, reach, turn, np.array([x, y, th]), self.res, 0.02)
             if ok2 and sc2 > cfg.lo_search_gain * score:
                 matched, base = mt2, b2
-        good = matched >= cfg.min_matched_fraction * valid
-        lost = 0 if good else lost + 1
-        if lost > cfg.lo_restart_after:
-            # the local map no longer describes what the laser sees (a door opened onto a hall,
-            # a scan full of reflections): matched against it, every scan fails, none is added,
-            # and the odometry drifts off for good. Start the local maps again here, at the
-            # pose the last good velocity predicts, and from standing still: a velocity carried
-            # over a restart, matched against one scan, can feed itself (a spin).
-            base = se2.compose(prev, good_velocity)
-            good_velocity = np.zeros(3)
-            for m in range(2):
-                maps.nfree = kernels.clear_table(maps.TAB, m, maps.REF, maps.FREE, maps.nfree)
-            scans_in[:], started[:], active = [0, 0], [True, False], 0
-            integrate(k, base)
-            last_integrated, lost = base, 0
-            restarts.append(k)
-        poses[k] = base
-        velocity = se2.between(prev, base) if restarts[-1:] != [k] else np.zeros(3)
-        if good:
-            good_velocity = velocity
-        d = se2.between(last_integrated, base)
-        if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= min_rot):
-            integrate(k, base)
-            last_integrated = base
-        if progress and k % step == 0:
-            progress(k / N, f"LiDAR odometry: scan {k}/{N}")
-    return poses
+        return base, matched
+
+    def _restart(self, k: int, ranges: np.ndarray, base: np.ndarray) -> None:
+        """The local map no longer describes what the laser sees (a door opened onto a hall, a
+        scan full of reflections): matched against it, every scan fails, none is added, and the
+        odometry drifts off for good. Start the local maps again at `base`."""
+        for m in range(2):
+            self.maps.nfree = kernels.clear_table(self.maps.TAB, m, self.maps.REF, self.maps.FREE, self.maps.nfree)
+        self._reset_local_maps()
+        self._integrate(ranges, base)
+        self.restarts.append(k)
+
+    def run(self, timestamps: np.ndarray, ranges: np.ndarray,
+            progress: Callable[[float, str], None] | None = None) -> np.ndarray:
+        cfg = self.cfg
+        N = ranges.shape[0]
+        poses = np.zeros((N, 3))
+        velocity = np.zeros(3)  # per scan, in the previous pose's frame
+        good_velocity = np.zeros(3)  # ... at the last well-matched scan
+        lost = 0  # well-matched scans missed in a row
+        first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
+        self._integrate(ranges[first], poses[first])
+        last_integrated = np.zeros(3)
+        period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
+        step = max(1, N // 100)
+        for k in range(first + 1, N):
+            prev = poses[k - 1]
+            # logger clocks jitter (CARMEN's step back): no gap counts as shorter than the usual one
+            dt = min(max(abs(float(timestamps[k] - timestamps[k - 1])), period), 1.0)
+            reach = cfg.lo_max_speed * dt + 2 * self.res
+            turn = math.radians(cfg.lo_max_turn_rate_deg) * dt + math.radians(1.0)
+            if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
+                velocity = np.zeros(3)
+            pred = se2.compose(prev, velocity)
+            beams = self._matchable(ranges[k])
+            valid = int(np.isfinite(beams[0]).sum())
+            if valid < 3:
+                poses[k] = pred
+                continue
+            base, matched = self._match(beams, prev, pred, reach, turn)
+            good = matched >= cfg.min_matched_fraction * valid
+            lost = 0 if good else lost + 1
+            restarted = lost > cfg.lo_restart_after
+            if restarted:
+                # from the pose the last good velocity predicts, and from standing still: a
+                # velocity carried over a restart, matched against one scan, can feed itself
+                base = se2.compose(prev, good_velocity)
+                good_velocity = np.zeros(3)
+                self._restart(k, ranges[k], base)
+                last_integrated, lost = base, 0
+            poses[k] = base
+            velocity = np.zeros(3) if restarted else se2.between(prev, base)
+            if good:
+                good_velocity = velocity
+            d = se2.between(last_integrated, base)
+            if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= self.min_rot):
+                self._integrate(ranges[k], base)
+                last_integrated = base
+            if progress and k % step == 0:
+                progress(k / N, f"LiDAR odometry: scan {k}/{N}")
+        return poses
