@@ -60,7 +60,7 @@ def main() -> None:
     even = np.asarray(h.match_beams(sc.match_max_beams))
     sig2_score = (a.kernel * res) ** 2 if a.kernel > 1 else (sc.score_sigma_cells * res) ** 2
     sig2_lik = 2 * sc.likelihood_sigma ** 2
-    lik = (sc.occupied_threshold, a.kernel, sig2_score, sig2_lik, -sc.null_distance ** 2 / sig2_lik)
+    lik = kernels.Likelihood(sc.occupied_threshold, a.kernel, sig2_score, sig2_lik, -sc.null_distance ** 2 / sig2_lik)
     ends = []
     for K in range(240, 900, a.every):
         maps = TileMaps(1, spec, slots=1024)
@@ -85,16 +85,16 @@ def main() -> None:
         rr = np.where(r[use] <= 30, r[use], np.nan)
         s0 = se2.compose(gt[K], mount)
         if a.seen_only > 0:
-            T = (maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
+            T = kernels.TileMap(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
             m = a.seen_only
             for i in np.flatnonzero(np.isfinite(rr)):
-                one = (rr[i:i + 1], ca[use][i:i + 1], sa[use][i:i + 1])
-                if not all(kernels.score_pose(*T, s0[0] + dx, s0[1] + dy, s0[2], *one, *lik)[2]
+                one = kernels.Beams(rr[i:i + 1], ca[use][i:i + 1], sa[use][i:i + 1])
+                if not all(kernels.score_pose(T, s0[0] + dx, s0[1] + dy, s0[2], one, lik)[2]
                            for dx, dy in ((0, 0), (m, 0), (-m, 0), (0, m), (0, -m))):
                     rr[i] = np.nan
-        x, _, _, _ = kernels.hill_climb(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half, *s0, rr, ca[use],
-                                        sa[use], *lik, sc.match_linear_step, 0.0 if a.no_turn else sc.match_angular_step,
-                                        sc.match_iterations)
+        tm = kernels.TileMap(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
+        x, _, _, _ = kernels.hill_climb(tm, *s0, kernels.Beams(rr, ca[use], sa[use]), lik, sc.match_linear_step,
+                                        0.0 if a.no_turn else sc.match_angular_step, sc.match_iterations)
         ends.append(x - s0[0])
     ends = np.array(ends)
     print(f"range noise {100 * a.noise:.0f} cm, kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "

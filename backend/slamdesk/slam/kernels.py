@@ -14,6 +14,7 @@ Cells are global indices i = floor(x / res) + half (half = N / 2), tiles ti = i 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import config as _numba_config
@@ -31,6 +32,36 @@ _numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 # many cells (score_pose)
 SURFACE_SIGMA_CELLS = 0.5
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
+
+
+class TileMap(NamedTuple):
+    """What the matching kernels read of the tile maps: T, one particle's table [U, V] (or, for
+    the kernels over every particle, all the tables [P, U, V]), t0 the tile index of T[0, 0],
+    C the tile pool, tiles 2**shift cells wide, res metres a cell, half the cell index of 0."""
+    T: np.ndarray
+    t0: int
+    C: np.ndarray
+    shift: int
+    res: float
+    half: int
+
+
+class Beams(NamedTuple):
+    """A scan's beams to match: ranges (NaN: no return) and their directions in the sensor frame."""
+    ranges: np.ndarray
+    cosa: np.ndarray
+    sina: np.ndarray
+
+
+class Likelihood(NamedTuple):
+    """How a beam scores against the map: cells with p(occupied) >= occ_thr are surfaces, looked
+    for `kernel` cells either side; score exp(-d^2 / sigma2_score), log-likelihood -d^2 /
+    sigma2_lik, null_lik for a beam that finds no surface."""
+    occ_thr: float
+    kernel: int
+    sigma2_score: float
+    sigma2_lik: float
+    null_lik: float
 
 
 @njit(cache=True, inline="always")
@@ -146,14 +177,16 @@ def _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
-               occ_thr, kernel, sigma2_score, sigma2_lik, null_lik):
-    """Score and log-likelihood of a scan at a sensor pose against one particle's map (its
-    table T). Tiles are 2**shift cells wide.
+def score_pose(tm, px, py, pth, beams, lik):
+    """Score and log-likelihood of a scan at a sensor pose against one particle's map (tm: a
+    TileMap of its table).
 
     For each beam: its distance to the surface that the hits in the (2k+1)^2 window around
     its endpoint make (_surface_near). Returns (score, loglik, matched).
     """
+    T, t0, C, shift, res, half = tm
+    ranges, cosa, sina = beams
+    occ_thr, kernel, sigma2_score, sigma2_lik, null_lik = lik
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
     inv_w2 = 1.0 / (2.0 * (SURFACE_SIGMA_CELLS * res) ** 2)
@@ -183,13 +216,11 @@ def score_pose(T, t0, C, shift, res, half, px, py, pth, ranges, cosa, sina,
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def hill_climb(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_thr, kernel,
-               sigma2_score, sigma2_lik, null_lik, lstep, astep, iterations):
+def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
     """GMapping's optimiser: try +-lstep in x and y and +-astep in theta, keep the best move,
     halve the steps when no move helps, stop after `iterations` halvings."""
     bx, by, bth = x0, y0, th0
-    best, _, _ = score_pose(T, t0, C, shift, res, half, bx, by, bth, ranges, cosa, sina,
-                            occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+    best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
     ld = lstep
     ad = astep
     refinement = 0
@@ -211,8 +242,7 @@ def hill_climb(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_
                 tth += ad
             else:
                 tth -= ad
-            sc, _, _ = score_pose(T, t0, C, shift, res, half, tx, ty, tth, ranges, cosa, sina,
-                                  occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+            sc, _, _ = score_pose(tm, tx, ty, tth, beams, lik)
             evals += 1
             if sc > cbest:
                 cbest = sc
@@ -228,9 +258,8 @@ def hill_climb(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, sina, occ_thr,
-                        kernel, sigma2_score, sigma2_lik, null_lik, dxy, dth,
-                        prior_x, prior_y, prior_th, prior_ix, prior_iy, prior_ith, mount):
+def likelihood_gaussian(tm, mx, my, mth, beams, lik, dxy, dth, prior_x, prior_y, prior_th, prior_ix, prior_iy,
+                        prior_ith, mount):
     """The improved proposal around a scan-match mode (Grisetti et al. 2007, eq. 15-18).
 
     Samples a 3x3x3 grid around the mode (base pose mx, my, mth), weighs each sample by
@@ -250,8 +279,7 @@ def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, s
                 ss = math.sin(th)
                 sx = x + cc * mount[0] - ss * mount[1]
                 sy = y + ss * mount[0] + cc * mount[1]
-                _, ll, _ = score_pose(T, t0, C, shift, res, half, sx, sy, th + mount[2], ranges,
-                                      cosa, sina, occ_thr, kernel, sigma2_score, sigma2_lik, null_lik)
+                _, ll, _ = score_pose(tm, sx, sy, th + mount[2], beams, lik)
                 ex = x - prior_x
                 ey = y - prior_y
                 eth = math.atan2(math.sin(th - prior_th), math.cos(th - prior_th))
@@ -278,10 +306,11 @@ def likelihood_gaussian(T, t0, C, shift, res, half, mx, my, mth, ranges, cosa, s
 
 
 @njit(cache=True, parallel=True)
-def match_particles(TAB, t0, C, shift, res, half, pred, ranges, cosa, sina, mount, occ_thr, kernel,
-                    sigma2_score, sigma2_lik, null_lik, lstep, astep, iterations):
-    """Scan-match every particle from its predicted base pose (in parallel: maps are read-only here).
-    Returns base poses [P, 3], scores [P] and matched-beam counts [P]."""
+def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations):
+    """Scan-match every particle from its predicted base pose (in parallel: maps are read-only here;
+    tms: a TileMap of every particle's table). Returns base poses [P, 3], scores [P] and
+    matched-beam counts [P]."""
+    TAB, t0, C, shift, res, half = tms
     P = pred.shape[0]
     out = np.empty((P, 3))
     scores = np.empty(P)
@@ -292,12 +321,9 @@ def match_particles(TAB, t0, C, shift, res, half, pred, ranges, cosa, sina, moun
         s = math.sin(th)
         sx = x + c * mount[0] - s * mount[1]
         sy = y + s * mount[0] + c * mount[1]
-        T = TAB[p]
-        bx, by, bth, sc = hill_climb(T, t0, C, shift, res, half, sx, sy, th + mount[2], ranges, cosa,
-                                     sina, occ_thr, kernel, sigma2_score, sigma2_lik, null_lik, lstep, astep,
-                                     iterations)
-        _, _, mt = score_pose(T, t0, C, shift, res, half, bx, by, bth, ranges, cosa, sina, occ_thr,
-                              kernel, sigma2_score, sigma2_lik, null_lik)
+        tm = TileMap(TAB[p], t0, C, shift, res, half)
+        bx, by, bth, sc = hill_climb(tm, sx, sy, th + mount[2], beams, lik, lstep, astep, iterations)
+        _, _, mt = score_pose(tm, bx, by, bth, beams, lik)
         # back from the sensor pose to the base pose
         bth_base = bth - mount[2]
         c = math.cos(bth_base)
@@ -311,18 +337,17 @@ def match_particles(TAB, t0, C, shift, res, half, pred, ranges, cosa, sina, moun
 
 
 @njit(cache=True, parallel=True)
-def propose_particles(TAB, t0, C, shift, res, half, modes, pred, prior_ivar, ranges, cosa, sina,
-                      occ_thr, kernel, sigma2_score, sigma2_lik, null_lik, dxy, dth, mount):
-    """likelihood_gaussian for every particle, in parallel. Returns mu [P, 3], cov [P, 3, 3],
-    log_eta [P]."""
+def propose_particles(tms, modes, pred, prior_ivar, beams, lik, dxy, dth, mount):
+    """likelihood_gaussian for every particle, in parallel (tms: a TileMap of every particle's
+    table). Returns mu [P, 3], cov [P, 3, 3], log_eta [P]."""
+    TAB, t0, C, shift, res, half = tms
     P = modes.shape[0]
     mu = np.empty((P, 3))
     cov = np.empty((P, 3, 3))
     log_eta = np.empty(P)
     for p in prange(P):
-        m, c, le = likelihood_gaussian(TAB[p], t0, C, shift, res, half, modes[p, 0], modes[p, 1],
-                                       modes[p, 2], ranges, cosa, sina, occ_thr, kernel, sigma2_score,
-                                       sigma2_lik, null_lik, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
+        m, c, le = likelihood_gaussian(TileMap(TAB[p], t0, C, shift, res, half), modes[p, 0], modes[p, 1],
+                                       modes[p, 2], beams, lik, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
                                        prior_ivar[p, 0], prior_ivar[p, 1], prior_ivar[p, 2], mount)
         mu[p] = m
         cov[p] = c
@@ -380,8 +405,7 @@ def clear_table(TAB, p, REF, FREE, nfree):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def correlative_search(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, sina, occ_thr, kernel,
-                       sigma2_score, sigma2_lik, null_lik, window_xy, step_xy, window_th, step_th):
+def correlative_search(tm, x0, y0, th0, beams, lik, window_xy, step_xy, window_th, step_th):
     """Brute-force search of a window around a sensor pose; returns the best (x, y, theta, score)."""
     nx = int(window_xy / step_xy)
     nt = int(window_th / step_th)
@@ -393,8 +417,7 @@ def correlative_search(T, t0, C, shift, res, half, x0, y0, th0, ranges, cosa, si
             for iy in range(-nx, nx + 1):
                 x = x0 + ix * step_xy
                 y = y0 + iy * step_xy
-                sc, _, _ = score_pose(T, t0, C, shift, res, half, x, y, th, ranges, cosa, sina, occ_thr,
-                                      kernel, sigma2_score, sigma2_lik, null_lik)
+                sc, _, _ = score_pose(tm, x, y, th, beams, lik)
                 if sc > best:
                     best = sc
                     bx, by, bth = x, y, th
@@ -577,19 +600,17 @@ def field_search(F, ox, oy, res, x0, y0, th0, ranges, cosa, sina, window_xy, ste
 
 
 @njit(cache=True, parallel=True)
-def refine_poses(T, t0, C, shift, res, half, sensor_poses, ranges, cosa, sina, occ_thr, kernel, sigma2_score,
-                 sigma2_lik, null_lik, lstep, astep, iterations):
-    """Hill-climb many scans against one map, in parallel. Returns (sensor poses [N, 3],
-    matched beams [N])."""
+def refine_poses(tm, sensor_poses, ranges, cosa, sina, lik, lstep, astep, iterations):
+    """Hill-climb many scans (ranges [N, beams]) against one map, in parallel. Returns (sensor
+    poses [N, 3], matched beams [N])."""
     N = sensor_poses.shape[0]
     out = np.empty((N, 3))
     matched = np.zeros(N, np.int64)
     for n in prange(N):
-        x, y, th, _ = hill_climb(T, t0, C, shift, res, half, sensor_poses[n, 0], sensor_poses[n, 1],
-                                 sensor_poses[n, 2], ranges[n], cosa, sina, occ_thr, kernel, sigma2_score,
-                                 sigma2_lik, null_lik, lstep, astep, iterations)
-        _, _, mt = score_pose(T, t0, C, shift, res, half, x, y, th, ranges[n], cosa, sina, occ_thr, kernel,
-                              sigma2_score, sigma2_lik, null_lik)
+        beams = Beams(ranges[n], cosa, sina)
+        x, y, th, _ = hill_climb(tm, sensor_poses[n, 0], sensor_poses[n, 1], sensor_poses[n, 2], beams, lik,
+                                 lstep, astep, iterations)
+        _, _, mt = score_pose(tm, x, y, th, beams, lik)
         out[n, 0] = x
         out[n, 1] = y
         out[n, 2] = th

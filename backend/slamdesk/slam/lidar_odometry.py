@@ -85,9 +85,10 @@ class LidarOdometry:
             if beams is None else np.asarray(beams, np.int64)
         sig2_lik = 2 * cfg.likelihood_sigma ** 2
         null_lik = -cfg.null_distance ** 2 / sig2_lik
-        self.lik = (cfg.occupied_threshold, 1, (cfg.score_sigma_cells * res) ** 2, sig2_lik, null_lik)
-        self.lik_coarse = (cfg.occupied_threshold, cfg.lo_coarse_kernel, (cfg.lo_coarse_kernel * res) ** 2, sig2_lik,
-                           null_lik)
+        self.lik = kernels.Likelihood(cfg.occupied_threshold, 1, (cfg.score_sigma_cells * res) ** 2, sig2_lik,
+                                      null_lik)
+        self.lik_coarse = kernels.Likelihood(cfg.occupied_threshold, cfg.lo_coarse_kernel,
+                                             (cfg.lo_coarse_kernel * res) ** 2, sig2_lik, null_lik)
         self.min_rot = math.radians(cfg.lo_integrate_rotation_deg)
         self.min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
         self.restarts: list[int] = []
@@ -120,7 +121,12 @@ class LidarOdometry:
             self.scans_in[self.active] = 0
             self.active = 1 - self.active
 
-    def _matchable(self, ranges: np.ndarray):
+    def _tiles(self) -> kernels.TileMap:
+        """The local map matched against."""
+        maps = self.maps
+        return kernels.TileMap(maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
+
+    def _matchable(self, ranges: np.ndarray) -> kernels.Beams:
         """The beams to match and their ranges. Beams grazing their surface are left out: a wall
         seen at a grazing angle is hit at points far apart, and matched against a map of earlier
         scans' hits such beams score best where they repeat an earlier scan's beams, i.e. at the
@@ -131,20 +137,20 @@ class LidarOdometry:
         use = with_weak_direction_held(self.idx, direction, self.cfg.lo_weak_direction_ratio, len(self.idx))
         r = ranges[use]
         r = np.where(r <= self.max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
-        return r, self.cos_all[use], self.sin_all[use]
+        return kernels.Beams(r, self.cos_all[use], self.sin_all[use])
 
     def _climb(self, beams, prev, reach, turn, start, lstep=None, astep=None, coarse=False):
         """Hill climb from sensor pose `start`: (score, matched beams, base pose, plausible)."""
-        cfg, maps = self.cfg, self.maps
+        cfg = self.cfg
         lstep = cfg.match_linear_step if lstep is None else lstep
         astep = cfg.match_angular_step if astep is None else astep
-        args = (maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
+        tm = self._tiles()
         x, y, th = start
         if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
-            x, y, th, _ = kernels.hill_climb(*args, x, y, th, *beams, *self.lik_coarse, 2 * lstep, astep,
+            x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.lik_coarse, 2 * lstep, astep,
                                              cfg.match_iterations - 1)
-        x, y, th, sc = kernels.hill_climb(*args, x, y, th, *beams, *self.lik, lstep, astep, cfg.match_iterations)
-        _, _, mt = kernels.score_pose(*args, x, y, th, *beams, *self.lik)
+        x, y, th, sc = kernels.hill_climb(tm, x, y, th, beams, self.lik, lstep, astep, cfg.match_iterations)
+        _, _, mt = kernels.score_pose(tm, x, y, th, beams, self.lik)
         b = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         d = se2.between(prev, b)
         return sc, mt, b, math.hypot(d[0], d[1]) <= reach and abs(d[2]) <= turn
@@ -159,19 +165,18 @@ class LidarOdometry:
 
     def _match(self, beams, prev, pred, reach, turn):
         """The scan's base pose and its matched beams, from the prediction `pred`."""
-        cfg, maps = self.cfg, self.maps
+        cfg = self.cfg
         sensor = se2.compose(pred, self.mount)
         score, matched, base, plausible = self._best_climb(beams, prev, reach, turn, sensor)
         if not plausible:  # a runaway: start again from standing still
             score, matched, base, plausible = self._best_climb(beams, prev, reach, turn, se2.compose(prev, self.mount))
             if not plausible:  # no match to trust: keep moving as before
                 score, matched, base = 0.0, 0, pred.copy()
-        valid = int(np.isfinite(beams[0]).sum())
+        valid = int(np.isfinite(beams.ranges).sum())
         if matched < cfg.lo_good_match_fraction * valid:
             # a poor match: search a window around the prediction, no wider than the rig can
             # have moved; take its answer only if it is clearly better
-            args = (maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
-            x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], *beams, *self.lik,
+            x, y, th, _ = kernels.correlative_search(self._tiles(), sensor[0], sensor[1], sensor[2], beams, self.lik,
                                                      min(cfg.lo_search_window, reach), 2 * self.res,
                                                      min(math.radians(cfg.lo_search_window_deg), turn),
                                                      math.radians(1.0))
@@ -213,7 +218,7 @@ class LidarOdometry:
                 velocity = np.zeros(3)
             pred = se2.compose(prev, velocity)
             beams = self._matchable(ranges[k])
-            valid = int(np.isfinite(beams[0]).sum())
+            valid = int(np.isfinite(beams.ranges).sum())
             if valid < 3:
                 poses[k] = pred
                 continue

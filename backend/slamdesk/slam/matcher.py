@@ -78,8 +78,7 @@ class ScanMatcher:
         pf, cfg = self._pf, self.slam
         m = pf.maps
         r = pf.matchable(ranges[pf.match_idx])
-        args = (m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half)
-        lik = (cfg.occupied_threshold, pf.kernel, pf.sig2_score, pf.sig2_lik, pf.null_lik)
+        tm, beams, lik = pf.tile_map(m.TAB[0]), pf.beam_set(r), pf.likelihood()
         x, y, th = se2.compose(initial, pf.mount)
         search_score = 0.0
         if window_xy > 0 or window_theta_deg > 0:
@@ -89,18 +88,16 @@ class ScanMatcher:
                 F, ox, oy, pf.res, x, y, th, r, pf.cos_m, pf.sin_m, window_xy, step,
                 math.radians(window_theta_deg), math.radians(1.0))
             # from the search's grid into the fine basin: a wider scoring window first
-            coarse = (cfg.occupied_threshold, 3, (3 * pf.res) ** 2, pf.sig2_lik, pf.null_lik)
-            x, y, th, _ = kernels.hill_climb(*args, x, y, th, r, pf.cos_m, pf.sin_m, *coarse, step / 2,
-                                             math.radians(0.5), cfg.match_iterations)
-        x, y, th, score = kernels.hill_climb(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik, cfg.match_linear_step,
+            x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, pf.likelihood(3), step / 2, math.radians(0.5),
+                                             cfg.match_iterations)
+        x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, cfg.match_linear_step,
                                              cfg.match_angular_step, cfg.match_iterations)
-        _, _, matched = kernels.score_pose(*args, x, y, th, r, pf.cos_m, pf.sin_m, *lik)
+        _, _, matched = kernels.score_pose(tm, x, y, th, beams, lik)
         base = se2.compose(np.array([x, y, th]), se2.inverse(pf.mount))
         # the likelihood's own spread: no motion prior (zero inverse variances)
         step_xy, step_th = pf.res / 2, math.radians(0.5)
-        mu, cov, _ = kernels.likelihood_gaussian(
-            *args, base[0], base[1], base[2], r, pf.cos_m, pf.sin_m, *lik, step_xy, step_th,
-            base[0], base[1], base[2], 0.0, 0.0, 0.0, pf.mount)
+        mu, cov, _ = kernels.likelihood_gaussian(tm, base[0], base[1], base[2], beams, lik, step_xy, step_th,
+                                                 base[0], base[1], base[2], 0.0, 0.0, 0.0, pf.mount)
         # a likelihood sharper than the sampling grid puts all weight on one sample: the grid
         # cannot resolve less than its step (uniform quantisation: step^2 / 12)
         cov = cov + np.diag([step_xy ** 2 / 12, step_xy ** 2 / 12, step_th ** 2 / 12])
@@ -115,8 +112,7 @@ class ScanMatcher:
         m = pf.maps
         r = np.ascontiguousarray(pf.matchable(ranges[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
-        out, matched = kernels.refine_poses(
-            m.TAB[0], m.t0, m.C, m.shift, pf.res, m.half, sensor, r, pf.cos_m, pf.sin_m, cfg.occupied_threshold,
-            pf.kernel, pf.sig2_score, pf.sig2_lik, pf.null_lik, linear_step, angular_step, iterations)
+        out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(), linear_step,
+                                            angular_step, iterations)
         valid = np.maximum(np.isfinite(r).sum(1), 1)
         return se2.compose(out, se2.inverse(pf.mount)), matched / valid

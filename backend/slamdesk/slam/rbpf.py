@@ -221,10 +221,23 @@ class ParticleFilter:
         """Hill-climb the particles `which` (all: None) from their predictions pred."""
         cfg, maps = self.cfg, self.maps
         tables = maps.TAB if which is None else maps.TAB[which]
-        return kernels.match_particles(
-            tables, maps.t0, maps.C, maps.shift, self.res, maps.half, pred, r_m, self.cos_m, self.sin_m, self.mount,
-            cfg.occupied_threshold, self.kernel, self.sig2_score,
-            self.sig2_lik, self.null_lik, cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        return kernels.match_particles(self.tile_map(tables), pred, self.beam_set(r_m), self.mount, self.likelihood(),
+                                       cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+
+    def tile_map(self, tables: np.ndarray) -> kernels.TileMap:
+        maps = self.maps
+        return kernels.TileMap(tables, maps.t0, maps.C, maps.shift, self.res, maps.half)
+
+    def beam_set(self, r_m: np.ndarray) -> kernels.Beams:
+        return kernels.Beams(r_m, self.cos_m, self.sin_m)
+
+    def likelihood(self, kernel: int | None = None) -> kernels.Likelihood:
+        """The matching likelihood; with `kernel`, a coarser window of that many cells."""
+        if kernel is None:
+            return kernels.Likelihood(self.cfg.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik,
+                                      self.null_lik)
+        return kernels.Likelihood(self.cfg.occupied_threshold, kernel, (kernel * self.res) ** 2, self.sig2_lik,
+                                  self.null_lik)
 
     def _differ(self, u: np.ndarray, v: np.ndarray) -> bool:
         """Would a climb from u and one from v start in different basins?"""
@@ -265,10 +278,8 @@ class ParticleFilter:
         var_y = (s_ * sx) ** 2 + (c * sy) ** 2
         prior_ivar = np.stack([1 / var_x, 1 / var_y, np.full(self.P, 1 / (sth * sth))], axis=1)
         mu, cov, log_eta = kernels.propose_particles(
-            maps.TAB, maps.t0, maps.C, maps.shift, self.res, maps.half, matched_pose, pred,
-            prior_ivar, r_m, self.cos_m, self.sin_m, cfg.occupied_threshold, self.kernel, self.sig2_score,
-            self.sig2_lik, self.null_lik, cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg),
-            self.mount)
+            self.tile_map(maps.TAB), matched_pose, pred, prior_ivar, self.beam_set(r_m), self.likelihood(),
+            cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg), self.mount)
         newX = np.empty_like(self.X)
         noise_sd = np.stack([sx, sy, sth], axis=1)
         n_failed = 0
@@ -283,10 +294,8 @@ class ParticleFilter:
                 noise = self.rng.standard_normal(3) * noise_sd[p]
                 newX[p] = se2.compose(self.X[p], U[p] + noise)
                 sensor = se2.compose(newX[p], self.mount)
-                _, ll, _ = kernels.score_pose(
-                    maps.TAB[p], maps.t0, maps.C, maps.shift, self.res, maps.half,
-                    sensor[0], sensor[1], sensor[2], r_m, self.cos_m, self.sin_m, cfg.occupied_threshold,
-                    self.kernel, self.sig2_score, self.sig2_lik, self.null_lik)
+                _, ll, _ = kernels.score_pose(self.tile_map(maps.TAB[p]), sensor[0], sensor[1], sensor[2],
+                                              self.beam_set(r_m), self.likelihood())
                 self.logw[p] += self.gain * ll
         newX[:, 2] = se2.wrap(newX[:, 2])
         self.X = newX
@@ -313,15 +322,12 @@ class ParticleFilter:
         bad = np.flatnonzero(failed)
         p0 = bad[np.argmax(self.logw[bad])]
         sensor = se2.compose(pred[p0], self.mount)
-        args = (maps.TAB[p0], maps.t0, maps.C, maps.shift, self.res, maps.half)
-        k = cfg.rescue_kernel
-        lik_coarse = (cfg.occupied_threshold, k, (k * self.res) ** 2, self.sig2_lik, self.null_lik)
-        lik = (cfg.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik, self.null_lik)
-        x, y, th, _ = kernels.correlative_search(*args, sensor[0], sensor[1], sensor[2], r_m, self.cos_m, self.sin_m,
-                                                 *lik_coarse, cfg.rescue_window_m, k * self.res,
+        tm, beams, k = self.tile_map(maps.TAB[p0]), self.beam_set(r_m), cfg.rescue_kernel
+        x, y, th, _ = kernels.correlative_search(tm, sensor[0], sensor[1], sensor[2], beams, self.likelihood(k),
+                                                 cfg.rescue_window_m, k * self.res,
                                                  math.radians(cfg.rescue_window_deg), math.radians(1.0))
-        x, y, th, _ = kernels.hill_climb(*args, x, y, th, r_m, self.cos_m, self.sin_m, *lik,
-                                         cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+        x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), cfg.match_linear_step,
+                                         cfg.match_angular_step, cfg.match_iterations)
         found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         delta = se2.between(pred[p0], found)
         moved = se2.compose(pred[bad], delta)
