@@ -500,20 +500,57 @@ def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(11, 20, ["particles_disagree"])]
 
 
+def test_the_odometry_check_keeps_the_wheels_along_a_weak_axis():
+    """Where a scan leaves a direction unfixed, the LiDAR-odometry check of the wheels' motion
+    takes the wheels' component along it and its own across it."""
+    from slamdesk.slam.rbpf import hold_weak_axis
+
+    u, lo = np.array([0.50, 0.01, 0.02]), np.array([0.30, 0.03, 0.025])  # LiDAR odometry stalled along x
+    held = hold_weak_axis(lo, u, np.array([1.0, 0.0]))
+    np.testing.assert_allclose(held, [0.50, 0.03, 0.025])
+    d = np.array([math.cos(0.3), math.sin(0.3)])  # any axis: only the component along it changes
+    held = hold_weak_axis(lo, u, d)
+    assert (held[:2] - u[:2]) @ d == pytest.approx(0.0, abs=1e-12)
+    assert (held[:2] - lo[:2]) @ np.array([-d[1], d[0]]) == pytest.approx(0.0, abs=1e-12)
+
+
+def _corridor(L: float, odometry: bool):
+    from slamdesk.recording.simulator.world import Rig, RigPath, Wall, World
+
+    lower = [(0.0, 0.0), (4.0, 0.0), (4.0, -0.15), (5.0, -0.15), (5.0, 0.0), (L, 0.0)]  # a door near the start
+    return World(name="corridor", walls=[Wall(points=lower), Wall(points=[(L, 0), (L, 2.4)]),
+                                         Wall(points=[(L, 2.4), (0, 2.4)]), Wall(points=[(0, 2.4), (0, 0)])],
+                 path=RigPath(waypoints=[(2.0, 1.2), (L - 2.0, 1.2)], speed=1.5),
+                 rig=Rig(vertical=None, camera=None, odometry=odometry))
+
+
+def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
+    """The 70 m plain corridor with drifting wheel odometry (0.3 degrees a metre): LiDAR
+    odometry stalls there, and the check used to pick it; now the filter keeps the wheels along
+    the corridor: the along-track error stays below 1% of the walk, and the stretch is flagged."""
+    from slamdesk.config import PipelineConfig
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.slam.mapper import run_slam
+
+    rec = simulate(_corridor(70.0, odometry=True), seed=0)
+    res = run_slam(rec, PipelineConfig())
+    truth = rec.ground_truth.poses
+    walked = truth[-1, 0] - truth[0, 0]
+    est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
+    assert abs(est - walked) < 0.01 * walked, (est, walked)
+    assert res.stats["weak_axis_held"] > 10
+    assert any("unconstrained" in w.reasons for w in res.weak_stretches)
+
+
 def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     """A 70 m plain corridor walked without odometry (the laser's 30 m never reaches both ends):
     the slam stage flags the stretch where no end is in range, and only around there."""
     from slamdesk.config import PipelineConfig
     from slamdesk.recording.simulator.sim import simulate
-    from slamdesk.recording.simulator.world import Rig, RigPath, Wall, World
     from slamdesk.slam.mapper import run_slam
 
     L = 70.0
-    lower = [(0.0, 0.0), (4.0, 0.0), (4.0, -0.15), (5.0, -0.15), (5.0, 0.0), (L, 0.0)]  # a door near the start
-    world = World(name="corridor", walls=[Wall(points=lower), Wall(points=[(L, 0), (L, 2.4)]),
-                                          Wall(points=[(L, 2.4), (0, 2.4)]), Wall(points=[(0, 2.4), (0, 0)])],
-                  path=RigPath(waypoints=[(2.0, 1.2), (L - 2.0, 1.2)], speed=1.5), rig=Rig(vertical=None, camera=None))
-    rec = simulate(world, seed=0)
+    rec = simulate(_corridor(L, odometry=False), seed=0)
     res = run_slam(rec, PipelineConfig())
     x = rec.ground_truth.poses[:, 0]
     flagged = np.zeros(len(x), bool)

@@ -74,6 +74,10 @@ class SlamConfig(_Section):
     weak_information: float = Field(
         0.35, ge=0, description="beams: a scan that fixes a direction of motion less than this leaves it "
         "unconstrained (slam/information.py; a plain corridor with 3 cm range noise: ~0.1, a door frame in view: 0.5+)")
+    weak_axis_from_odometry: bool = Field(
+        True, description="with wheel odometry: along the direction a scan leaves unfixed (weak_information), "
+        "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
+        "match (both slide there, towards where the map's scans were taken)")
     doubt_failed_fraction: float = Field(0.5, ge=0, le=1, description="a filter update with at least this "
                                          "fraction of failed matches is a weak stretch")
     doubt_spread_m: float = Field(0.5, gt=0, description="m: particles spread wider than this have lost track (a "

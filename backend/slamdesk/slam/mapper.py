@@ -49,7 +49,8 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
         else:
             motion, check = "odometry+lidar-odometry", lo
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
-                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams)
+                           lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams,
+                           wheels=motion != "lidar-odometry")
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     report(0.85, "finding where the scans leave the map unsure")
     weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)

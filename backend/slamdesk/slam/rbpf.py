@@ -26,6 +26,7 @@ from ..config import MapConfig, SlamConfig
 from .. import se2
 from . import kernels
 from .grid import GridSpec
+from .uncertainty import scan_weak_direction
 
 
 @dataclass
@@ -35,6 +36,7 @@ class FilterStats:
     match_failures: int = 0
     rescued: int = 0
     checked_motion_chosen: int = 0
+    weak_axis_held: int = 0  # updates whose LiDAR-odometry check took the wheels' motion along a weak axis
     pool_slots: int = 0
     peak_slots_used: int = 0
     blocks_exhausted: int = 0
@@ -244,15 +246,26 @@ class ParticleFilter:
         d = se2.between(u, v)
         return bool(math.hypot(d[0], d[1]) > self.cfg.match_linear_step or abs(d[2]) > self.cfg.match_angular_step)
 
-    def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray, u_check: np.ndarray | None = None) -> None:
+    def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray, u_check: np.ndarray | None = None,
+               weak: np.ndarray | None = None) -> None:
         """One filter step with the motion u since the last update; u_check, a second source's
         motion over the same scans (LiDAR odometry beside wheel odometry): where the two differ,
         every particle is matched from both predictions and its own map picks the better score.
         Wheel odometry that loses its sign when reversing, slips or lags the laser is overruled
         by the scans, and LiDAR odometry that slid where the scans say little is overruled by
-        the wheels."""
+        the wheels.
+
+        `weak`: the direction (sensor frame) that this scan leaves unfixed, where u is wheel
+        odometry. Along it the scan cannot say where the rig is, and a match there slides
+        towards where the map's scans were taken (docs/slam.md): u_check and every particle's
+        match keep the prediction's component along it, the scan corrects the rest."""
         cfg = self.cfg
         maps = self.maps
+        if weak is not None:
+            self.stats.weak_axis_held += 1
+            if u_check is not None:
+                a = u[2] + self.mount[2] + math.atan2(weak[1], weak[0])  # into u's frame
+                u_check = hold_weak_axis(u_check, u, np.array([math.cos(a), math.sin(a)]))
         U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
         pred = se2.compose(self.X, U)
         r_m = self.matchable(ranges[self.match_idx])
@@ -272,6 +285,12 @@ class ParticleFilter:
         failed = matched < cfg.min_matched_fraction * max(valid, 1)
         if valid > 0 and failed.any() and cfg.rescue_window_m > 0:
             pred, matched_pose, matched = self._rescue(pred, matched_pose, matched, failed, r_m, valid)
+        if weak is not None:
+            a = matched_pose[:, 2] + self.mount[2] + math.atan2(weak[1], weak[0])  # each match's map frame
+            d = np.stack([np.cos(a), np.sin(a)], axis=1)
+            along = np.einsum("pi,pi->p", matched_pose[:, :2] - pred[:, :2], d)
+            matched_pose = matched_pose.copy()
+            matched_pose[:, :2] -= along[:, None] * d
         # motion prior in the world frame: the local sigmas rotated by each particle's heading
         c, s_ = np.cos(self.X[:, 2]), np.sin(self.X[:, 2])
         var_x = (c * sx) ** 2 + (s_ * sy) ** 2
@@ -399,15 +418,29 @@ def fused_motion(odo: np.ndarray, check: np.ndarray, update_idx: np.ndarray, fro
     return out
 
 
+def hold_weak_axis(u_check: np.ndarray, u: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """u_check with its translation along `direction` (a unit vector in the motions' frame)
+    taken from u: where the scan does not fix the position along a direction, neither does
+    LiDAR odometry, whose match there slides towards where its local map's scans were taken
+    (docs/slam.md); the wheels measured that component."""
+    out = np.array(u_check, np.float64)
+    along = float((out[:2] - u[:2]) @ direction)
+    out[:2] -= along * direction
+    return out
+
+
 def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_max: float, odo: np.ndarray,
                cfg: SlamConfig, map_cfg: MapConfig, seed: int = 0,
                progress: Callable[[float, str], None] | None = None,
-               check: np.ndarray | None = None, beams: np.ndarray | None = None) -> tuple[np.ndarray, ParticleFilter]:
+               check: np.ndarray | None = None, beams: np.ndarray | None = None,
+               wheels: bool = False) -> tuple[np.ndarray, ParticleFilter]:
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
-    odometry) tried wherever the two differ (ParticleFilter.update). Returns (pose for every
-    scan [N, 3], the filter)."""
+    odometry) tried wherever the two differ (ParticleFilter.update). `wheels`: odo is wheel
+    odometry, which holds along the directions a scan leaves unfixed (weak_axis_from_odometry).
+    Returns (pose for every scan [N, 3], the filter)."""
     pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams)
+    cos_all, sin_all = np.cos(angles), np.sin(angles)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])
@@ -418,7 +451,12 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
         u = se2.between(odo[last], odo[k])
         if math.hypot(u[0], u[1]) >= cfg.update_min_translation or abs(u[2]) >= min_rot:
             if np.isfinite(ranges[k]).sum() >= 3:
-                pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]))
+                weak = None
+                if wheels and cfg.weak_axis_from_odometry:
+                    w = scan_weak_direction(ranges[k], cos_all, sin_all, pf.match_idx, pf.max_free)
+                    if w is not None and w.information < cfg.weak_information:
+                        weak = w.direction
+                pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]), weak)
                 last = k
         if progress and k % step == 0:
             progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
