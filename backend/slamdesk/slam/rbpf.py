@@ -440,7 +440,6 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     odometry, which holds along the directions a scan leaves unfixed (weak_axis_from_odometry).
     Returns (pose for every scan [N, 3], the filter)."""
     pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams)
-    cos_all, sin_all = np.cos(angles), np.sin(angles)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])
@@ -453,7 +452,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
             if np.isfinite(ranges[k]).sum() >= 3:
                 weak = None
                 if wheels and cfg.weak_axis_from_odometry:
-                    w = scan_weak_direction(ranges[k], cos_all, sin_all, pf.match_idx, pf.max_free)
+                    w = scan_weak_direction(ranges[k], pf.cos_all, pf.sin_all, pf.match_idx, pf.max_free)
                     if w is not None and w.information < cfg.weak_information:
                         weak = w.direction
                 pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]), weak)
