@@ -261,7 +261,7 @@ def generate_world(seed: int) -> World:
     wp = _dedupe(wp)
     speed = round(u(1.0, 1.5), 2)
     # targets: on walls the path passes, and on tripods in the rooms and halls it enters
-    targets = _targets(rnd, walls, free, wp, entered, pillars + [], boxes)
+    targets = _targets(rnd, walls, wp, entered, pillars, boxes)
     tripods = [Cylinder(center=(t.x, t.y), radius=0.05, height=round(t.z - 0.05, 2), appearance="tripod")
                for t in targets if t.id.startswith("P")]
     name, _, laser = rnd.choices(LASERS, [w for _, w, _ in LASERS])[0]
@@ -289,6 +289,11 @@ def generate_world(seed: int) -> World:
     )
 
 
+# which rectangle's look a cell's walls take where rectangles overlap: a doorway's like a door,
+# a room's like the room, before the hall or corridor it opens onto
+_LOOK_RANK = {"doorway": 0, "recess": 0, "room": 1, "spur": 2, "hall": 2, "corridor": 3}
+
+
 def _boundary(free: list[Rect]) -> list[Wall]:
     """The walls: every edge between a free and a solid cell of the grid the rectangles' edges
     make, merged along straight runs of one look."""
@@ -299,41 +304,34 @@ def _boundary(free: list[Rect]) -> list[Wall]:
         for j in range(len(ys) - 1):
             cx, cy = (xs[i] + xs[i + 1]) / 2, (ys[j] + ys[j + 1]) / 2
             inside = [r for r in free if r.contains(cx, cy)]
-            if inside:  # a room's walls look like the room, a doorway's like a door
-                rank = {"doorway": 0, "recess": 0, "room": 1, "spur": 2, "hall": 2, "corridor": 3}
-                owner[i, j] = min(inside, key=lambda r: rank[r.kind]).look
-
-    def look(i, j):
-        return owner.get((i, j))
-
+            if inside:
+                owner[i, j] = min(inside, key=lambda r: _LOOK_RANK[r.kind]).look
     walls = []
-    # vertical edges at x = xs[i], between cells (i-1, j) and (i, j)
+    # vertical edges at x = xs[i] between cells (i-1, j) and (i, j); horizontal ones at y = ys[j]
     for i in range(len(xs)):
-        run = None
-        for j in range(len(ys) - 1):
-            left, right = look(i - 1, j), look(i, j)
-            key = (left or right, left is None) if (left is None) != (right is None) else None
-            if run is not None and key == run[0]:
-                run[2] = ys[j + 1]
-                continue
-            if run is not None:
-                walls.append(Wall(points=[(xs[i], run[1]), (xs[i], run[2])], appearance=run[0][0]))
-            run = [key, ys[j], ys[j + 1]] if key is not None else None
-        if run is not None:
-            walls.append(Wall(points=[(xs[i], run[1]), (xs[i], run[2])], appearance=run[0][0]))
+        walls += _runs([(owner.get((i - 1, j)), owner.get((i, j))) for j in range(len(ys) - 1)], ys,
+                       lambda a, b, x=xs[i]: [(x, a), (x, b)])
     for j in range(len(ys)):
-        run = None
-        for i in range(len(xs) - 1):
-            below, above = look(i, j - 1), look(i, j)
-            key = (below or above, below is None) if (below is None) != (above is None) else None
-            if run is not None and key == run[0]:
-                run[2] = xs[i + 1]
-                continue
-            if run is not None:
-                walls.append(Wall(points=[(run[1], ys[j]), (run[2], ys[j])], appearance=run[0][0]))
-            run = [key, xs[i], xs[i + 1]] if key is not None else None
+        walls += _runs([(owner.get((i, j - 1)), owner.get((i, j))) for i in range(len(xs) - 1)], xs,
+                       lambda a, b, y=ys[j]: [(a, y), (b, y)])
+    return walls
+
+
+def _runs(sides, coords, points) -> list[Wall]:
+    """Along one grid line: `sides` [(look before, look after)] per cell step between coords[k]
+    and coords[k + 1]; a wall wherever exactly one side is free, merged while the look and the
+    free side stay the same. `points(a, b)`: the wall's end points from its coordinates."""
+    walls, run = [], None
+    for k, (before, after) in enumerate(sides):
+        key = (before or after, before is None) if (before is None) != (after is None) else None
+        if run is not None and key == run[0]:
+            run[2] = coords[k + 1]
+            continue
         if run is not None:
-            walls.append(Wall(points=[(run[1], ys[j]), (run[2], ys[j])], appearance=run[0][0]))
+            walls.append(Wall(points=points(run[1], run[2]), appearance=run[0][0]))
+        run = [key, coords[k], coords[k + 1]] if key is not None else None
+    if run is not None:
+        walls.append(Wall(points=points(run[1], run[2]), appearance=run[0][0]))
     return walls
 
 
@@ -383,7 +381,7 @@ def _seg_seg(p, q, a, b) -> float:
     return min(point_segment_distance(p, a, b), point_segment_distance(q, a, b), point_segment_distance(a, p, q), point_segment_distance(b, p, q))
 
 
-def _targets(rnd: random.Random, walls: list[Wall], free: list[Rect], wp, entered: list[Rect], pillars, boxes):
+def _targets(rnd: random.Random, walls: list[Wall], wp, entered: list[Rect], pillars, boxes):
     """Seven to nine wall targets on walls next to the path, at least 4 m apart, and a tripod in
     up to two of the rooms and halls the path enters."""
     legs = list(zip(wp[:-1], wp[1:]))
