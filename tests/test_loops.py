@@ -155,3 +155,58 @@ def test_the_overlay_puts_the_second_scan_on_the_first_at_the_match():
         return int(((panel[..., 2] > 180) & (panel[..., 0] < 80)).sum())
 
     assert red_visible(after) < 0.3 * red_visible(before)
+
+
+def _two_laps(drift_per_m: float, scale: float = 1.0):
+    """Nodes every 0.25 m round a 20 x 10 m rectangle, twice, and the estimate of them: the truth's
+    steps `scale` times as long, with a heading drift of `drift_per_m` rad per metre walked."""
+    corners = np.array([[0, 0], [20, 0], [20, 10], [0, 10], [0, 0]], float)
+    pts = []
+    for _ in range(2):
+        for p, q in zip(corners[:-1], corners[1:]):
+            n = int(np.hypot(*(q - p)) / 0.25)
+            pts += [p + (q - p) * k / n for k in range(n)]
+    xy = np.array(pts)
+    heading = np.arctan2(*np.diff(xy, axis=0, append=xy[:1]).T[::-1])
+    truth = np.c_[xy, heading]
+    steps = se2.between(truth[:-1], truth[1:])
+    est = [truth[0]]
+    for k, d in enumerate(steps):
+        est.append(se2.compose(est[-1], d * [scale, scale, 1] + np.array([0, 0, drift_per_m * np.hypot(d[0], d[1])])))
+    est = np.array(est)
+    walked = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return truth, est, walked
+
+
+def _loop(truth, a, b, shift=(0.0, 0.0)):
+    from slamdesk.loops.verify import LoopCandidate
+    delta = se2.between(truth[a], truth[b]) + np.array([*shift, 0.0])
+    return LoopCandidate(a, b, delta, np.eye(3), "lidar", "accepted", 0.9, 0.9, 0.9, 0.01, 100.0, 0.0)
+
+
+def test_a_loop_that_disagrees_with_the_loops_around_it_is_held():
+    """Right loops along the second lap, one of them matched 2 m along the corridor (the next
+    bay): the cycle through it and any right neighbour misses by 2 m, so it alone is held."""
+    from slamdesk.loops.consistency import inconsistent_loops
+
+    truth, est, walked = _two_laps(0.0005)
+    lap = len(truth) // 2
+    cands = [_loop(truth, a, a + lap) for a in range(10, 100, 8)]
+    cands.insert(5, _loop(truth, 50, 50 + lap, shift=(2.0, 0.0)))
+    held = inconsistent_loops(cands, est, walked, floor_m=0.25, per_m=0.05)
+    assert list(held) == [5]
+    assert "disagrees with" in held[5] and "loops" in held[5]
+
+
+def test_loops_that_agree_on_a_large_correction_are_all_kept():
+    """An estimate 3% short and bending: every right loop asks for a correction of 0.8-1.5 m, but
+    loops near each other ask for the same one, so none is held (a large correction alone is no
+    reason to doubt a loop)."""
+    from slamdesk.loops.consistency import inconsistent_loops
+
+    truth, est, walked = _two_laps(0.003, scale=0.97)
+    lap = len(truth) // 2
+    cands = [_loop(truth, a, a + lap) for a in range(10, 100, 8)]
+    moved = [np.hypot(*(se2.between(est[c.node_a], est[c.node_b]) - c.delta)[:2]) for c in cands]
+    assert min(moved) > 0.8 and max(moved) > 1.5  # the loops do correct the estimate, by up to metres
+    assert inconsistent_loops(cands, est, walked, floor_m=0.25, per_m=0.05) == {}

@@ -167,6 +167,11 @@ class LoopConfig(_Section):
         "working map drifts that much (Intel at most 0.0095, FR079 0.006), a match at another place that looks "
         "the same does")
     accept_max_drift_floor_m: float = Field(0.5, ge=0)
+    consistency: bool = Field(True, description="hold an automatically accepted loop that disagrees with the "
+                              "others (loops/consistency.py)")
+    consistency_floor_m: float = Field(0.25, gt=0, description="two loops disagree when the cycle through them and "
+                                       "the estimate misses by more than this plus accept_max_drift_per_m x the "
+                                       "estimate's trajectory in the cycle")
 
 
 class GraphConfig(_Section):

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..loops.find import find_loops
 from ..recording import read_recording
 from ..recording.paths import slug
 from ..recording.readers import detect_format
@@ -92,51 +93,22 @@ def stage_slam(ctx: StageContext) -> None:
 
 def stage_loops(ctx: StageContext) -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
-    from ..loops.lidar import lidar_candidates
-    from ..loops.verify import LoopVerifier
-    from ..loops.visual import camera_vectors, image_agreement, visual_candidates
-    from ..loops.vocabulary import Vocabulary
-
     rec = ctx.recording()
-    cfg = ctx.config
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
         weak = [(w.first_scan, w.last_scan) for w in repo.load_weak_stretches(s, ctx.recording_id)]
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
-    ctx.progress(0.01, "preparing the loop search")
-    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map, weak)
-    visual, image_matches, vectors = [], [], None
-    cam = rec.cameras[0] if rec.cameras and rec.cameras[0].image_paths else None
-    if cam is not None and cfg.loops.visual:
-        voc = Vocabulary.load(cfg.loops.vocabulary)
-        vectors = camera_vectors(cam, voc, cfg.loops, lambda f, msg: ctx.progress(0.3 * f, f"visual loops: {msg}"))
-        visual, image_matches = visual_candidates(cam, vectors, rec.horizontal.timestamps, verifier, voc.num_words,
-                                                  cfg.loops, lambda f, msg: ctx.progress(0.3 + 0.2 * f, msg))
-    lidar = []
-    if cfg.loops.lidar:
-        a = 0.5 if vectors is not None else 0.0
-        lidar = lidar_candidates(verifier, cfg.loops, lambda f, msg: ctx.progress(a + (0.95 - a) * f, msg))
-    if vectors is not None:
-        # where there are images, a LiDAR loop is accepted only if they agree too: repeated
-        # geometry (a row of identical bays) matches scans at the wrong place
-        for c in lidar:
-            c.image_score = image_agreement(vectors, cam.timestamps, nodes[c.node_a].timestamp,
-                                            nodes[c.node_b].timestamp)
-            if c.status == "accepted" and c.image_score < cfg.loops.min_normalised_score:
-                c.status = "pending"
-                c.evidence["held_for_review"] = "the scans match, the camera images at the two nodes do not"
-    # a pair of nodes found by both keeps the visual candidate (it has the images)
-    pairs = {(c.node_a, c.node_b) for c in visual}
-    cands = visual + [c for c in lidar if (c.node_a, c.node_b) not in pairs]
-    accepted = sum(c.status == "accepted" for c in cands)
+    found = find_loops(rec, nodes, weak, ctx.config, ctx.progress)
+    cands = found.candidates
 
     def commit(s):
         out = repo.save_loop_candidates(s, ctx.recording_id, cands)
         repo.log_event(s, ctx.actor, "loops", "recording", ctx.recording_id, ctx.project_id,
-                       candidates=len(cands), auto_accepted=accepted)
-        return {**out, "lidar": len(lidar), "visual": len(visual), "image_matches": len(image_matches),
-                "auto_accepted": accepted, "pending": len(cands) - accepted}
+                       candidates=len(cands), auto_accepted=found.accepted)
+        return {**out, "lidar": found.lidar, "visual": found.visual, "image_matches": found.image_matches,
+                "auto_accepted": found.accepted, "pending": len(cands) - found.accepted,
+                "held_inconsistent": found.inconsistent}
 
     ctx.finish(commit)
 
