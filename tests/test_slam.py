@@ -544,7 +544,8 @@ def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
 
 def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     """A 70 m plain corridor walked without odometry (the laser's 30 m never reaches both ends):
-    the slam stage flags the stretch where no end is in range, and only around there."""
+    the slam stage flags the stretch where no end is in range, and only around there; and
+    LiDAR odometry keeps the walker's velocity along it (it used to stall there: 52% short)."""
     from slamdesk.config import PipelineConfig
     from slamdesk.recording.simulator.sim import simulate
     from slamdesk.slam.mapper import run_slam
@@ -563,3 +564,6 @@ def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     assert flagged[blind].mean() > 0.95, flagged[blind].mean()
     # the last stretch of the walk sees the end wall: not flagged
     assert not flagged[x > L - 10].any()
+    walked = x[-1] - x[0]
+    est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
+    assert abs(est - walked) < 0.02 * walked, (est, walked)

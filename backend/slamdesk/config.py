@@ -78,11 +78,22 @@ class SlamConfig(_Section):
         True, description="with wheel odometry: along the direction a scan leaves unfixed (weak_information), "
         "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
         "match (both slide there, towards where the map's scans were taken)")
+    weak_axis_from_prediction: bool = Field(
+        True, description="LiDAR odometry: along the direction a scan leaves unfixed (weak_information), the "
+        "match keeps the constant-velocity prediction (it slides back towards the local map's scans there)")
+    lo_velocity_window_s: float = Field(1.0, gt=0, description="... the velocity of the scans of this last while "
+                                        "that fixed every direction")
+    lo_hold_min_scans: int = Field(5, ge=1, description="... where at least this many fit in that while: a "
+                                   "slower laser sees the rig change its speed between two scans (the hospital "
+                                   "log's 1.6 scans a second)")
     doubt_failed_fraction: float = Field(0.5, ge=0, le=1, description="a filter update with at least this "
                                          "fraction of failed matches is a weak stretch")
     doubt_spread_m: float = Field(0.5, gt=0, description="m: particles spread wider than this have lost track (a "
                                   "long corridor spreads them along it by the motion model's noise: MIT CSAIL's "
                                   "median 0.15 m, its largest 0.41)")
+    doubt_window_m: float = Field(10.0, gt=0, description="m: ... the spread of the particles' motion over this "
+                                  "much of the walk back: a spread that arose further back and that no scan can "
+                                  "resolve (a corridor longer than the range) is no doubt about the map here")
     weak_min_length_m: float = Field(1.0, ge=0, description="m: shorter unconstrained runs are not flagged (either "
                                      "motion source bridges a metre without a door frame in view to a cm or two)")
     weak_merge_gap_m: float = Field(1.0, ge=0, description="m: weak runs closer than this are one stretch")

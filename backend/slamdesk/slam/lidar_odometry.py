@@ -7,6 +7,7 @@ hill climb does not find a good match."""
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Callable
 
 import numpy as np
@@ -16,6 +17,7 @@ from .. import se2
 from . import kernels
 from .grid import GridSpec
 from .rbpf import TileMaps
+from .uncertainty import scan_weak_direction
 
 # a surface's direction at a hit: the chord to a neighbouring hit this far away (3 cm range
 # noise tilts it by ~10 degrees), at most this many beams off
@@ -92,6 +94,7 @@ class LidarOdometry:
         self.min_rot = math.radians(cfg.lo_integrate_rotation_deg)
         self.min_sin_inc = math.sin(math.radians(cfg.match_min_incidence_deg))
         self.restarts: list[int] = []
+        self.held = 0  # scans whose match kept the prediction along a direction the scan leaves unfixed
         self._reset_local_maps()
 
     def _reset_local_maps(self) -> None:
@@ -185,6 +188,18 @@ class LidarOdometry:
                 matched, base = mt2, b2
         return base, matched
 
+    def _hold_weak_axis(self, base: np.ndarray, pred: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """`base` with its translation along `direction` (sensor frame; the one the scan does not
+        fix) taken from `pred`: there the match has nothing to go by but the local map's own
+        scans, and slides back towards where they were taken (the odometry stalls in a plain
+        corridor longer than the range)."""
+        a = pred[2] + self.mount[2] + math.atan2(direction[1], direction[0])
+        d = np.array([math.cos(a), math.sin(a)])
+        out = base.copy()
+        out[:2] -= float((base[:2] - pred[:2]) @ d) * d
+        self.held += 1
+        return out
+
     def _restart(self, k: int, ranges: np.ndarray, base: np.ndarray) -> None:
         """The local map no longer describes what the laser sees (a door opened onto a hall, a
         scan full of reflections): matched against it, every scan fails, none is added, and the
@@ -207,6 +222,9 @@ class LidarOdometry:
         self._integrate(ranges[first], poses[first])
         last_integrated = np.zeros(3)
         period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
+        # the steps of the last lo_velocity_window_s of scans that fixed every direction, with
+        # their information along the weakest
+        recent: deque = deque(maxlen=max(1, round(cfg.lo_velocity_window_s / period)))
         step = max(1, N // 100)
         for k in range(first + 1, N):
             prev = poses[k - 1]
@@ -223,6 +241,14 @@ class LidarOdometry:
                 poses[k] = pred
                 continue
             base, matched = self._match(beams, prev, pred, reach, turn)
+            w = scan_weak_direction(ranges[k], self.cos_all, self.sin_all, self.idx, self.max_free) \
+                if cfg.weak_axis_from_prediction else None
+            weak = w is not None and w.information < cfg.weak_information
+            if weak and len(recent) >= cfg.lo_hold_min_scans:
+                # the velocity of the last second's scans, each weighed by how well it fixed
+                # the motion (one scan's step scatters by half of itself at 30 Hz)
+                v = np.average([r[0] for r in recent], axis=0, weights=[r[1] for r in recent])
+                base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
             good = matched >= cfg.min_matched_fraction * valid
             lost = 0 if good else lost + 1
             restarted = lost > cfg.lo_restart_after
@@ -235,6 +261,10 @@ class LidarOdometry:
                 last_integrated, lost = base, 0
             poses[k] = base
             velocity = np.zeros(3) if restarted else se2.between(prev, base)
+            if restarted:
+                recent.clear()
+            elif w is not None and not weak:
+                recent.append((velocity, w.information))
             if good:
                 good_velocity = velocity
             d = se2.between(last_integrated, base)

@@ -9,7 +9,7 @@ from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from .. import se2
 from .keyframes import motion_agrees, odometry_edges, select_nodes
-from .lidar_odometry import lidar_odometry
+from .lidar_odometry import LidarOdometry
 from .passthrough import odometry_passthrough
 from .rbpf import run_filter
 from .result import SlamResult
@@ -39,10 +39,12 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
         raise InputError(rec.name, "has no odometry, and the config asks for odometry as the motion source "
                                    "(slam.motion = \"odometry\"); use \"auto\" or \"lidar\"")
     motion, check = "odometry", None
+    run_stats: dict = {}
     span = (0.0, 0.85)
     if odo is None or cfg.slam.motion == "auto":
-        lo = lidar_odometry(h.timestamps, h.ranges, angles, mount, h.range_max, cfg.slam, cfg.map,
-                            lambda f, m: report(0.3 * f, m), beams)
+        lidar_odo = LidarOdometry(angles, mount, h.range_max, cfg.slam, cfg.map, beams)
+        lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m))
+        run_stats["lidar_odometry_weak_axis_held"] = lidar_odo.held
         span = (0.3, 0.85)
         if odo is None:
             motion, odo = "lidar-odometry", lo
@@ -65,17 +67,17 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     source = cfg.slam.edge_source
     if source == "auto":
         source = "mean" if motion == "lidar-odometry" else "filter"
-    edge_stats = {"edge_source": source}
+    run_stats["edge_source"] = source
     agree = None
     if source == "mean":
         agree = motion_agrees(nodes, odo, cfg.slam)
-        edge_stats["edges_from_the_filter"] = int((~agree).sum())
+        run_stats["edges_from_the_filter"] = int((~agree).sum())
     edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes)
-    edge_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
+    run_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
     res.weak_stretches = weak_stretches(poses, mount, weakness, pf.doubts, cfg.slam)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
-    res.stats = {"particles": cfg.slam.particles, "motion": motion, **edge_stats, **pf.stats.__dict__,
+    res.stats = {"particles": cfg.slam.particles, "motion": motion, **run_stats, **pf.stats.__dict__,
                  "weak_stretches": len(res.weak_stretches),
                  "weak_length_m": round(sum(w.length_m for w in res.weak_stretches), 2)}
     return res

@@ -17,6 +17,7 @@ updates around them.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -159,6 +160,12 @@ class ParticleFilter:
         # each update's scan, the fraction of particles whose match failed, and the particles'
         # spread (m, the weighted positions' larger standard deviation): where the map is unsure
         self.doubts: list[tuple[int, float, float]] = []
+        # the particles at the recent updates, each in the order of today's particles (remapped
+        # at every resampling), with the trajectory walked when they were taken: the spread is
+        # that of the motion since doubt_window_m back, so that one that arose in a corridor
+        # and that nothing can resolve later does not make every scan after it doubtful
+        self._walked = 0.0
+        self._recent: deque[tuple[float, np.ndarray]] = deque()
         self.stats = FilterStats()
         self.kernel = 1
         r = self.res
@@ -218,6 +225,8 @@ class ParticleFilter:
         self.P, self.X = P, X
         self.maps.replicate(0)
         self.history.append((scan_index, self.X.copy(), np.arange(self.P), np.zeros(self.P, bool)))
+        self._walked = 0.0
+        self._recent = deque([(0.0, self.X.copy())])
 
     def _match(self, pred: np.ndarray, r_m: np.ndarray, which: np.ndarray | None = None):
         """Hill-climb the particles `which` (all: None) from their predictions pred."""
@@ -320,13 +329,20 @@ class ParticleFilter:
         self.X = newX
         parents = np.arange(self.P)
         w = self._normalised()
-        self.doubts.append((scan_index, n_failed / self.P, _spread(self.X[:, :2], w)))
+        self._walked += float(math.hypot(u[0], u[1]))
+        recent = self._recent
+        while len(recent) > 1 and self._walked - recent[1][0] >= cfg.doubt_window_m:
+            recent.popleft()
+        moved = se2.between(recent[0][1], self.X)  # each particle's motion since then
+        self.doubts.append((scan_index, n_failed / self.P, _spread(moved[:, :2], w)))
         if 1.0 / np.sum(w * w) < cfg.resample_threshold * self.P:
             parents = self._low_variance(w)
             maps.TAB, maps.nfree = kernels.adopt_tables(maps.TAB, parents, maps.REF, maps.FREE, maps.nfree)
             self.X = self.X[parents]
             self.logw[:] = 0.0
             self.stats.resamples += 1
+            self._recent = recent = deque((t, X[parents]) for t, X in recent)
+        recent.append((self._walked, self.X.copy()))
         self._integrate(ranges)
         self.history.append((scan_index, self.X.copy(), parents, checked[parents]))
         self.stats.updates += 1
