@@ -52,6 +52,19 @@ def with_weak_direction_held(even: np.ndarray, direction: np.ndarray, min_ratio:
     return np.sort(np.concatenate([sel, hold]))
 
 
+def moving_velocity(recent) -> np.ndarray | None:
+    """The velocity per scan of the steps `recent` [(step, weight)], each weighed by how well its
+    scan fixed the motion (one scan's step scatters by half of itself at 30 Hz); None where the
+    rig stood still: a mean within two standard errors of zero. A held standstill would keep
+    the odometry standing when the rig walks off into a stretch the scans barely fix, where the
+    match, unheld, still follows it (walking-street's alley after a pause)."""
+    steps = np.array([r[0] for r in recent])
+    w = np.array([r[1] for r in recent])
+    v = w @ steps / w.sum()
+    se = math.sqrt(float((w ** 2) @ ((steps[:, :2] - v[:2]) ** 2).sum(1))) / w.sum()
+    return v if math.hypot(v[0], v[1]) > 2 * se else None
+
+
 def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray,
                    range_max: float, cfg: SlamConfig, map_cfg: MapConfig,
                    progress: Callable[[float, str], None] | None = None, beams: np.ndarray | None = None,
@@ -245,10 +258,9 @@ class LidarOdometry:
                 if cfg.weak_axis_from_prediction else None
             weak = w is not None and w.information < cfg.weak_information
             if weak and len(recent) >= cfg.lo_hold_min_scans:
-                # the velocity of the last second's scans, each weighed by how well it fixed
-                # the motion (one scan's step scatters by half of itself at 30 Hz)
-                v = np.average([r[0] for r in recent], axis=0, weights=[r[1] for r in recent])
-                base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
+                v = moving_velocity(recent)
+                if v is not None:
+                    base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
             good = matched >= cfg.min_matched_fraction * valid
             lost = 0 if good else lost + 1
             restarted = lost > cfg.lo_restart_after
