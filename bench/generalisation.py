@@ -2,6 +2,7 @@
 (`builtin:random`, recording/simulator/generator.py), judged against their ground truth.
 
     .venv/bin/python bench/generalisation.py [--seeds 1000-1019] [--out out/generalisation] [--resume]
+                                             [--keep] [--recordings FOLDER] [--config FILE]
 
 Seeds 1000-1019 are the benchmark's and are never used to choose a default; tune on seeds below
 1000 (e.g. --seeds 0-9). Per world: the rig, the trajectory's error after a rigid fit to the
@@ -96,6 +97,8 @@ def main() -> None:
     ap.add_argument("--resume", action="store_true", help="keep the worlds already in OUT/results.json")
     ap.add_argument("--keep", action="store_true", help="keep each world's recording and map under OUT")
     ap.add_argument("--config", help="a pipeline config for `slamdesk map` (default: the defaults)")
+    ap.add_argument("--recordings", type=Path, help="a folder an earlier --keep run wrote: a world whose "
+                    "FOLDER/random-N/recording exists is mapped from it instead of simulated again")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "results.json"
@@ -107,13 +110,16 @@ def main() -> None:
         work = args.out / f"random-{seed}"
         shutil.rmtree(work, ignore_errors=True)
         t0 = time.perf_counter()
-        cli("simulate", "builtin:random", "--seed", seed, "--out", work / "recording")
+        rec = args.recordings / f"random-{seed}" / "recording" if args.recordings else None
+        if rec is None or not (rec / "recording.json").exists():
+            rec = work / "recording"
+            cli("simulate", "builtin:random", "--seed", seed, "--out", rec)
         t1 = time.perf_counter()
-        cli("map", work / "recording", "--out", work / "map", "--seed", 0, *(["--config", args.config] if args.config else []))
+        cli("map", rec, "--out", work / "map", "--seed", 0, *(["--config", args.config] if args.config else []))
         t2 = time.perf_counter()
-        r = judge(work / "recording", work / "map")
+        r = judge(rec, work / "map")
         r.update(seed=seed, description=world.description, walk_s=round(float(json.loads(
-            (work / "recording" / "recording.json").read_text()).get("metadata", {}).get("duration_s", 0.0)), 1),
+            (rec / "recording.json").read_text()).get("metadata", {}).get("duration_s", 0.0)), 1),
             simulate_s=round(t1 - t0, 1), map_s=round(t2 - t1, 1))
         results[str(seed)] = r
         path.write_text(json.dumps(results, indent=2))
