@@ -79,8 +79,9 @@ class SlamConfig(_Section):
         "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
         "match (both slide there, towards where the map's scans were taken)")
     weak_axis_from_prediction: bool = Field(
-        True, description="LiDAR odometry: along the direction a scan leaves unfixed (weak_information), the "
-        "match keeps the constant-velocity prediction (it slides back towards the local map's scans there)")
+        True, description="LiDAR odometry as the motion source (no wheel odometry): along the direction a scan "
+        "leaves unfixed (weak_information), the match keeps the recent velocity (it slides back towards the "
+        "local map's scans there)")
     lo_velocity_window_s: float = Field(1.0, gt=0, description="... the velocity of the scans of this last while "
                                         "that fixed every direction")
     lo_hold_min_scans: int = Field(5, ge=1, description="... where at least this many fit in that while: a "

@@ -42,7 +42,10 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     run_stats: dict = {}
     span = (0.0, 0.85)
     if odo is None or cfg.slam.motion == "auto":
-        lidar_odo = LidarOdometry(angles, mount, h.range_max, cfg.slam, cfg.map, beams)
+        # with wheels, they hold along the axes the scans leave unfixed (weak_axis_from_odometry);
+        # LiDAR odometry's own hold is for when it is the motion source
+        lo_cfg = cfg.slam if odo is None else cfg.slam.model_copy(update={"weak_axis_from_prediction": False})
+        lidar_odo = LidarOdometry(angles, mount, h.range_max, lo_cfg, cfg.map, beams)
         lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m))
         run_stats["lidar_odometry_weak_axis_held"] = lidar_odo.held
         span = (0.3, 0.85)
