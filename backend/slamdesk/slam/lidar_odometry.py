@@ -235,8 +235,8 @@ class LidarOdometry:
         self._integrate(ranges[first], poses[first])
         last_integrated = np.zeros(3)
         period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
-        # the steps of the last lo_velocity_window_s of scans that fixed every direction, with
-        # their information along the weakest
+        # the steps of the last scans that fixed every direction, as many as lo_velocity_window_s
+        # holds, with their information along the weakest
         recent: deque = deque(maxlen=max(1, round(cfg.lo_velocity_window_s / period)))
         step = max(1, N // 100)
         for k in range(first + 1, N):

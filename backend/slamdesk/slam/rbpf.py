@@ -158,11 +158,11 @@ class ParticleFilter:
         self.logw = np.zeros(self.P)
         self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
         # each update's scan, the fraction of particles whose match failed, and the particles'
-        # spread (m, the weighted positions' larger standard deviation): where the map is unsure
+        # spread (m, the larger standard deviation of their weighted motion over the last
+        # doubt_window_m): where the map is unsure
         self.doubts: list[tuple[int, float, float]] = []
-        # the particles at the recent updates, each in the order of today's particles (remapped
-        # at every resampling), with the trajectory walked when they were taken: the spread is
-        # that of the motion since doubt_window_m back, so that one that arose in a corridor
+        # the particles at the recent updates, in the order of the current ones (remapped at
+        # every resampling), with the trajectory walked then: a spread that arose in a corridor
         # and that nothing can resolve later does not make every scan after it doubtful
         self._walked = 0.0
         self._recent: deque[tuple[float, np.ndarray]] = deque()
