@@ -5,7 +5,7 @@ this and stores what it returns."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from ..config import PipelineConfig
@@ -25,7 +25,6 @@ class LoopSearch:
     visual: int
     image_matches: int  # image pairs the vocabulary matched
     inconsistent: int = 0  # auto-accepted loops held because they disagree with the others
-    stats: dict = field(default_factory=dict)
 
     @property
     def accepted(self) -> int:
