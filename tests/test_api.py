@@ -3,10 +3,8 @@ import shutil
 import zipfile
 
 import pytest
-from fastapi.testclient import TestClient
 
 from apitools import api_client, wait_job
-from slamdesk.api.app import create_app
 from slamdesk.store import Store
 
 

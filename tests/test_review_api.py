@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from apitools import api_client, wait_job
-from slamdesk.api.app import create_app
 from slamdesk.jobs import create_job, request_cancel
 from slamdesk.store import Store
 from slamdesk.store import models as m

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from sqlalchemy import select, text
+from sqlalchemy import select
 
 from apitools import BROWSER_HEADERS, api_client, wait_job
 from slamdesk.errors import InputError

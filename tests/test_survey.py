@@ -11,11 +11,9 @@ import re
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from apitools import api_client, wait_job
-from slamdesk.api.app import create_app
 from slamdesk.errors import InputError
 from slamdesk.recording import read_recording
 from slamdesk.recording.simulator.truth import target_in_map

@@ -108,7 +108,7 @@ class ScanMatcher:
                angular_step: float = 0.01, iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:
         """Hill-climb many scans [N, beams] from their poses [N, 3], in parallel. Returns (base
         poses [N, 3], matched fraction [N])."""
-        pf, cfg = self._pf, self.slam
+        pf = self._pf
         m = pf.maps
         r = np.ascontiguousarray(pf.matchable(ranges[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)

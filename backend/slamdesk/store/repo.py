@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from sqlalchemy import delete, select
+from sqlalchemy import delete, or_, select, update
 from sqlalchemy.orm import Session
 
 from ..errors import NotFound
@@ -177,7 +177,7 @@ def save_cloud(s: Session, recording_id: int, path: str, num_points: int, versio
 
 
 def latest_cloud(s: Session, recording_id: int) -> m.Cloud:
-    row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id).order_by(m.Cloud.id.desc())).first()
+    row = newest_cloud(s, recording_id)
     if row is None:
         raise NotFound(f"recording {recording_id} has no cloud yet: run the cloud stage "
                        "(it needs a vertical LiDAR)")
@@ -317,3 +317,118 @@ def save_optimisation(s: Session, recording_id: int, version: int, timestamps: n
             continue
         lm = s.get(m.Landmark, lid)
         lm.x, lm.y = float(xy[0]), float(xy[1])
+
+
+# -- the rows people edit and the lists they see (edits.py and the routers) ----------------------
+
+def project_of(s: Session, recording_id: int) -> int:
+    return get_or_404(s, m.Recording, recording_id).project_id
+
+
+def set_status_if(s: Session, model, row_id: int, expected: str, **values) -> bool:
+    """A reviewer's decision as one conditional update: the row changes only if its status is
+    still the one the reviewer saw. False (nothing written) if someone decided it meanwhile."""
+    res = s.execute(update(model).where(model.id == row_id, model.status == expected).values(**values))
+    return res.rowcount == 1
+
+
+def node_row(s: Session, recording_id: int, index: int) -> m.Node | None:
+    return s.scalars(select(m.Node).where(m.Node.recording_id == recording_id, m.Node.index == index)).first()
+
+
+def node_rows(s: Session, recording_id: int, submap_index: int | None = None) -> list[m.Node]:
+    """The recording's nodes in order; with `submap_index`, those that start in that sub-map."""
+    q = select(m.Node).where(m.Node.recording_id == recording_id)
+    if submap_index is not None:
+        q = q.where(m.Node.submap_index == submap_index)
+    return list(s.scalars(q.order_by(m.Node.index)))
+
+
+def edge_rows(s: Session, recording_id: int) -> list[m.Edge]:
+    return list(s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id).order_by(m.Edge.id)))
+
+
+def submap_rows(s: Session, recording_id: int) -> list[m.Submap]:
+    return list(s.scalars(select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)))
+
+
+def loop_candidates(s: Session, recording_id: int, status: str | None = None,
+                    method: str | None = None) -> list[m.LoopCandidate]:
+    q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)
+    if status is not None:
+        q = q.where(m.LoopCandidate.status == status)
+    if method is not None:
+        q = q.where(m.LoopCandidate.method == method)
+    return list(s.scalars(q.order_by(m.LoopCandidate.id)))
+
+
+def landmarks(s: Session, recording_id: int, include_deleted: bool = False) -> list[m.Landmark]:
+    q = select(m.Landmark).where(m.Landmark.recording_id == recording_id)
+    if not include_deleted:
+        q = q.where(m.Landmark.deleted.is_(False))
+    return list(s.scalars(q.order_by(m.Landmark.id)))
+
+
+def last_landmark_id(s: Session, recording_id: int) -> int:
+    """The newest landmark's id in the recording, 0 if none (a default name counts on from it)."""
+    return s.scalar(select(m.Landmark.id).where(m.Landmark.recording_id == recording_id)
+                    .order_by(m.Landmark.id.desc())) or 0
+
+
+def targets(s: Session, recording_id: int) -> list[m.Target]:
+    return list(s.scalars(select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)))
+
+
+def target_named(s: Session, name: str, recording_id: int | None = None, project_id: int | None = None,
+                 exclude: int | None = None) -> m.Target | None:
+    """The target of that name in the recording (or the project: names are unique there)."""
+    q = select(m.Target).where(m.Target.name == name)
+    if recording_id is not None:
+        q = q.where(m.Target.recording_id == recording_id)
+    if project_id is not None:
+        q = q.where(m.Target.project_id == project_id)
+    if exclude is not None:
+        q = q.where(m.Target.id != exclude)
+    return s.scalars(q).first()
+
+
+def spans_of_target(s: Session, target_id: int) -> list[m.Measurement]:
+    return list(s.scalars(select(m.Measurement).where(or_(m.Measurement.target_a == target_id,
+                                                          m.Measurement.target_b == target_id))))
+
+
+def span_between(s: Session, recording_id: int, a: int, b: int) -> m.Measurement | None:
+    """The span between targets a and b (either way round), if there is one."""
+    return s.scalars(select(m.Measurement).where(m.Measurement.recording_id == recording_id, or_(
+        (m.Measurement.target_a == a) & (m.Measurement.target_b == b),
+        (m.Measurement.target_a == b) & (m.Measurement.target_b == a)))).first()
+
+
+def projects(s: Session) -> list[m.Project]:
+    return list(s.scalars(select(m.Project).order_by(m.Project.id)))
+
+
+def project_named(s: Session, name: str) -> m.Project | None:
+    return s.scalars(select(m.Project).where(m.Project.name == name)).first()
+
+
+def recording_ids(s: Session) -> list[int]:
+    return list(s.scalars(select(m.Recording.id).order_by(m.Recording.id)))
+
+
+def recordings_of(s: Session, project_id: int) -> list[m.Recording]:
+    return list(s.scalars(select(m.Recording).where(m.Recording.project_id == project_id).order_by(m.Recording.id)))
+
+
+def jobs(s: Session, project_id: int | None = None, active_only: bool = False) -> list[m.Job]:
+    """Jobs, newest first; `active_only`: those queued or running."""
+    q = select(m.Job).order_by(m.Job.id.desc())
+    if project_id is not None:
+        q = q.where(m.Job.project_id == project_id)
+    if active_only:
+        q = q.where(m.Job.status.in_(["queued", "running"]))
+    return list(s.scalars(q))
+
+
+def newest_cloud(s: Session, recording_id: int) -> m.Cloud | None:
+    return s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id).order_by(m.Cloud.id.desc())).first()

@@ -13,9 +13,10 @@ import time
 from typing import Callable
 
 import numpy as np
-from sqlalchemy import select
 
+from .. import edits
 from ..errors import NotFound
+from ..store import repo
 from ..store.recordings import cached_recording
 from ..store import Store
 from ..store import models as m
@@ -64,7 +65,7 @@ class MapViewer:
 
     def recording_ids(self) -> list[int]:
         with self.store.session() as s:
-            return list(s.scalars(select(m.Recording.id).order_by(m.Recording.id)))
+            return repo.recording_ids(s)
 
     # -- the GUI --------------------------------------------------------------------------------------
     def _build_gui(self) -> None:
@@ -189,8 +190,6 @@ class MapViewer:
             raise NotFound(f"recording {recording_id} has no map yet")
         where = None
         if candidate_id is not None:
-            from ..store import repo
-
             with self.store.session() as s:
                 c = s.get(m.LoopCandidate, candidate_id)
                 if c is None or c.recording_id != recording_id:
@@ -361,12 +360,9 @@ class MapViewer:
         """The candidates of the current recording under the filter (by id), the first shown."""
         if self.scene is None:
             return []
-        q = select(m.LoopCandidate.id, m.LoopCandidate.status).where(
-            m.LoopCandidate.recording_id == self.scene.recording_id)
-        if self.queue_filter.value != "all":
-            q = q.where(m.LoopCandidate.status == self.queue_filter.value)
-        with self.store.session() as s:
-            self._queue = dict(s.execute(q.order_by(m.LoopCandidate.id)).all())  # id -> the status shown
+        shown = None if self.queue_filter.value == "all" else self.queue_filter.value
+        with self.store.session() as s:  # id -> the status shown
+            self._queue = {c.id: c.status for c in repo.loop_candidates(s, self.scene.recording_id, shown)}
         ids = [str(i) for i in self._queue] or ["-"]
         self.candidate.options = tuple(ids)
         self.candidate.value = ids[0]
@@ -377,7 +373,6 @@ class MapViewer:
         """Show a candidate: its scores, both scans before and after the match, both camera
         images, its edge on the map."""
         from ..loops.overlay import end_image, overlay_image, relative, scan_in_base
-        from ..store import repo
 
         if candidate_id is not None:
             self.candidate.value = str(candidate_id)
@@ -432,14 +427,10 @@ class MapViewer:
     def decide(self, decision: str, reason: str = "") -> dict:
         """Approve or reject the shown candidate through the API's function (the status shown is
         the one expected: a candidate decided meanwhile by someone else is a conflict)."""
-        from ..api.routers.review import decide
-        from ..api.schemas import Decision
-
         cid = int(self.candidate.value)
         expected = self._queue[cid]
-        actor = self.reviewer.value.strip() or "viewer"
         with self.store.session() as s:
-            out = decide(cid, Decision(decision=decision, reason=reason, expected_status=expected), s, actor)
+            out = edits.decide_loop(s, cid, decision, self._actor(), expected, reason)
             result = {"id": out.id, "status": out.status, "decided_by": out.decided_by}
         self.reason.value = ""
         queue = self.load_queue()
@@ -497,13 +488,11 @@ class MapViewer:
             self.lm_text.content = "Both clicked: save it as a new landmark, or move the selected one there."
         self._show_placing()
 
-    def _observations(self):
-        from ..api.schemas import ObservationIn
-
+    def _observations(self) -> list[edits.Observation]:
         if self._lm_clicks["a"] is None or self._lm_clicks["b"] is None:
             raise ValueError("click the feature in both sub-maps first (Place)")
-        return [ObservationIn(submap_index=self._submap_choice(side), x=float(self._lm_clicks[side][0]),
-                              y=float(self._lm_clicks[side][1])) for side in ("a", "b")]
+        return [edits.Observation(submap_index=self._submap_choice(side), x=float(self._lm_clicks[side][0]),
+                                  y=float(self._lm_clicks[side][1])) for side in ("a", "b")]
 
     def _actor(self) -> str:
         return self.reviewer.value.strip() or "viewer"
@@ -538,75 +527,61 @@ class MapViewer:
             raise ValueError("no landmark selected")
         return int(v.split(":")[0])
 
-    def _landmark_call(self, fn, *args):
-        """One of the API's landmark functions in a session of its own (committed on return)."""
-        from ..api.schemas import LandmarkOut
-
+    def _landmark_call(self, edit, *args, **kwargs) -> dict:
+        """One of the landmark edits (edits.py) in a session of its own (committed on return);
+        the landmark as the API shows it."""
         with self.store.session() as s:
-            out = fn(*args, s, self._actor())
-            s.flush()
-            return LandmarkOut.model_validate(out)
+            return _landmark_dict(edit(s, *args, actor=self._actor(), **kwargs))
 
-    def _landmark(self, landmark_id: int):
-        from ..api.schemas import LandmarkOut
-
+    def _landmark(self, landmark_id: int) -> dict:
         with self.store.session() as s:
             lm = s.get(m.Landmark, landmark_id)
             if lm is None:
                 raise NotFound(f"landmark {landmark_id} not found")
-            return LandmarkOut.model_validate(lm)
+            return _landmark_dict(lm)
 
     def save_landmark(self) -> dict:
-        """The two clicks as a new landmark, through the API's function."""
-        from ..api.routers.review import create_landmark, delete_landmark
-        from ..api.schemas import LandmarkCreate
-
-        body = LandmarkCreate(name=self.lm_name.value.strip(), observations=self._observations())
-        lm = self._landmark_call(create_landmark, self.scene.recording_id, body)
+        """The two clicks as a new landmark."""
+        lm = self._landmark_call(edits.create_landmark, self.scene.recording_id, self._observations(),
+                                 name=self.lm_name.value.strip())
         self.lm_name.value = ""
-        self._after_edit(f"new {lm.name}", lambda: self._landmark_call(delete_landmark, lm.id),
-                         f"saved landmark {lm.name} (sub-maps {lm.observations[0].submap_index} and "
-                         f"{lm.observations[1].submap_index}); it pulls them together at the next re-optimisation")
-        self.lm_select.value = next(o for o in self.lm_select.options if o.startswith(f"{lm.id}:"))
-        return lm.model_dump()
+        self._after_edit(f"new {lm['name']}", lambda: self._landmark_call(edits.set_landmark_deleted, lm["id"], True),
+                         f"saved landmark {lm['name']} (sub-maps {lm['observations'][0]['submap_index']} and "
+                         f"{lm['observations'][1]['submap_index']}); it pulls them together at the next re-optimisation")
+        self.lm_select.value = next(o for o in self.lm_select.options if o.startswith(f"{lm['id']}:"))
+        return lm
 
     def set_surveyed(self, xyz: tuple[float, float, float] | None) -> dict:
         """Surveyed coordinates make the selected landmark a control point; None makes it virtual."""
-        from ..api.routers.review import update_landmark
-        from ..api.schemas import LandmarkUpdate
-
         lid = self._selected_landmark()
-        before = self._landmark(lid)
-        was = None if before.surveyed_x is None else (before.surveyed_x, before.surveyed_y, before.surveyed_z or 0.0)
-        body = LandmarkUpdate(clear_surveyed=True) if xyz is None else LandmarkUpdate(surveyed=xyz)
-        lm = self._landmark_call(update_landmark, lid, body)
-        back = LandmarkUpdate(clear_surveyed=True) if was is None else LandmarkUpdate(surveyed=was)
-        self._after_edit(f"surveyed {lm.name}", lambda: self._landmark_call(update_landmark, lid, back),
-                         f"{lm.name} is now a {lm.kind} landmark")
-        return lm.model_dump()
+        was = self._landmark(lid)["surveyed"]
+
+        def survey(point):
+            if point is None:
+                return self._landmark_call(edits.update_landmark, lid, clear_surveyed=True)
+            return self._landmark_call(edits.update_landmark, lid, surveyed=point)
+
+        lm = survey(xyz)
+        self._after_edit(f"surveyed {lm['name']}", lambda: survey(was), f"{lm['name']} is now a {lm['kind']} landmark")
+        return lm
 
     def move_landmark(self) -> dict:
-        from ..api.routers.review import update_landmark
-        from ..api.schemas import LandmarkUpdate, ObservationIn
-
         lid = self._selected_landmark()
         obs = self._observations()
-        before = self._landmark(lid)
-        back = LandmarkUpdate(observations=[ObservationIn(node_index=o.node_index, x_local=o.x_local,
-                                                          y_local=o.y_local) for o in before.observations])
-        lm = self._landmark_call(update_landmark, lid, LandmarkUpdate(observations=obs))
-        self._after_edit(f"move of {lm.name}", lambda: self._landmark_call(update_landmark, lid, back),
-                         f"moved {lm.name}")
-        return lm.model_dump()
+        back = [edits.Observation(node_index=o["node_index"], x_local=o["x_local"], y_local=o["y_local"])
+                for o in self._landmark(lid)["observations"]]
+        lm = self._landmark_call(edits.update_landmark, lid, observations=obs)
+        self._after_edit(f"move of {lm['name']}",
+                         lambda: self._landmark_call(edits.update_landmark, lid, observations=back),
+                         f"moved {lm['name']}")
+        return lm
 
     def delete_landmark(self) -> dict:
-        from ..api.routers.review import delete_landmark, restore_landmark
-
         lid = self._selected_landmark()
-        lm = self._landmark_call(delete_landmark, lid)
-        self._after_edit(f"delete of {lm.name}", lambda: self._landmark_call(restore_landmark, lid),
-                         f"deleted {lm.name} (Undo brings it back)")
-        return lm.model_dump()
+        lm = self._landmark_call(edits.set_landmark_deleted, lid, True)
+        self._after_edit(f"delete of {lm['name']}", lambda: self._landmark_call(edits.set_landmark_deleted, lid, False),
+                         f"deleted {lm['name']} (Undo brings it back)")
+        return lm
 
     def undo(self) -> str:
         if not self.undo_steps:
@@ -620,12 +595,10 @@ class MapViewer:
     def reoptimise(self) -> int:
         """Queue the re-optimisation job (the API's), follow its progress, and when it is done
         show the new map with the trajectory before it and how far it moved."""
-        from ..jobs import queue_reoptimisation
-
         if self.scene is None:
             raise ValueError("no recording shown")
         rid = self.scene.recording_id
-        job_id = queue_reoptimisation(self.store, rid, self._actor())
+        job_id = edits.queue_reoptimisation(self.store, rid, self._actor())
         self.optimise_button.disabled = True
         self.progress.visible, self.progress.value = True, 0.0
         self.job_text.content = f"job {job_id} queued"
@@ -721,19 +694,26 @@ class MapViewer:
     def save_measurement(self, name: str, actor: str = "viewer") -> dict:
         """The two measured points as targets (clicked) and a span between them, through the same
         functions as the API."""
-        from ..api.routers.survey import create_span, create_target
-        from ..api.schemas import SpanCreate, TargetCreate
-
         if self.scene is None or len(self.measure_points) != 2:
             raise ValueError("measure two points first")
         rid = self.scene.recording_id
         base = name or f"span {utcnow():%Y-%m-%d %H:%M:%S}"
         with self.store.session() as s:
-            ends = [create_target(rid, TargetCreate(name=f"{base} {end}", role="clicked", x=float(p[0]),
-                                                    y=float(p[1]), z=float(p[2])), s, actor)
+            ends = [edits.create_target(s, rid, f"{base} {end}", actor, "clicked", float(p[0]), float(p[1]), float(p[2]))
                     for end, p in zip("AB", self.measure_points)]
-            out = create_span(rid, SpanCreate(a=ends[0].name, b=ends[1].name, name=base), s, actor)
-            return out.model_dump()
+            span = edits.create_span(s, rid, ends[0].name, ends[1].name, actor, name=base)
+            s.flush()
+            result = next(r for row, r, _ in repo.span_results(s, rid) if row.id == span.id)
+            return {"id": span.id, **result.to_dict()}
 
     def stop(self) -> None:
         self.server.stop()
+
+
+def _landmark_dict(lm: m.Landmark) -> dict:
+    """A landmark's fields as the API's LandmarkOut gives them (what the viewer's callers read)."""
+    return {"id": lm.id, "recording_id": lm.recording_id, "name": lm.name, "kind": lm.kind,
+            "surveyed": edits.landmark_surveyed(lm), "x": lm.x, "y": lm.y, "deleted": lm.deleted,
+            "created_by": lm.created_by, "created_at": lm.created_at,
+            "observations": [{"node_index": o.node_index, "submap_index": o.submap_index, "x_local": o.x_local,
+                              "y_local": o.y_local} for o in lm.observations]}

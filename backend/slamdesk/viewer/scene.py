@@ -9,7 +9,6 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-from sqlalchemy import select
 
 from ..cloud import Cloud
 from ..errors import NotFound
@@ -93,20 +92,18 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
         edges: dict[str, list] = {k: [] for k in EDGE_COLOURS}
         for e in repo.load_edges(s, recording_id, ("odometry",)):
             edges["odometry"].append((node_pose[e.node_from], node_pose[e.node_to]))
-        for c in s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)):
+        for c in repo.loop_candidates(s, recording_id):
             if c.node_a in node_pose and c.node_b in node_pose:
                 edges[c.status].append((node_pose[c.node_a], node_pose[c.node_b]))
         lms = [(lm.id, lm.name or f"landmark {lm.id}", lm.kind, np.array([lm.x, lm.y, 0.0]))
-               for lm in s.scalars(select(m.Landmark).where(m.Landmark.recording_id == recording_id,
-                                                            m.Landmark.deleted.is_(False)))
+               for lm in repo.landmarks(s, recording_id)
                if lm.x is not None]
         pos = repo.target_positions(s, recording_id, nodes)
         tgs = [(tg.name, tg.role, pos[tg.id]) for tg in
-               s.scalars(select(m.Target).where(m.Target.recording_id == recording_id)) if pos[tg.id] is not None]
+               repo.targets(s, recording_id) if pos[tg.id] is not None]
         weak = [(w.id, w.status, poses[w.first_scan:min(w.last_scan, len(poses) - 1) + 1, :2])
                 for w in repo.load_weak_stretches(s, recording_id)]
-        cloud_row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)
-                              .order_by(m.Cloud.id.desc())).first()
+        cloud_row = repo.newest_cloud(s, recording_id)
         cloud_path = store.path(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
     seg = {k: (np.array([[[a[0], a[1], 0.0], [b[0], b[1], 0.0]] for a, b in v]) if v else np.zeros((0, 2, 3)))
            for k, v in edges.items()}

@@ -7,7 +7,6 @@ import time
 
 from fastapi import APIRouter, Depends, HTTPException, Request, status
 from fastapi.responses import StreamingResponse
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from ...jobs import create_job, request_cancel
@@ -29,10 +28,7 @@ _streams = threading.BoundedSemaphore(MAX_STREAMS)
 
 @router.get("", response_model=list[JobOut])
 def list_jobs(project_id: int | None = None, s: Session = Depends(get_session)):
-    q = select(m.Job).order_by(m.Job.id.desc())
-    if project_id is not None:
-        q = q.where(m.Job.project_id == project_id)
-    return s.scalars(q).all()
+    return repo.jobs(s, project_id)
 
 
 @router.post("", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)

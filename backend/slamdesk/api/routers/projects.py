@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, status
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from ...errors import Conflict
@@ -16,12 +15,12 @@ router = APIRouter(prefix="/api/projects", tags=["projects"], dependencies=[Depe
 
 @router.get("", response_model=list[ProjectOut])
 def list_projects(s: Session = Depends(get_session)):
-    return s.scalars(select(m.Project).order_by(m.Project.id)).all()
+    return repo.projects(s)
 
 
 @router.post("", response_model=ProjectOut, status_code=status.HTTP_201_CREATED)
 def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
-    if s.scalars(select(m.Project).where(m.Project.name == body.name)).first():
+    if repo.project_named(s, body.name) is not None:
         raise Conflict(f"a project named {body.name!r} already exists")
     p = m.Project(name=body.name, description=body.description)
     s.add(p)
@@ -38,7 +37,7 @@ def get_project(project_id: int, s: Session = Depends(get_session)):
 @router.delete("/{project_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_project(project_id: int, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
     p = repo.get_or_404(s, m.Project, project_id)
-    if s.scalars(select(m.Job).where(m.Job.project_id == project_id, m.Job.status.in_(["queued", "running"]))).first():
+    if repo.jobs(s, project_id, active_only=True):
         raise Conflict(f"project {project_id} has a job queued or running; cancel it first")
     s.delete(p)
     repo.log_event(s, actor, "delete", "project", project_id, None, name=p.name)

@@ -9,7 +9,6 @@ from fastapi import APIRouter, Depends, File, Request, UploadFile, status
 from fastapi.responses import FileResponse, Response
 from starlette.background import BackgroundTask
 import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from ...errors import InputError, NotFound
@@ -43,7 +42,7 @@ def _queue_import(store: Store, project_id: int, path: Path, options: dict, proc
 @router.get("/api/projects/{project_id}/recordings", response_model=list[RecordingOut])
 def list_recordings(project_id: int, s: Session = Depends(get_session)):
     repo.get_or_404(s, m.Project, project_id)
-    return s.scalars(select(m.Recording).where(m.Recording.project_id == project_id).order_by(m.Recording.id)).all()
+    return repo.recordings_of(s, project_id)
 
 
 @router.post("/api/projects/{project_id}/recordings/import", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)

@@ -7,26 +7,22 @@ from __future__ import annotations
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, status
 from fastapi.responses import FileResponse, Response
-from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from ...errors import Conflict, InputError, NotFound
-from ...jobs import queue_reoptimisation
+from ... import edits
+from ...errors import InputError, NotFound
 from ...store.recordings import cached_recording
 from ...loops.overlay import end_image
-from ... import se2
 from ...store import Store
 from ...store import models as m
 from ...store import repo
-from ...store.models import utcnow
 from ..deps import get_session, get_store
 from ..security import as_reviewer, as_viewer
 from ...slam.uncertainty import REASONS
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
-                       LandmarkUpdate, LoopCandidateOut, ObservationIn, StretchDecision, WeakStretchOut)
+                       LandmarkUpdate, LoopCandidateOut, StretchDecision, WeakStretchOut)
 
 router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
-STATUSES = ("pending", "accepted", "rejected")
 
 
 # -- loop candidates ------------------------------------------------------------------------------
@@ -37,14 +33,9 @@ def list_loops(recording_id: int, status_: str | None = Query(None, alias="statu
     """The recording's loop candidates, pending first (the review queue), then by id.
     Filter with ?status=pending|accepted|rejected and ?method=lidar|visual|manual."""
     repo.get_or_404(s, m.Recording, recording_id)
-    q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)
-    if status_ is not None:
-        if status_ not in STATUSES:
-            raise InputError("status", f"must be one of {', '.join(STATUSES)}, got {status_!r}", field="status")
-        q = q.where(m.LoopCandidate.status == status_)
-    if method is not None:
-        q = q.where(m.LoopCandidate.method == method)
-    rows = s.scalars(q.order_by(m.LoopCandidate.id)).all()
+    if status_ is not None and status_ not in edits.LOOP_STATUSES:
+        raise InputError("status", f"must be one of {', '.join(edits.LOOP_STATUSES)}, got {status_!r}", field="status")
+    rows = repo.loop_candidates(s, recording_id, status_, method)
     return sorted(rows, key=lambda c: (c.status != "pending", c.id))
 
 
@@ -65,8 +56,7 @@ def loop_image(candidate_id: int, side: str, request: Request, store: Store = De
     with store.session() as s:
         cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
         node_index = cand.node_a if side == "a" else cand.node_b
-        node = s.scalars(select(m.Node).where(m.Node.recording_id == cand.recording_id,
-                                              m.Node.index == node_index)).first()
+        node = repo.node_row(s, cand.recording_id, node_index)
         evidence, image = dict(cand.evidence), cand.evidence.get(f"image_{side}")
         rid = cand.recording_id
     rec = cached_recording(store, rid)
@@ -120,24 +110,7 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
 def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     """Approve or reject. The candidate must still have the status the reviewer saw
     (`expected_status`); if someone else decided it meanwhile the answer is 409 and nothing changes."""
-    cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
-    if body.decision == "reject" and not body.reason.strip():
-        raise InputError("decision", "a rejection needs a reason", field="reason")
-    new = "accepted" if body.decision == "approve" else "rejected"
-    res = s.execute(update(m.LoopCandidate)
-                    .where(m.LoopCandidate.id == candidate_id, m.LoopCandidate.status == body.expected_status)
-                    .values(status=new, decided_by=actor, decided_at=utcnow(), reason=body.reason.strip() or None))
-    if res.rowcount != 1:
-        s.rollback()
-        cand = s.get(m.LoopCandidate, candidate_id)
-        who = f" by {cand.decided_by}" if cand.decided_by else ""
-        raise Conflict(f"loop candidate {candidate_id} is {cand.status}{who}, not {body.expected_status} as expected: "
-                       f"reload it and decide again")
-    repo.log_event(s, actor, body.decision, "loop_candidate", candidate_id, _project_of(s, cand.recording_id),
-                   reason=body.reason, previous=body.expected_status)
-    s.flush()
-    s.refresh(cand)
-    return cand
+    return edits.decide_loop(s, candidate_id, body.decision, actor, body.expected_status, body.reason)
 
 
 # -- weak stretches: where the map is unsure ----------------------------------------------------------
@@ -180,77 +153,20 @@ def decide_weak_stretch(stretch_id: int, body: StretchDecision, s: Session = Dep
                         actor: str = Depends(as_reviewer)):
     """Mark a stretch checked (tied down by a landmark or control point, or found harmless) or
     open again. Conditional on the status the reviewer saw: 409 if it changed meanwhile."""
-    row = repo.get_or_404(s, m.WeakStretch, stretch_id)
-    res = s.execute(update(m.WeakStretch)
-                    .where(m.WeakStretch.id == stretch_id, m.WeakStretch.status == body.expected_status)
-                    .values(status=body.status, decided_by=actor, decided_at=utcnow(), note=body.note.strip() or None))
-    if res.rowcount != 1:
-        s.rollback()
-        row = s.get(m.WeakStretch, stretch_id)
-        who = f" by {row.decided_by}" if row.decided_by else ""
-        raise Conflict(f"weak stretch {stretch_id} is {row.status}{who}, not {body.expected_status} as expected: "
-                       "reload it and decide again")
-    repo.log_event(s, actor, f"stretch_{body.status}", "weak_stretch", stretch_id, _project_of(s, row.recording_id),
-                   note=body.note, previous=body.expected_status)
-    s.flush()
-    s.refresh(row)
+    row = edits.decide_stretch(s, stretch_id, body.status, actor, body.expected_status, body.note)
     return _stretch_out(row, _stretch_paths(s, row.recording_id).get(row.id))
 
 
 # -- landmarks ------------------------------------------------------------------------------------
 
-def _observation(s: Session, recording_id: int, o: ObservationIn, k: int) -> m.Observation:
-    """A click in a sub-map (map coordinates) becomes a position in the frame of that sub-map's
-    node nearest to the click; or the position is given in a node's frame already."""
-    where = f"observations[{k}]"
-    if o.node_index is not None and o.x_local is not None and o.y_local is not None:
-        node = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id,
-                                              m.Node.index == o.node_index)).first()
-        if node is None:
-            raise InputError(where, f"node {o.node_index} does not exist in recording {recording_id}", field="node_index")
-        return m.Observation(node_index=node.index, submap_index=node.submap_index, x_local=o.x_local,
-                             y_local=o.y_local)
-    if o.submap_index is None or o.x is None or o.y is None:
-        raise InputError(where, "needs submap_index, x and y (a click in a sub-map), or node_index, x_local "
-                                "and y_local", field="observations")
-    nodes = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id,
-                                           m.Node.submap_index == o.submap_index)).all()
-    if not nodes:
-        raise InputError(where, f"sub-map {o.submap_index} does not exist in recording {recording_id}",
-                         field="submap_index")
-    node = min(nodes, key=lambda n: (n.x - o.x) ** 2 + (n.y - o.y) ** 2)
-    local = se2.between([node.x, node.y, node.theta], [o.x, o.y, 0.0])
-    return m.Observation(node_index=node.index, submap_index=o.submap_index, x_local=float(local[0]),
-                         y_local=float(local[1]))
-
-
-def _set_surveyed(lm: m.Landmark, surveyed) -> None:
-    if surveyed is None:
-        lm.kind, lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = "virtual", None, None, None
-    else:
-        lm.kind = "control"
-        lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = (float(v) for v in surveyed)
-
-
-def _estimate(s: Session, lm: m.Landmark) -> None:
-    """Until the next optimisation, the landmark is where its observations put it now."""
-    pts = []
-    for o in lm.observations:
-        node = s.scalars(select(m.Node).where(m.Node.recording_id == lm.recording_id,
-                                              m.Node.index == o.node_index)).first()
-        if node is not None:
-            pts.append(se2.compose([node.x, node.y, node.theta], [o.x_local, o.y_local, 0.0])[:2])
-    if pts:
-        lm.x, lm.y = (float(v) for v in sum(pts) / len(pts))
+def _observations(obs) -> list[edits.Observation]:
+    return [edits.Observation(**o.model_dump()) for o in obs]
 
 
 @router.get("/api/recordings/{recording_id}/landmarks", response_model=list[LandmarkOut])
 def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session = Depends(get_session)):
     repo.get_or_404(s, m.Recording, recording_id)
-    q = select(m.Landmark).where(m.Landmark.recording_id == recording_id)
-    if not include_deleted:
-        q = q.where(m.Landmark.deleted.is_(False))
-    return s.scalars(q.order_by(m.Landmark.id)).all()
+    return repo.landmarks(s, recording_id, include_deleted)
 
 
 @router.post("/api/recordings/{recording_id}/landmarks", response_model=LandmarkOut,
@@ -258,65 +174,26 @@ def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session 
 def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depends(get_session),
                     actor: str = Depends(as_reviewer)):
     """A virtual landmark: the same feature clicked in two (or more) sub-maps."""
-    repo.get_or_404(s, m.Recording, recording_id)
-    obs = [_observation(s, recording_id, o, k) for k, o in enumerate(body.observations)]
-    n = s.scalar(select(m.Landmark.id).where(m.Landmark.recording_id == recording_id)
-                 .order_by(m.Landmark.id.desc())) or 0
-    lm = m.Landmark(recording_id=recording_id, name=body.name or f"L{n + 1}", created_by=actor, observations=obs)
-    _set_surveyed(lm, body.surveyed)
-    s.add(lm)
-    s.flush()
-    _estimate(s, lm)
-    repo.log_event(s, actor, "create", "landmark", lm.id, _project_of(s, recording_id),
-                   observations=len(obs), control=body.surveyed is not None)
-    return lm
+    return edits.create_landmark(s, recording_id, _observations(body.observations), actor, body.name, body.surveyed)
 
 
 @router.patch("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
 def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends(get_session),
                     actor: str = Depends(as_reviewer)):
     """Rename, move (new observations), type in surveyed coordinates (it becomes a control point)."""
-    lm = repo.get_or_404(s, m.Landmark, landmark_id)
-    if lm.deleted:
-        raise Conflict(f"landmark {landmark_id} is deleted: restore it first")
-    before = _snapshot(lm)
-    if body.name is not None:
-        lm.name = body.name
-    if body.clear_surveyed:
-        _set_surveyed(lm, None)
-    elif body.surveyed is not None:
-        _set_surveyed(lm, body.surveyed)
-    if body.observations is not None:
-        if not body.observations:
-            raise InputError("observations", "a landmark needs at least one observation", field="observations")
-        lm.observations = [_observation(s, lm.recording_id, o, k) for k, o in enumerate(body.observations)]
-        s.flush()
-        _estimate(s, lm)
-    repo.log_event(s, actor, "update", "landmark", lm.id, _project_of(s, lm.recording_id), before=before)
-    return lm
+    obs = None if body.observations is None else _observations(body.observations)
+    return edits.update_landmark(s, landmark_id, actor, body.name, body.surveyed, body.clear_surveyed, obs)
 
 
 @router.delete("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
 def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     """Deleting only marks the landmark (undo: POST .../restore); the next optimisation leaves it out."""
-    return _mark_deleted(s, landmark_id, True, actor)
+    return edits.set_landmark_deleted(s, landmark_id, True, actor)
 
 
 @router.post("/api/landmarks/{landmark_id}/restore", response_model=LandmarkOut)
 def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
-    return _mark_deleted(s, landmark_id, False, actor)
-
-
-def _mark_deleted(s: Session, landmark_id: int, deleted: bool, actor: str) -> m.Landmark:
-    lm = repo.get_or_404(s, m.Landmark, landmark_id)
-    lm.deleted = deleted
-    repo.log_event(s, actor, "delete" if deleted else "restore", "landmark", lm.id, _project_of(s, lm.recording_id))
-    return lm
-
-
-def _snapshot(lm: m.Landmark) -> dict:
-    return {"name": lm.name, "kind": lm.kind, "surveyed": [lm.surveyed_x, lm.surveyed_y, lm.surveyed_z],
-            "observations": [[o.node_index, o.x_local, o.y_local] for o in lm.observations]}
+    return edits.set_landmark_deleted(s, landmark_id, False, actor)
 
 
 # -- sub-maps, for placing landmarks --------------------------------------------------------------
@@ -327,7 +204,7 @@ def list_submaps(recording_id: int, s: Session = Depends(get_session)):
     (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
     repo.get_or_404(s, m.Recording, recording_id)
     out = []
-    for row in s.scalars(select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)):
+    for row in repo.submap_rows(s, recording_id):
         i0, j0, i1, j1 = row.bounds
         half = row.grid_size // 2
         out.append({"index": row.index, "first_scan": row.first_scan, "last_scan": row.last_scan,
@@ -361,8 +238,7 @@ def submap_image(recording_id: int, index: int, store: Store = Depends(get_store
 def get_graph(recording_id: int, s: Session = Depends(get_session)):
     repo.get_or_404(s, m.Recording, recording_id)
     traj, _, _ = repo.latest_trajectory(s, recording_id)
-    nodes = s.scalars(select(m.Node).where(m.Node.recording_id == recording_id).order_by(m.Node.index)).all()
-    edges = s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id).order_by(m.Edge.id)).all()
+    nodes, edges = repo.node_rows(s, recording_id), repo.edge_rows(s, recording_id)
     return GraphOut(recording_id=recording_id, version=traj.version,
                     nodes=[GraphNodeOut(index=n.index, scan_index=n.scan_index, timestamp=n.timestamp, x=n.x, y=n.y,
                                         theta=n.theta, submap_index=n.submap_index) for n in nodes],
@@ -408,11 +284,7 @@ def graph_change_image(recording_id: int, before: int | None = None, after: int 
 def reoptimise(recording_id: int, request: Request, store: Store = Depends(get_store),
                actor: str = Depends(as_reviewer)):
     """Re-optimise the graph with the decisions and landmarks as they are now (a job)."""
-    job_id = queue_reoptimisation(store, recording_id, actor)
+    job_id = edits.queue_reoptimisation(store, recording_id, actor)
     request.app.state.wake_worker()
     with store.session() as s:
         return JobOut.model_validate(s.get(m.Job, job_id))
-
-
-def _project_of(s: Session, recording_id: int) -> int:
-    return s.get(m.Recording, recording_id).project_id
