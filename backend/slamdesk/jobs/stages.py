@@ -8,9 +8,10 @@ import shutil
 import uuid
 from pathlib import Path
 
-import numpy as np
 
 from ..errors import InputError
+from ..cloud import build_cloud
+from ..graph import reoptimise
 from ..loops.find import find_loops
 from ..recording import read_recording
 from ..recording.paths import slug
@@ -116,9 +117,6 @@ def stage_loops(ctx: StageContext) -> None:
 def stage_optimise(ctx: StageContext) -> None:
     """The pose graph with the accepted loops and the landmarks, optimised; every scan's pose
     corrected and refined against the new map; the sub-maps re-rendered; a new graph version."""
-    from ..graph import GraphOptions, correct_scan_poses, optimise
-    from ..slam.refine import refine_scan_poses
-
     rec = ctx.recording()
     cfg = ctx.config
     with ctx.store.session() as s:
@@ -130,39 +128,16 @@ def stage_optimise(ctx: StageContext) -> None:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     n_loops = sum(e.kind == "loop" for e in edges)
     ctx.progress(0.05, f"optimising {len(nodes)} nodes, {n_loops} loops, {len(observations)} landmark observations")
-    # graduated robustness from the SLAM estimate; a re-optimisation starts at the last optimum,
-    # where the accepted loops already hold (and a loop the reviewer approved is trusted in full)
-    opts = GraphOptions(cfg.graph.robust_kernel, cfg.graph.robust_scale, cfg.graph.click_sigma,
-                        cfg.graph.max_iterations, graduated_from=cfg.graph.graduated_from if version == 1 else 1.0)
-    result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
-    before = np.stack([n.pose for n in nodes])
-    for n in nodes:
-        n.pose = result.poses[n.index]
-    after = np.stack([n.pose for n in nodes])
-    poses = correct_scan_poses(poses, np.array([n.scan_index for n in nodes]), before, after)
-    refine = None
-    if cfg.slam.refine_scans:
-        ctx.progress(0.3, "refining every scan against the optimised map")
-        poses, refine = refine_scan_poses(rec.horizontal, nodes, poses, cfg.slam, cfg.map)
-    ctx.progress(0.6, "rendering the sub-maps")
-    for n in nodes:
-        n.submap_index = None
-    submaps = build_submaps(rec.horizontal, nodes, cfg.map, lambda f, msg: ctx.progress(0.6 + 0.35 * f, msg))
-    moved = np.hypot(*(after[:, :2] - before[:, :2]).T)
-    down = [r for r in result.residuals if r.kind == "loop" and r.weight < 0.5]
+    out = reoptimise(rec.horizontal, nodes, edges, observations, controls, poses, cfg, first=version == 1,
+                     progress=ctx.progress)
 
     def commit(s):
-        repo.save_optimisation(s, ctx.recording_id, version, timestamps, poses, nodes, result, edges, ctx.job_id)
-        repo.save_submaps(s, ctx.recording_id, submaps, nodes, version)
+        repo.save_optimisation(s, ctx.recording_id, version, timestamps, out.poses, out.nodes, out.graph, edges,
+                               ctx.job_id)
+        repo.save_submaps(s, ctx.recording_id, out.submaps, out.nodes, version)
         repo.log_event(s, ctx.actor, "optimise", "recording", ctx.recording_id, ctx.project_id, version=version)
         return {"version": version, "nodes": len(nodes), "loops": n_loops, "landmark_observations": len(observations),
-                "control_points": len(controls), "iterations": result.iterations,
-                "error_before": result.error_before, "error_after": result.error_after,
-                "graph_seconds": round(result.seconds, 3), "max_node_shift_m": float(moved.max(initial=0.0)),
-                "mean_node_shift_m": float(moved.mean()) if len(moved) else 0.0,
-                "loops_down_weighted": len(down), "submaps": len(submaps),
-                **({"refined_scans": refine.refined, "refine_median_shift_m": refine.median_shift_m,
-                    "refine_median_turn_deg": refine.median_turn_deg} if refine else {})}
+                "control_points": len(controls), **out.stats()}
 
     ctx.finish(commit)
 
@@ -191,8 +166,6 @@ def stage_render(ctx: StageContext) -> None:
 def stage_cloud(ctx: StageContext) -> None:
     """The 3D cloud: the vertical scans along the latest trajectory, coloured from the panoramas,
     thinned and cleaned as configured, kept as a file the database points to."""
-    from ..cloud import ColourOptions, assemble, colour_cloud, remove_outliers, voxel_downsample
-
     cfg = ctx.config.cloud
     rec = ctx.recording()
     if not cfg.enabled or rec.vertical is None:
@@ -204,20 +177,7 @@ def stage_cloud(ctx: StageContext) -> None:
         traj, t, poses = repo.latest_trajectory(s, ctx.recording_id)
         version = traj.version
     ctx.progress(0.02, f"placing {rec.vertical.num_scans} vertical scans along trajectory version {version}")
-    cloud = assemble(rec.vertical, t, poses, max_range=cfg.max_range)
-    stats: dict = {"assembled": len(cloud)}
-    if cfg.colour and rec.cameras and len(cloud):
-        opts = ColourOptions(window_s=cfg.colour_window_s, occlusion_window_s=cfg.occlusion_window_s,
-                             depth_cell_deg=cfg.depth_cell_deg, tolerance_m=cfg.occlusion_tolerance_m,
-                             tolerance_rel=cfg.occlusion_tolerance_rel, max_range=cfg.max_range)
-        stats.update(colour_cloud(cloud, rec.vertical.timestamps, rec.cameras[0], t, poses, opts,
-                                  progress=lambda f, msg: ctx.progress(0.1 + 0.7 * f, msg)))
-    if cfg.voxel_size > 0:
-        ctx.progress(0.82, f"voxel grid {cfg.voxel_size} m")
-        cloud = voxel_downsample(cloud, cfg.voxel_size)
-    if cfg.outlier_neighbours > 0:
-        ctx.progress(0.86, "removing outliers")
-        cloud = remove_outliers(cloud, cfg.outlier_neighbours, cfg.outlier_std_ratio)
+    cloud, stats = build_cloud(rec, t, poses, cfg, ctx.progress)
     ctx.progress(0.9, f"saving {len(cloud):,} points")
     rel = f"clouds/recording-{ctx.recording_id}-v{version}-{uuid.uuid4().hex[:8]}.npz"
     path = ctx.store.path(rel)

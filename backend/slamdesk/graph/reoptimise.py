@@ -1,0 +1,69 @@
+"""A (re-)optimisation as one step, the optimise stage's algorithm: the pose graph with the
+accepted loops, the landmarks and the control points optimised, every scan's pose corrected by
+its nodes' shift and refined against the new map, the sub-maps rendered again."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..config import PipelineConfig
+from ..recording.model import ScanStream
+from ..slam.refine import RefineStats, refine_scan_poses
+from ..slam.result import Node, Submap
+from ..slam.submaps import build_submaps
+from .pose_graph import ControlPoint, GraphEdge, GraphOptions, GraphResult, LandmarkObservation, correct_scan_poses, optimise
+
+Progress = Callable[[float, str], None]
+
+
+@dataclass
+class Reoptimised:
+    nodes: list[Node]  # at their new poses, each with the sub-map it starts in
+    poses: np.ndarray  # [N, 3] every scan's pose
+    graph: GraphResult
+    submaps: list[Submap]
+    node_shift_m: np.ndarray  # [len(nodes)] how far each node moved
+    refine: RefineStats | None = None
+
+    def stats(self) -> dict:
+        moved = self.node_shift_m
+        out = {"iterations": self.graph.iterations, "error_before": self.graph.error_before,
+               "error_after": self.graph.error_after, "graph_seconds": round(self.graph.seconds, 3),
+               "max_node_shift_m": float(moved.max(initial=0.0)),
+               "mean_node_shift_m": float(moved.mean()) if len(moved) else 0.0,
+               "loops_down_weighted": sum(1 for r in self.graph.residuals if r.kind == "loop" and r.weight < 0.5),
+               "submaps": len(self.submaps)}
+        if self.refine is not None:
+            out.update(refined_scans=self.refine.refined, refine_median_shift_m=self.refine.median_shift_m,
+                       refine_median_turn_deg=self.refine.median_turn_deg)
+        return out
+
+
+def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], observations: list[LandmarkObservation],
+               controls: list[ControlPoint], scan_poses: np.ndarray, cfg: PipelineConfig, first: bool = True,
+               progress: Progress | None = None) -> Reoptimised:
+    """`first`: the graph's first optimisation, from the SLAM estimate: graduated robustness. A
+    re-optimisation starts at the last optimum, where the accepted loops already hold (and a loop
+    the reviewer approved is trusted in full). The nodes are moved in place."""
+    report = progress or (lambda f, m: None)
+    g = cfg.graph
+    opts = GraphOptions(g.robust_kernel, g.robust_scale, g.click_sigma, g.max_iterations,
+                        graduated_from=g.graduated_from if first else 1.0)
+    result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
+    before = np.stack([n.pose for n in nodes])
+    for n in nodes:
+        n.pose = result.poses[n.index]
+    after = np.stack([n.pose for n in nodes])
+    poses = correct_scan_poses(scan_poses, np.array([n.scan_index for n in nodes]), before, after)
+    refine = None
+    if cfg.slam.refine_scans:
+        report(0.3, "refining every scan against the optimised map")
+        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam, cfg.map)
+    report(0.6, "rendering the sub-maps")
+    for n in nodes:
+        n.submap_index = None
+    submaps = build_submaps(scans, nodes, cfg.map, lambda f, msg: report(0.6 + 0.35 * f, msg))
+    return Reoptimised(nodes, poses, result, submaps, np.hypot(*(after[:, :2] - before[:, :2]).T), refine)
