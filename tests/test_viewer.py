@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from slamdesk import edits
 from slamdesk.cloud import Cloud
 from slamdesk.store import Store
 from slamdesk.viewer import MapViewer, allocate_points, load_scene, pick, tile_cloud
@@ -67,7 +68,7 @@ def test_the_viewer_scene_and_a_measured_span(office_data):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    v = MapViewer(store, port=port, max_cloud_points=20_000)
+    v = MapViewer(store, port=port, max_cloud_points=20_000, follow_s=None)
     try:
         assert v.port == port and v.handles["cloud"] and v.handles["sub-maps"]
         assert sum(v.update_detail(None).values()) <= 20_000
@@ -117,11 +118,11 @@ def test_a_recording_without_a_map_yet_does_not_stop_the_viewer(tmp_path):
     with socket.socket() as so:
         so.bind(("127.0.0.1", 0))
         port = so.getsockname()[1]
-    v = MapViewer(store, port=port)
+    v = MapViewer(store, port=port, follow_s=None)
     try:
-        assert "no trajectory yet" in v.status.content and "Refresh" in v.status.content
+        assert "no trajectory yet" in v.status.content and "when its job has finished" in v.status.content
         v.refresh()
-        assert v.scene is None
+        assert v.scene is None and v.sync() is None  # nothing changed
     finally:
         v.stop()
 
@@ -140,7 +141,7 @@ def test_loop_review_in_the_viewer(office_data):
     with socket.socket() as so:
         so.bind(("127.0.0.1", 0))
         port = so.getsockname()[1]
-    v = MapViewer(store, port=port, max_cloud_points=10_000)
+    v = MapViewer(store, port=port, max_cloud_points=10_000, follow_s=None)
     try:
         queue = v.load_queue()
         assert len(queue) >= 3 and v.candidate.value == str(queue[0])
@@ -164,6 +165,21 @@ def test_loop_review_in_the_viewer(office_data):
             rows = {c.id: (c.status, c.decided_by) for c in s.scalars(select(m.LoopCandidate))}
         assert rows[queue[0]] == ("accepted", "kim") and rows[queue[1]] == ("accepted", "ana")
         assert rows[queue[2]] == ("rejected", "kim")
+        # a decision made elsewhere (the dashboard) redraws the viewer, the candidate under review kept
+        assert v.sync() is None
+        v.queue_filter.value = "all"
+        v.load_queue()
+        v.select_candidate(queue[2])
+        with store.session() as s:
+            edits.decide_loop(s, queue[0], "reject", "ana", expected_status="accepted", reason="not the same door")
+        assert v.sync() == "recording 1 changed elsewhere: redrawn" and v.sync() is None
+        assert v._queue[queue[0]] == "rejected" and v.candidate.value == str(queue[2])
+        assert len(v.scene.edges["rejected"]) == 2 and v.handles["rejected loops"]
+        # a job that finishes on the shown recording brings its new state up
+        with store.session() as s:
+            s.add(m.Job(project_id=1, recording_id=1, stages=["optimise"], finished_stages=["optimise"], status="done",
+                        created_by="ana"))
+        assert v.sync() == "recording 1 processed: shown"
     finally:
         v.stop()
 
@@ -181,7 +197,7 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
     with socket.socket() as so:
         so.bind(("127.0.0.1", 0))
         port = so.getsockname()[1]
-    v = MapViewer(store, port=port, max_cloud_points=10_000)
+    v = MapViewer(store, port=port, max_cloud_points=10_000, follow_s=None)
     worker = Worker(store, poll_s=0.2).start()
     try:
         first, last = v.lm_submap_a.value, v.lm_submap_b.value

@@ -47,7 +47,7 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     viewer.set_viewport_size({"width": 1280, "height": 800})
     viewer.goto(page.locator("#viewer-link").get_attribute("href"))
     expect(viewer.locator("canvas[data-engine]").first).to_be_visible(timeout=60_000)
-    viewer.get_by_role("button", name="Refresh (after a re-optimisation)").click()  # imported after it started
+    # imported after the viewer started: it follows the store, no Refresh needed
     expect(viewer.get_by_text("graph version 1", exact=False)).to_be_visible(timeout=60_000)
     decide_in_viewer(viewer, db, first, "qa-lee", "approve")
     if second not in pending:  # brought up as the dashboard's "View in 3D" does

@@ -432,3 +432,11 @@ def jobs(s: Session, project_id: int | None = None, active_only: bool = False) -
 
 def newest_cloud(s: Session, recording_id: int) -> m.Cloud | None:
     return s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id).order_by(m.Cloud.id.desc())).first()
+
+
+def change_marks(s: Session) -> tuple[int, int]:
+    """(the newest event's id, the newest finished job's id): every edit logs an event and every
+    processing ends a job, so a reader that keeps these knows when to look again."""
+    event = s.scalar(select(m.Event.id).order_by(m.Event.id.desc())) or 0
+    job = s.scalar(select(m.Job.id).where(m.Job.status == "done").order_by(m.Job.id.desc())) or 0
+    return int(event), int(job)

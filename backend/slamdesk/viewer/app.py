@@ -30,7 +30,10 @@ BEFORE_COLOUR = (255, 140, 0)
 
 
 class MapViewer:
-    def __init__(self, store: Store, host: str = "127.0.0.1", port: int = 8080, max_cloud_points: int = 200_000):
+    def __init__(self, store: Store, host: str = "127.0.0.1", port: int = 8080, max_cloud_points: int = 200_000,
+                 follow_s: float | None = 2.0):
+        """`follow_s`: how often the viewer looks for what changed in the store elsewhere (sync);
+        None: only when sync() is called."""
         import viser
 
         from . import guard
@@ -52,12 +55,16 @@ class MapViewer:
         self._click_marks: dict[str, object] = {}
         self.undo_steps: list[tuple[str, Callable[[], object]]] = []
         self._focus: tuple[float, float] | None = None
+        self._marks = (0, 0)  # repo.change_marks when the viewer last read the store
+        self._stopped = threading.Event()
         self._build_gui()
         self.server.scene.on_click()(self._on_click)
         self.server.on_client_connect(self._client_connected)
         ids = self.recording_ids()
         if ids:
-            self.show(ids[-1])
+            self.show(self._latest_mapped(ids))
+        if follow_s is not None:
+            threading.Thread(target=self._follow_store, args=(follow_s,), daemon=True).start()
 
     @property
     def port(self) -> int:
@@ -219,10 +226,11 @@ class MapViewer:
     def show(self, recording_id: int) -> None:
         """(Re)build the scene of a recording from the store as it is now (a recording still in
         its first job has no map yet: the status line says so)."""
+        self._marks = self._read_marks()
         try:
             self._show(recording_id)
         except NotFound as e:
-            self.status.content = f"{e}. Press Refresh when its job has finished."
+            self.status.content = f"{e}: it comes up when its job has finished."
             return
         self.load_queue()
 
@@ -432,6 +440,7 @@ class MapViewer:
         with self.store.session() as s:
             out = edits.decide_loop(s, cid, decision, self._actor(), expected, reason)
             result = {"id": out.id, "status": out.status, "decided_by": out.decided_by}
+        self._marks = self._read_marks()  # its own decision is no change from elsewhere
         self.reason.value = ""
         queue = self.load_queue()
         later = [i for i in queue if i > cid]
@@ -707,7 +716,55 @@ class MapViewer:
             return {"id": span.id, **result.to_dict()}
 
     def stop(self) -> None:
+        self._stopped.set()
         self.server.stop()
+
+    # -- following the store --------------------------------------------------------------------------
+    def _read_marks(self) -> tuple[int, int]:
+        with self.store.session() as s:
+            return repo.change_marks(s)
+
+    def _latest_mapped(self, ids: list[int]) -> int:
+        """The newest recording whose processing finished (the newest of all if none has)."""
+        with self.store.session() as s:
+            done = [j.recording_id for j in repo.jobs(s) if j.status == "done" and j.recording_id in ids]
+        return done[0] if done else ids[-1]
+
+    def _follow_store(self, period_s: float) -> None:
+        while not self._stopped.wait(period_s):
+            try:
+                self.sync()
+            except Exception as e:  # the next look may succeed; the operator sees why this one did not
+                self.status.content = f"could not follow the store: {e}"
+
+    def sync(self) -> str | None:
+        """Catch up with what changed in the store since the viewer last read it: a job that
+        finished brings its recording up (if none, or that one, is shown; a reviewer working on
+        another one is not moved), an edit made elsewhere (a decision in the dashboard, a
+        landmark) redraws the shown recording with the candidate under review kept. Returns what
+        it did, None if nothing had changed (or a landmark is being placed: it waits for that)."""
+        marks = self._read_marks()
+        if marks == self._marks or self._placing is not None:
+            return None
+        with self._lock:
+            before, self._marks = self._marks, marks
+            if marks[1] != before[1]:
+                with self.store.session() as s:
+                    job = s.get(m.Job, marks[1])
+                    rid = job.recording_id if job is not None else None
+                if rid is not None and (self.scene is None or self.scene.recording_id == rid):
+                    self.recording_select.options = tuple(str(i) for i in self.recording_ids())
+                    self.show(rid)
+                    return f"recording {rid} processed: shown"
+                self.recording_select.options = tuple(str(i) for i in self.recording_ids())
+                return f"recording {rid} processed"
+            if self.scene is None:
+                return None
+            shown = self.candidate.value
+            self.show(self.scene.recording_id)
+            if shown.isdigit() and int(shown) in self._queue:
+                self.select_candidate(int(shown))
+            return f"recording {self.scene.recording_id} changed elsewhere: redrawn"
 
 
 def _landmark_dict(lm: m.Landmark) -> dict:
