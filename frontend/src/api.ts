@@ -48,7 +48,8 @@ export interface WeakStretch {
   path: [number, number][];
 }
 export interface MapGeometry { origin: [number, number]; resolution: number; width: number; height: number }
-export interface Graph { recording_id: number; version: number; nodes: unknown[]; edges: { kind: string }[] }
+export interface GraphNode { index: number; scan_index: number; x: number; y: number; theta: number }
+export interface Graph { recording_id: number; version: number; nodes: GraphNode[]; edges: { kind: string }[] }
 
 export interface Me { name: string; role: "viewer" | "reviewer" | "admin"; mode: "session" | "token" | "local" }
 

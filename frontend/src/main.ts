@@ -1,6 +1,7 @@
 import "./style.css";
 import { api, SignInNeeded, upload, type Me, type GraphChange, type Job, type Landmark, type LoopCandidate, type MapGeometry, type Project, type Recording, type WeakStretch,
   type SubmapInfo, type Target } from "./api";
+import { ReviewMap, type MapNode } from "./reviewmap";
 
 const $ = <T extends HTMLElement>(sel: string) => document.querySelector(sel) as T;
 const TERMINAL = new Set(["done", "failed", "cancelled"]);
@@ -133,6 +134,29 @@ function jobRow(job: Job): HTMLTableRowElement {
 let reviewing: Recording | null = null;
 let loops: LoopCandidate[] = [];
 let selected = -1;
+let reviewMap: ReviewMap | null = null;  // made when the review first opens (Leaflet needs a laid-out element)
+let reviewNodes: MapNode[] = [];
+let reviewStretches: WeakStretch[] = [];
+
+/** The review map of the recording under review: its map, trajectory, loops and weak stretches. */
+async function drawReviewMap() {
+  if (!reviewing) return;
+  const r = reviewing;
+  reviewMap ??= new ReviewMap($("#review-map"), (id) => {
+    const k = loops.findIndex((c) => c.id === id);
+    if (k >= 0) {
+      select(k);
+      $<HTMLTableElement>("#loops").tBodies[0].rows[k]?.scrollIntoView({ block: "nearest" });
+    } else showError(`candidate ${id} is not in the list as filtered: show all`);
+  });
+  try {
+    const [geometry, graph] = await Promise.all([api.mapGeometry(r.id), api.graph(r.id)]);
+    if (reviewing !== r) return;
+    reviewNodes = graph.nodes;
+    reviewMap.show(r.id, geometry, reviewNodes, loops, reviewStretches);
+    $("#review-map").dataset.recording = String(r.id);
+  } catch (e) { showError(e); }
+}
 
 const fmt = (v: number | null | undefined, digits = 2) => (v === null || v === undefined ? "" : v.toFixed(digits));
 
@@ -143,12 +167,14 @@ async function openReview(r: Recording) {
   undoSteps.length = 0;  // the steps belong to the recording they were made on
   showUndo();
   await Promise.all([loadLoops(), showGraphVersion(), loadSubmaps(), loadLandmarks(), showChange(), loadStretches()]);
+  await drawReviewMap();
 }
 
 // -- weak stretches: where the map is unsure ----------------------------------------------------------
 async function loadStretches() {
   if (!reviewing) return;
   const rows = await api.weakStretches(reviewing.id);
+  reviewStretches = rows;
   const body = $<HTMLTableElement>("#weak-stretches").tBodies[0];
   body.replaceChildren();
   for (const w of rows) {
@@ -413,6 +439,7 @@ async function loadLoops(untick: Iterable<number> = []) {
   const fresh = await api.loops(reviewing.id, $<HTMLSelectElement>("#loop-filter").value || undefined);
   if (mine !== loopsLoad) return;
   loops = fresh;
+  reviewMap?.setLoops(reviewNodes, loops);
   const ticked = tickedLoops();
   for (const id of untick) ticked.delete(id);
   const body = $<HTMLTableElement>("#loops").tBodies[0];
@@ -470,6 +497,7 @@ function select(k: number) {
   const body = $<HTMLTableElement>("#loops").tBodies[0];
   [...body.rows].forEach((r, i) => r.classList.toggle("selected", i === k));
   const c = loops[k];
+  reviewMap?.select(c.id);
   const fig = $<HTMLElement>("#loop-images");
   (fig.querySelector(".side-a") as HTMLImageElement).src = `/api/loops/${c.id}/image/a`;
   (fig.querySelector(".side-b") as HTMLImageElement).src = `/api/loops/${c.id}/image/b`;
@@ -766,6 +794,7 @@ function follow(job: Job) {
       loadLandmarks().catch(showError);
       loadSubmaps().catch(showError);
       showChange().catch(showError);
+      drawReviewMap().catch(showError);
     }
     if (surveying && job.recording_id === surveying.id) loadSurvey().catch(showError);
   });

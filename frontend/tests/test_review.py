@@ -188,3 +188,67 @@ def test_a_weak_stretch_is_drawn_and_marked_checked(office_server, page):
     expect(row).to_have_attribute("data-status", "checked")
     wait_db(db, f"select status, decided_by, note from weak_stretch where id = {sid}",
             [("checked", "ana", "control point CP3 placed in it")])
+
+
+def test_the_review_map_pans_zooms_and_selects_a_loop(office_server, page):
+    """The review map (Leaflet): the occupancy map, the trajectory, every candidate as a line; a
+    click on a line selects that candidate in the table, the wheel and the controls zoom, a drag
+    pans, and a candidate picked in the table is brought into view."""
+    db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    page.set_viewport_size({"width": 1400, "height": 1000})
+    page.goto(office_server["url"])
+    page.click("#recordings button.review-loops")
+    expect(page.locator("#loops tbody tr").first).to_be_visible()
+    wait_js(page, "document.querySelector('#review-map img.review-map-image')?.naturalWidth > 100", timeout=30_000)
+    n = db.execute("select count(*) from loop_candidate").fetchone()[0]
+    lines = page.locator("#review-map path.loop-hit")
+    expect(lines).to_have_count(n)
+    expect(page.locator("#review-map path.leaflet-interactive").first).to_be_visible()
+    # a click on a candidate's line (its middle) selects the candidate drawn there, in the table and the overlay
+    rows = page.locator("#loops tbody tr")
+    target = int(rows.nth(rows.count() - 1).get_attribute("data-candidate-id"))
+    page.locator(f"#loops tr[data-candidate-id='{rows.nth(0).get_attribute('data-candidate-id')}']").click()
+    page.locator("#review-map").scroll_into_view_if_needed()
+    box = page.locator(f"#review-map path.loop-hit[data-candidate-id='{target}']").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    hit = page.evaluate(f"document.elementFromPoint({x}, {y}).closest('[data-candidate-id]')?.dataset.candidateId")
+    assert hit is not None
+    page.mouse.click(x, y)
+    expect(page.locator(f"#loops tr[data-candidate-id='{hit}']")).to_have_class("selected")
+    expect(page.locator("#loop-images figcaption")).to_contain_text(f"candidate {hit}:")
+    widths = page.evaluate(f"""[...document.querySelectorAll("#review-map path.leaflet-interactive[data-candidate-id='{hit}']")]
+        .map(p => p.getAttribute('stroke-width'))""")
+    assert "7" in widths and "4" in widths  # its line and its marker highlighted
+    # zoom in with the control: the map image doubles; a drag pans it by the drag
+    image = page.locator("#review-map img.review-map-image")
+    before = image.bounding_box()
+    page.click("#review-map .leaflet-control-zoom-in")
+    page.wait_for_timeout(600)  # the zoom animation
+    zoomed = image.bounding_box()
+    assert abs(zoomed["width"] / before["width"] - 2.0) < 0.05
+    centre = page.locator("#review-map").bounding_box()
+    cx, cy = centre["x"] + centre["width"] / 2, centre["y"] + centre["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 120, cy + 60, steps=8)
+    page.mouse.up()
+    page.wait_for_timeout(300)
+    panned = image.bounding_box()
+    assert abs(panned["x"] - zoomed["x"] - 120) < 3 and abs(panned["y"] - zoomed["y"] - 60) < 3
+    # the wheel zooms out again
+    page.mouse.wheel(0, 400)
+    page.wait_for_timeout(800)
+    assert image.bounding_box()["width"] < panned["width"]
+    # picked in the table after zooming in far: the map brings its line into view
+    for _ in range(3):
+        page.click("#review-map .leaflet-control-zoom-in")
+        page.wait_for_timeout(400)
+    other = int(rows.nth(1).get_attribute("data-candidate-id"))
+    rows.nth(1).locator("td").nth(1).click()
+    page.wait_for_timeout(800)
+    page.locator("#review-map").scroll_into_view_if_needed()
+    centre = page.locator("#review-map").bounding_box()
+    line = page.locator(f"#review-map path.loop-hit[data-candidate-id='{other}']").bounding_box()
+    mx, my = line["x"] + line["width"] / 2, line["y"] + line["height"] / 2
+    assert centre["x"] <= mx <= centre["x"] + centre["width"] and centre["y"] <= my <= centre["y"] + centre["height"]
+    page.screenshot(path=str(SHOTS / "review-map.png"))

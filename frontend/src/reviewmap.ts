@@ -1,0 +1,107 @@
+// The review map: the occupancy map in a pan-and-zoom view (Leaflet, a flat CRS in map metres),
+// with the trajectory, the loop candidates coloured by status and the weak stretches as layers.
+// A click on a loop selects it in the review table; selecting one in the table brings it into view.
+import L from "leaflet";
+import "leaflet/dist/leaflet.css";
+import type { LoopCandidate, MapGeometry, WeakStretch } from "./api";
+
+export interface MapNode { index: number; x: number; y: number }
+
+const STATUS_COLOURS: Record<string, string> = { pending: "#e08a00", accepted: "#1a8f3a", rejected: "#c0262d" };
+
+/** Map metres (x east, y north) as Leaflet's flat coordinates (lat = y, lng = x). */
+const at = (x: number, y: number): L.LatLngTuple => [y, x];
+
+export class ReviewMap {
+  readonly map: L.Map;
+  private image: L.ImageOverlay | null = null;
+  private readonly trajectory = L.layerGroup();
+  private readonly loops = L.layerGroup();
+  private readonly stretches = L.layerGroup();
+  private lines = new Map<number, L.Polyline>();
+  private markers = new Map<number, L.CircleMarker>();
+  private picked: number | null = null;
+  private framed: number | null = null;  // the recording the view was last fitted to
+
+  constructor(el: HTMLElement, private readonly onPick: (candidateId: number) => void) {
+    this.map = L.map(el, { crs: L.CRS.Simple, minZoom: -6, maxZoom: 6, zoomSnap: 0.25, attributionControl: false,
+      inertia: false });  // a survey map stays where it is dropped
+    for (const layer of [this.trajectory, this.stretches, this.loops]) layer.addTo(this.map);
+    L.control.layers(undefined, { "trajectory": this.trajectory, "loop candidates": this.loops,
+      "weak stretches": this.stretches }, { collapsed: false }).addTo(this.map);
+    L.control.scale({ imperial: false, maxWidth: 150 }).addTo(this.map);
+  }
+
+  /** Draw a recording: its map image and geometry, its nodes (the trajectory) and the layers. */
+  show(recordingId: number, geometry: MapGeometry, nodes: MapNode[], loops: LoopCandidate[], stretches: WeakStretch[]) {
+    const g = geometry;
+    const bounds = L.latLngBounds(at(g.origin[0], g.origin[1]),
+      at(g.origin[0] + g.width * g.resolution, g.origin[1] + g.height * g.resolution));
+    if (this.framed !== recordingId) {  // a new recording: its whole map in view
+      this.map.invalidateSize();
+      this.map.fitBounds(bounds);
+      this.framed = recordingId;
+    }
+    this.image?.remove();
+    this.image = L.imageOverlay(`/api/recordings/${recordingId}/map.png?t=${Date.now()}`, bounds,
+      { className: "review-map-image" }).addTo(this.map);
+    this.image.bringToBack();
+    this.trajectory.clearLayers();
+    if (nodes.length > 1) L.polyline(nodes.map((n) => at(n.x, n.y)), { color: "#2060d0", weight: 2 }).addTo(this.trajectory);
+    this.stretches.clearLayers();
+    for (const w of stretches) {
+      if (w.path.length < 2) continue;
+      L.polyline(w.path.map(([x, y]) => at(x, y)), { color: w.status === "open" ? "#ff9600" : "#999", weight: 7, opacity: 0.55 })
+        .bindTooltip(`weak stretch ${w.id}: ${w.length_m.toFixed(1)} m, ${w.status}`).addTo(this.stretches);
+    }
+    this.setLoops(nodes, loops);
+  }
+
+  /** The loop candidates as lines between their nodes, coloured by status. */
+  setLoops(nodes: MapNode[], loops: LoopCandidate[]) {
+    const byIndex = new Map(nodes.map((n) => [n.index, n]));
+    this.loops.clearLayers();
+    this.lines.clear();
+    this.markers.clear();
+    for (const c of loops) {
+      const a = byIndex.get(c.node_a), b = byIndex.get(c.node_b);
+      if (!a || !b) continue;
+      const line = L.polyline([at(a.x, a.y), at(b.x, b.y)], { color: STATUS_COLOURS[c.status] ?? "#555", weight: 3 })
+        .bindTooltip(`candidate ${c.id} (${c.method}, ${c.status})`);
+      line.on("click", () => this.onPick(c.id));
+      // a loop joins two visits of the same place: its line is often a few centimetres long, so a
+      // marker at its middle is what the reviewer sees and clicks
+      const hit = L.circleMarker(at((a.x + b.x) / 2, (a.y + b.y) / 2), { radius: 6, weight: 2, color: STATUS_COLOURS[c.status] ?? "#555",
+        fillOpacity: 0.35, className: "loop-hit" }).bindTooltip(`candidate ${c.id} (${c.method}, ${c.status})`);
+      hit.on("click", () => this.onPick(c.id));
+      this.markers.set(c.id, hit);
+      for (const l of [hit, line]) {
+        // the path exists once the map has a view: tag it then
+        l.on("add", () => l.getElement()?.setAttribute("data-candidate-id", String(c.id)));
+        l.addTo(this.loops);
+      }
+      this.lines.set(c.id, line);
+    }
+    this.highlight();
+  }
+
+  /** Highlight a candidate and, unless it is in view, pan to it. */
+  select(candidateId: number) {
+    this.picked = candidateId;
+    this.highlight();
+    const mark = this.markers.get(candidateId);
+    if (mark && !this.map.getBounds().contains(mark.getLatLng())) this.map.panTo(mark.getLatLng());
+  }
+
+  private highlight() {
+    for (const [id, line] of this.lines) {
+      const on = id === this.picked;
+      line.setStyle({ weight: on ? 7 : 3 });
+      this.markers.get(id)?.setRadius(on ? 11 : 6).setStyle({ weight: on ? 4 : 2 });
+      if (on) {
+        line.bringToFront();
+        this.markers.get(id)?.bringToFront();
+      }
+    }
+  }
+}
