@@ -1,0 +1,74 @@
+"""The viewer's re-optimisation panel: queue the job, follow its progress, then show the new map
+with the trajectory before it and how far it moved."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+
+from .. import edits
+from ..store import models as m
+
+
+class ReoptimisePanel:
+    """A part of MapViewer (viewer/app.py): its widgets and their callbacks; the scene, the store
+    and the other panels are the viewer's."""
+
+    def _build_reoptimise_gui(self, gui) -> None:
+        with gui.add_folder("Re-optimise"):
+            self.optimise_button = gui.add_button("Re-optimise the graph")
+            self.optimise_button.on_click(lambda _: self._guard(self.job_text, self.reoptimise))
+            self.progress = gui.add_progress_bar(0.0, visible=False)
+            self.job_text = gui.add_markdown("")
+
+    def reoptimise(self) -> int:
+        """Queue the re-optimisation job (the API's), follow its progress, and when it is done
+        show the new map with the trajectory before it and how far it moved."""
+        if self.scene is None:
+            raise ValueError("no recording shown")
+        rid = self.scene.recording_id
+        job_id = edits.queue_reoptimisation(self.store, rid, self._actor())
+        self.optimise_button.disabled = True
+        self.progress.visible, self.progress.value = True, 0.0
+        self.job_text.content = f"job {job_id} queued"
+        threading.Thread(target=self._follow, args=(job_id, rid), daemon=True).start()
+        return job_id
+
+    def _follow(self, job_id: int, recording_id: int, poll_s: float = 0.5) -> None:
+        while True:
+            with self.store.session() as s:
+                job = s.get(m.Job, job_id)
+                status_, stage, fraction, message = job.status, job.stage, job.fraction or 0.0, job.message
+                done, total, error = len(job.finished_stages), max(len(job.stages), 1), job.error
+            if status_ in ("done", "failed", "cancelled"):
+                break
+            self.progress.value = float(100 * min((done + fraction) / total, 1.0))
+            self.job_text.content = f"job {job_id}: {stage or status_} ({done + 1}/{total}) {message or ''}"
+            time.sleep(poll_s)
+        self.progress.value = 100.0
+        try:
+            if status_ != "done":
+                self.job_text.content = f"**job {job_id} {status_}**: {error or message}"
+                return
+            self.show(recording_id)  # the new map, cloud and graph, the old trajectory beside them
+            self.job_text.content = self.change_text()
+        finally:
+            self.progress.visible = False
+            self.optimise_button.disabled = False
+
+    def change_text(self) -> str:
+        """How far the last optimisation moved the trajectory (the graph's versions in the store,
+        as GET .../graph/change gives them)."""
+        from ..graph import trajectory_change
+
+        if self.scene is None or self.scene.previous is None:
+            return ""
+        version, t_prev, p_prev = self.scene.previous
+        sm = trajectory_change(t_prev, p_prev, self.scene.timestamps, self.scene.trajectory).summary()
+        if not sm["scans"]:
+            return ""
+        return (f"Graph version {version} -> {self.scene.graph_version}: the trajectory moved {100 * sm['mean_m']:.1f} cm on average, "
+                f"{100 * sm['p95_m']:.1f} cm at the 95th percentile, at most **{100 * sm['max_m']:.1f} cm** at "
+                f"({sm['max_at'][0]:.2f}, {sm['max_at'][1]:.2f}); rotation at most {sm['max_rotation_deg']:.2f} "
+                f"degrees. Orange: the trajectory before.")
