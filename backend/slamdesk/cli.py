@@ -149,7 +149,7 @@ def cmd_worker(args) -> int:
 
 
 def cmd_serve(args) -> int:
-    from .api.app import serve
+    from .server import serve
 
     serve(args.data, args.host, args.port, worker=not args.no_worker,
           viewer_port=None if getattr(args, "no_viewer", False) else getattr(args, "viewer_port", 8080),
