@@ -28,7 +28,7 @@ def intel_out(tmp_path_factory):
     reader, the exports and the metric together (the filter's own numbers are in bench/)."""
     out = tmp_path_factory.mktemp("intel")
     cfg = out / "passthrough.toml"
-    cfg.write_text('[slam]\nmethod = "odometry-passthrough"\nrefine_scans = false\n[loops]\nlidar = false\n')
+    cfg.write_text('[slam]\nmethod = "odometry-passthrough"\n')
     r = slamdesk("map", INTEL, "--out", out, "--config", cfg)
     assert r.returncode == 0, r.stderr
     return out
@@ -47,6 +47,7 @@ def test_map_on_intel_writes_every_product(intel_out):
     assert [ln.split()[0] for ln in lines] == stamps
     report = json.loads((intel_out / "report.json").read_text())
     assert report["stages"]["slam"]["method"] == "odometry-passthrough"
+    assert "loops" not in report["stages"] and "optimise" not in report["stages"]  # nothing moves the odometry
     assert set(report["seconds"]) >= {"import", "slam", "export", "total"}
     assert report["config"]["map"]["resolution"] == 0.05
     assert report["recording"]["horizontal_scans"] == 13631

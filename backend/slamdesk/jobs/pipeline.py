@@ -40,8 +40,13 @@ def create_job(store: Store, project_id: int, *, input_path: str | None = None, 
                stages_: list[str] | None = None, config: PipelineConfig | None = None, seed: int = 0,
                input_options: dict | None = None, actor: str = "cli") -> int:
     """Queue a job: import `input_path` and process it, or process an existing recording."""
+    cfg = config or PipelineConfig()
     if stages_ is None:
         stages_ = list(DEFAULT_STAGES) if input_path else [s for s in DEFAULT_STAGES if s != "import"]
+        if cfg.slam.method == "odometry-passthrough":
+            # the poses are the raw odometry (a check of the reader and the metric together): no
+            # loops and no optimisation move them
+            stages_ = [s for s in stages_ if s not in ("loops", "optimise")]
     unknown = [s for s in stages_ if s not in STAGES]
     if unknown:
         raise InputError("stages", f"unknown or not yet available stage {unknown[0]!r}; available: {', '.join(STAGES)}")
@@ -55,7 +60,6 @@ def create_job(store: Store, project_id: int, *, input_path: str | None = None, 
         # inside the data folder it is kept relative: the folder may move, answers show no server paths
         p = Path(input_path).resolve()
         input_path = p.relative_to(store.data_dir).as_posix() if p.is_relative_to(store.data_dir) else str(p)
-    cfg = config or PipelineConfig()
     with store.session() as s:
         repo.get_or_404(s, m.Project, project_id)
         if recording_id is not None:
