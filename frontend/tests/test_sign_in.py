@@ -22,7 +22,7 @@ def test_reviewer_signs_in_decides_a_loop_and_sees_no_admin_controls(office_serv
     _sign_in(page, url, "rita", "not the password")
     expect(page.locator("#login-error")).to_contain_text("wrong name or password")
     _sign_in(page, url, "rita")
-    expect(page.locator("#who")).to_have_text("rita (reviewer)")
+    expect(page.locator("#who")).to_have_text("rita (reviewer)", timeout=45_000)  # argon2 and a reload, on 2 busy cores
     expect(page.locator("#app")).to_be_visible()
     # what only an admin may do is absent: new projects, uploads, imports
     for sel in ("#new-project", "#upload", "#import-path"):
@@ -47,7 +47,7 @@ def test_reviewer_signs_in_decides_a_loop_and_sees_no_admin_controls(office_serv
 
 def test_a_viewer_sees_the_review_but_no_buttons_that_change_it(office_server_with_users, page):
     _sign_in(page, office_server_with_users["url"], "vic")
-    expect(page.locator("#who")).to_have_text("vic (viewer)")
+    expect(page.locator("#who")).to_have_text("vic (viewer)", timeout=45_000)
     page.click("#recordings button.review-loops")
     expect(page.locator("#loops tbody tr").first).to_be_visible()
     for sel in ("#reoptimise", "#approve-selected", "#reject-selected", "#new-project",
