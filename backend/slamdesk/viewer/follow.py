@@ -42,11 +42,10 @@ class StoreFollower:
                 with self.store.session() as s:
                     job = s.get(m.Job, marks[1])
                     rid = job.recording_id if job is not None else None
+                self.recording_select.options = tuple(str(i) for i in self.recording_ids())
                 if rid is not None and (self.scene is None or self.scene.recording_id == rid):
-                    self.recording_select.options = tuple(str(i) for i in self.recording_ids())
                     self.show(rid)
                     return f"recording {rid} processed: shown"
-                self.recording_select.options = tuple(str(i) for i in self.recording_ids())
                 return f"recording {rid} processed"
             if self.scene is None:
                 return None
