@@ -107,6 +107,31 @@ def test_landmarks_with_undo_and_control_points(client):
     assert [x["name"] for x in client.get(base).json()] == ["door frame"]
 
 
+def test_one_undo_for_each_person_over_every_edit(client):
+    """Each person's undo takes back their own newest edit, whatever it was; the one shown must be
+    the one taken back."""
+    rid, ana, bo = client.rid, {"X-Slamdesk-User": "ana"}, {"X-Slamdesk-User": "bo"}
+    url = f"/api/recordings/{rid}/undo"
+    cand = client.get(f"/api/recordings/{rid}/loops", params={"status": "pending"}).json()[0]
+    r = client.post(f"/api/loops/{cand['id']}/decision", json={"decision": "approve"}, headers=ana)
+    assert r.status_code == 200, r.text
+    node = client.get(f"/api/recordings/{rid}/graph").json()["nodes"][5]
+    r = client.post(f"/api/recordings/{rid}/landmarks", headers=bo, json={"name": "pillar", "observations": [
+        {"node_index": node["index"], "x_local": 1.0, "y_local": 0.5}]})
+    assert r.status_code == 201, r.text
+    shown = client.get(url, headers=ana).json()
+    assert shown["label"] == f"approval of loop {cand['id']}"
+    assert client.get(url, headers=bo).json()["label"] == "new landmark pillar"
+    r = client.post(url, json={"expected_event_id": shown["event_id"] + 1}, headers=ana)
+    assert r.status_code == 409 and client.get(f"/api/loops/{cand['id']}").json()["status"] == "accepted"
+    r = client.post(url, json={"expected_event_id": shown["event_id"]}, headers=ana)
+    assert r.status_code == 200, r.text
+    assert client.get(f"/api/loops/{cand['id']}").json()["status"] == "pending"
+    assert [x["name"] for x in client.get(f"/api/recordings/{rid}/landmarks").json()] == ["pillar"]
+    assert client.post(url, json={}, headers=bo).json()["undone"] == "new landmark pillar"
+    assert client.get(f"/api/recordings/{rid}/landmarks").json() == []
+
+
 def test_reoptimise_applies_decisions_and_landmarks(client):
     rid = client.rid
     before = client.get(f"/api/recordings/{rid}/graph").json()

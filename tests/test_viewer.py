@@ -226,7 +226,7 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
         placed = row()
         v.set_surveyed((float(p[0]), float(p[1]), 0.0))
         assert row()[:2] == ("control", float(p[0])) and v.lm_select.value.endswith("(control)")
-        assert v.undo() == "surveyed column" and row() == placed
+        assert v.undo() == "change of landmark column" and row() == placed
         v.start_placing()
         v.add_landmark_click([*(p + 1.0), 0.0])
         v.add_landmark_click([*(p + 1.0), 0.0])
@@ -237,7 +237,7 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
         v.delete_landmark()
         assert row()[2] is True and not any(h.name == f"/landmarks/{lm['id']}" for h in v.handles["landmarks"])
         v.undo()
-        assert row() == placed and v.undo_button.label == "Undo new column"  # the steps before it remain
+        assert row() == placed and v.undo_button.label == "Undo new landmark column"  # the steps before it remain
         # re-optimise from the viewer, with the landmark
         job_id = v.reoptimise()
         assert v.optimise_button.disabled and v.progress.visible

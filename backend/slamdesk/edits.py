@@ -57,6 +57,12 @@ def _decided_meanwhile(s: Session, model, what: str, row_id: int, expected: str)
     return Conflict(f"{what} {row_id} is {row.status}{who}, not {expected} as expected: reload it and decide again")
 
 
+def _decision_of(row, text_field: str) -> dict:
+    """What a decision replaces (who decided it before, when, why): what its undo puts back."""
+    at = row.decided_at.isoformat() if row.decided_at is not None else None
+    return {"previous_by": row.decided_by, "previous_at": at, f"previous_{text_field}": getattr(row, text_field)}
+
+
 def decide_loop(s: Session, candidate_id: int, decision: str, actor: str, expected_status: str = "pending",
                 reason: str = "") -> m.LoopCandidate:
     """Approve or reject a loop candidate that still has the status the reviewer saw."""
@@ -67,11 +73,12 @@ def decide_loop(s: Session, candidate_id: int, decision: str, actor: str, expect
     if decision == "reject" and not reason:
         raise InputError("decision", "a rejection needs a reason", field="reason")
     new = "accepted" if decision == "approve" else "rejected"
+    was = _decision_of(cand, "reason")
     if not repo.set_status_if(s, m.LoopCandidate, candidate_id, expected_status, status=new, decided_by=actor,
                               decided_at=utcnow(), reason=reason or None):
         raise _decided_meanwhile(s, m.LoopCandidate, "loop candidate", candidate_id, expected_status)
     repo.log_event(s, actor, decision, "loop_candidate", candidate_id, repo.project_of(s, cand.recording_id),
-                   reason=reason, previous=expected_status)
+                   recording_id=cand.recording_id, reason=reason, previous=expected_status, **was)
     s.flush()
     s.refresh(cand)
     return cand
@@ -84,11 +91,12 @@ def decide_stretch(s: Session, stretch_id: int, status: str, actor: str, expecte
     _one_of("decision", "status", status, STRETCH_STATUSES)
     _one_of("decision", "expected_status", expected_status, STRETCH_STATUSES)
     note = note.strip()
+    was = _decision_of(row, "note")
     if not repo.set_status_if(s, m.WeakStretch, stretch_id, expected_status, status=status, decided_by=actor,
                               decided_at=utcnow(), note=note or None):
         raise _decided_meanwhile(s, m.WeakStretch, "weak stretch", stretch_id, expected_status)
     repo.log_event(s, actor, f"stretch_{status}", "weak_stretch", stretch_id, repo.project_of(s, row.recording_id),
-                   note=note, previous=expected_status)
+                   recording_id=row.recording_id, note=note, previous=expected_status, **was)
     s.flush()
     s.refresh(row)
     return row
@@ -172,8 +180,8 @@ def create_landmark(s: Session, recording_id: int, observations: Sequence[Observ
     s.add(lm)
     s.flush()
     _estimate(s, lm)
-    repo.log_event(s, actor, "create", "landmark", lm.id, repo.project_of(s, recording_id),
-                   observations=len(obs), control=surveyed is not None)
+    repo.log_event(s, actor, "create", "landmark", lm.id, repo.project_of(s, recording_id), recording_id=recording_id,
+                   name=lm.name, observations=len(obs), control=surveyed is not None)
     return lm
 
 
@@ -196,7 +204,8 @@ def update_landmark(s: Session, landmark_id: int, actor: str, name: str | None =
         lm.observations = _observations(s, lm.recording_id, observations)
         s.flush()
         _estimate(s, lm)
-    repo.log_event(s, actor, "update", "landmark", lm.id, repo.project_of(s, lm.recording_id), before=before)
+    repo.log_event(s, actor, "update", "landmark", lm.id, repo.project_of(s, lm.recording_id),
+                   recording_id=lm.recording_id, name=lm.name, before=before)
     s.flush()
     return lm
 
@@ -206,7 +215,7 @@ def set_landmark_deleted(s: Session, landmark_id: int, deleted: bool, actor: str
     lm = repo.get_or_404(s, m.Landmark, landmark_id)
     lm.deleted = deleted
     repo.log_event(s, actor, "delete" if deleted else "restore", "landmark", lm.id,
-                   repo.project_of(s, lm.recording_id))
+                   repo.project_of(s, lm.recording_id), recording_id=lm.recording_id, name=lm.name)
     s.flush()
     return lm
 
@@ -250,7 +259,7 @@ def create_target(s: Session, recording_id: int, name: str, actor: str, role: st
         _locate(s, t, x, y, z)
     s.add(t)
     s.flush()
-    repo.log_event(s, actor, "create", "target", t.id, rec.project_id, name=t.name, role=t.role, x=x, y=y, z=z,
+    repo.log_event(s, actor, "create", "target", t.id, rec.project_id, recording_id=recording_id, name=t.name, role=t.role, x=x, y=y, z=z,
                    surveyed=None if surveyed is None else list(surveyed))
     return t
 
@@ -270,7 +279,7 @@ def import_targets(s: Session, recording_id: int, rows, file_name: str, actor: s
         t.role, t.source = r.role, "import"
         t.surveyed_x, t.surveyed_y, t.surveyed_z = (float(v) for v in r.xyz)
     s.flush()
-    repo.log_event(s, actor, "import", "target", None, rec.project_id, file=file_name, count=len(rows))
+    repo.log_event(s, actor, "import", "target", None, rec.project_id, recording_id=recording_id, file=file_name, count=len(rows))
     return len(rows)
 
 
@@ -304,7 +313,8 @@ def update_target(s: Session, target_id: int, actor: str, name: str | None = Non
         t.z = z
     after = {k: v for k, v in dict(name=name, role=role, x=x, y=y, z=z, clear_surveyed=clear_surveyed or None,
                                    surveyed=None if surveyed is None else list(surveyed)).items() if v is not None}
-    repo.log_event(s, actor, "update", "target", t.id, t.project_id, before=before, after=after)
+    repo.log_event(s, actor, "update", "target", t.id, t.project_id, recording_id=t.recording_id, before=before,
+                   after=after)
     s.flush()
     return t
 
@@ -313,11 +323,11 @@ def delete_target(s: Session, target_id: int, actor: str) -> None:
     """Delete a target and its spans (the event keeps everything that was deleted)."""
     t = repo.get_or_404(s, m.Target, target_id)
     spans = repo.spans_of_target(s, t.id)
-    repo.log_event(s, actor, "delete", "target", t.id, t.project_id, name=t.name, role=t.role,
+    repo.log_event(s, actor, "delete", "target", t.id, t.project_id, recording_id=t.recording_id, name=t.name,
+                   role=t.role, source=t.source, created_by=t.created_by,
                    node_index=t.node_index, x_local=t.x_local, y_local=t.y_local, z=t.z,
                    surveyed=[t.surveyed_x, t.surveyed_y, t.surveyed_z],
-                   spans=[{"name": x.name, "a": x.target_a, "b": x.target_b, "reference": x.reference_distance}
-                          for x in spans])
+                   spans=[_span_snapshot(x) for x in spans])
     for x in spans:
         s.delete(x)
     s.delete(t)
@@ -325,6 +335,11 @@ def delete_target(s: Session, target_id: int, actor: str) -> None:
 
 
 # -- spans --------------------------------------------------------------------------------------------
+
+def _span_snapshot(row: m.Measurement) -> dict:
+    return {"id": row.id, "name": row.name, "a": row.target_a, "b": row.target_b, "reference": row.reference_distance,
+            "kind": row.reference_kind, "tolerance": row.tolerance, "created_by": row.created_by}
+
 
 def _target_of_span(s: Session, recording_id: int, name: str, field: str) -> m.Target:
     t = repo.target_named(s, name, recording_id=recording_id)
@@ -356,7 +371,7 @@ def create_span(s: Session, recording_id: int, a: str, b: str, actor: str, name:
                         created_by=actor)
     s.add(row)
     s.flush()
-    repo.log_event(s, actor, "create", "span", row.id, rec.project_id, a=a, b=b, reference=reference, kind=kind)
+    repo.log_event(s, actor, "create", "span", row.id, rec.project_id, recording_id=rec.id, name=row.name, a=a, b=b, reference=reference, kind=kind)
     return row
 
 
@@ -372,7 +387,7 @@ def import_spans(s: Session, recording_id: int, rows, file_name: str, actor: str
         else:
             _check_reference(dist, kind, tol)
             row.reference_distance, row.reference_kind, row.tolerance = dist, kind, tol
-    repo.log_event(s, actor, "import", "span", None, rec.project_id, file=file_name, count=len(rows))
+    repo.log_event(s, actor, "import", "span", None, rec.project_id, recording_id=recording_id, file=file_name, count=len(rows))
     s.flush()
     return len(rows)
 
@@ -396,14 +411,15 @@ def update_span(s: Session, span_id: int, actor: str, name: str | None = None, r
         row.tolerance = tolerance
     after = {k: v for k, v in dict(name=name, reference=reference, clear_reference=clear_reference or None,
                                    reference_kind=kind, tolerance=tolerance).items() if v is not None}
-    repo.log_event(s, actor, "update", "span", row.id, row.project_id, before=before, after=after)
+    repo.log_event(s, actor, "update", "span", row.id, row.project_id, recording_id=row.recording_id, before=before,
+                   after=after)
     s.flush()
     return row
 
 
 def delete_span(s: Session, span_id: int, actor: str) -> None:
     row = repo.get_or_404(s, m.Measurement, span_id)
-    repo.log_event(s, actor, "delete", "span", row.id, row.project_id, name=row.name, a=row.target_a, b=row.target_b,
-                   reference=row.reference_distance, kind=row.reference_kind, tolerance=row.tolerance)
+    repo.log_event(s, actor, "delete", "span", row.id, row.project_id, recording_id=row.recording_id,
+                   **_span_snapshot(row))
     s.delete(row)
     s.flush()

@@ -1,57 +1,13 @@
-// Typed calls to the slamdesk API.
+// The slamdesk API, typed by the server's own OpenAPI document: api-schema.d.ts is generated
+// from it (scripts/openapi_types.py, checked by tests/test_api_types.py), so a route or a
+// field that changes on the server fails the dashboard's type check, not a user's click.
 
-export interface Project { id: number; name: string; description: string; created_at: string }
-export interface Recording {
-  id: number; project_id: number; name: string; source_path: string; source_format: string;
-  summary: { horizontal_scans?: number; horizontal_beams?: number; duration_s?: number; [k: string]: unknown };
-}
-export interface Job {
-  id: number; project_id: number; recording_id: number | null; status: string; stage: string | null;
-  stages: string[]; finished_stages: string[]; fraction: number; message: string; error: string | null;
-}
+import createClient, { type Middleware } from "openapi-fetch";
+import type { components, paths } from "./api-schema";
 
-export interface LoopCandidate {
-  id: number; recording_id: number; node_a: number; node_b: number; method: string; status: string;
-  image_score: number | null; match_score: number | null; icp_fitness: number | null; icp_rmse: number | null;
-  time_gap: number | null; evidence: { matched_fraction?: number; correction_m?: number; held_for_review?: string; [k: string]: unknown };
-  decided_by: string | null; decided_at: string | null; reason: string | null;
-}
-export interface SubmapInfo { index: number; resolution: number; origin: [number, number]; width: number; height: number }
-export interface Observation { node_index: number; submap_index: number | null; x_local: number; y_local: number }
-export interface Landmark {
-  id: number; name: string; kind: string; x: number | null; y: number | null; deleted: boolean;
-  surveyed_x: number | null; surveyed_y: number | null; surveyed_z: number | null;
-  observations: Observation[];
-}
-export type ObservationIn = { submap_index: number; x: number; y: number } | { node_index: number; x_local: number; y_local: number };
-export interface LandmarkUpdate {
-  name?: string; surveyed?: [number, number, number]; clear_surveyed?: boolean; observations?: ObservationIn[];
-}
-export interface GraphChange {
-  before_version: number; after_version: number; scans: number; mean_m: number; p95_m: number; max_m: number;
-  max_at: [number, number] | null; max_rotation_deg: number;
-}
-export interface Target {
-  id: number; name: string; role: string; source: string; located: boolean; x: number | null; y: number | null;
-  z: number | null; node_index: number | null; surveyed: [number, number, number] | null; created_by: string;
-}
-export interface Span {
-  id: number; name: string; target_a: string; target_b: string; horizontal_m: number | null;
-  distance_3d_m: number | null; reference_m: number | null; reference_source: string; reference_kind: string;
-  tolerance_m: number; error_m: number | null; error_pct: number | null; passed: boolean | null; graph_version: number;
-  weak_stretches: number[]; verified_by_map: boolean | null;
-}
-export interface WeakStretch {
-  id: number; recording_id: number; first_scan: number; last_scan: number; reasons: string[]; explanation: string[];
-  length_m: number; direction_deg: number | null; information: number | null; failed_fraction: number; spread_m: number;
-  status: "open" | "checked"; decided_by: string | null; decided_at: string | null; note: string | null; advice: string;
-  path: [number, number][];
-}
-export interface MapGeometry { origin: [number, number]; resolution: number; width: number; height: number }
-export interface GraphNode { index: number; scan_index: number; x: number; y: number; theta: number }
-export interface Graph { recording_id: number; version: number; nodes: GraphNode[]; edges: { kind: string }[] }
-
-export interface Me { name: string; role: "viewer" | "reviewer" | "admin"; mode: "session" | "token" | "local" }
+type S = components["schemas"];
+export type ObservationIn = S["ObservationIn"];
+export type LandmarkUpdate = S["LandmarkUpdate"];
 
 export function user(): string {
   return localStorage.getItem("slamdesk-user") || "";
@@ -68,70 +24,119 @@ function headers(extra: Record<string, string> = {}): Record<string, string> {
   return h;
 }
 
-async function call<T>(method: string, url: string, body?: unknown): Promise<T> {
-  const res = await fetch(url, {
-    method,
-    headers: headers(body === undefined ? {} : { "Content-Type": "application/json" }),
-    body: body === undefined ? undefined : JSON.stringify(body),
-  });
-  if (!res.ok) {
-    let detail = `${res.status} ${res.statusText}`;
-    try {
-      const j = await res.json();
-      detail = typeof j.detail === "string" ? j.detail : JSON.stringify(j.detail);
-    } catch { /* not JSON */ }
-    if (res.status === 401) throw new SignInNeeded(detail);
-    throw new Error(detail);
-  }
-  return res.status === 204 ? (undefined as T) : ((await res.json()) as T);
+const editListeners: (() => void)[] = [];
+
+/** Call `listener` after every change the server accepted (the Undo button reads what is newest). */
+export function onEdit(listener: () => void) {
+  editListeners.push(listener);
 }
 
-export const api = {
-  me: () => call<Me>("GET", "/api/auth/me"),
-  login: (name: string, password: string) => call<Me>("POST", "/api/auth/login", { name, password }),
-  logout: () => call<void>("POST", "/api/auth/logout"),
-  projects: () => call<Project[]>("GET", "/api/projects"),
-  createProject: (name: string) => call<Project>("POST", "/api/projects", { name }),
-  recordings: (pid: number) => call<Recording[]>("GET", `/api/projects/${pid}/recordings`),
-  jobs: (pid: number) => call<Job[]>("GET", `/api/jobs?project_id=${pid}`),
-  cancel: (jid: number) => call<Job>("POST", `/api/jobs/${jid}/cancel`),
-  importPath: (pid: number, path: string) =>
-    call<Job>("POST", `/api/projects/${pid}/recordings/import`, { path }),
-  loops: (rid: number, status?: string) =>
-    call<LoopCandidate[]>("GET", `/api/recordings/${rid}/loops${status ? `?status=${status}` : ""}`),
-  decide: (cid: number, decision: "approve" | "reject", expected_status: string, reason = "") =>
-    call<LoopCandidate>("POST", `/api/loops/${cid}/decision`, { decision, expected_status, reason }),
-  weakStretches: (rid: number) => call<WeakStretch[]>("GET", `/api/recordings/${rid}/weak-stretches`),
-  decideStretch: (id: number, status: "open" | "checked", expected_status: string, note = "") =>
-    call<WeakStretch>("POST", `/api/weak-stretches/${id}/decision`, { status, expected_status, note }),
-  graph: (rid: number) => call<Graph>("GET", `/api/recordings/${rid}/graph`),
-  optimise: (rid: number) => call<Job>("POST", `/api/recordings/${rid}/optimise`),
-  submaps: (rid: number) => call<SubmapInfo[]>("GET", `/api/recordings/${rid}/submaps`),
-  landmarks: (rid: number) => call<Landmark[]>("GET", `/api/recordings/${rid}/landmarks?include_deleted=true`),
-  addLandmark: (rid: number, name: string, clicks: ObservationIn[]) =>
-    call<Landmark>("POST", `/api/recordings/${rid}/landmarks`, { name, observations: clicks }),
-  deleteLandmark: (id: number) => call<Landmark>("DELETE", `/api/landmarks/${id}`),
-  restoreLandmark: (id: number) => call<Landmark>("POST", `/api/landmarks/${id}/restore`),
-  updateLandmark: (id: number, body: LandmarkUpdate) => call<Landmark>("PATCH", `/api/landmarks/${id}`, body),
-  graphChange: (rid: number) => call<GraphChange>("GET", `/api/recordings/${rid}/graph/change`),
-  viewer: () => call<{ url: string | null }>("GET", "/api/viewer"),
-  viewerFocus: (body: { recording_id: number; candidate_id?: number | null; landmark_id?: number | null }) =>
-    call<{ recording_id: number; candidate_id: number | null; at: [number, number] | null }>("POST", "/api/viewer/focus", body),
-  mapGeometry: (rid: number) => call<MapGeometry>("GET", `/api/recordings/${rid}/map.json`),
-  targets: (rid: number) => call<Target[]>("GET", `/api/recordings/${rid}/targets`),
-  addTarget: (rid: number, body: { name: string; role?: string; x?: number; y?: number; z?: number }) =>
-    call<Target>("POST", `/api/recordings/${rid}/targets`, body),
-  moveTarget: (id: number, x: number, y: number) => call<Target>("PATCH", `/api/targets/${id}`, { x, y }),
-  deleteTarget: (id: number) => call<void>("DELETE", `/api/targets/${id}`),
-  importTargets: (rid: number, csv: string, role: string, name: string) =>
-    call<Target[]>("POST", `/api/recordings/${rid}/targets/import`, { csv, role, name }),
-  spans: (rid: number) => call<Span[]>("GET", `/api/recordings/${rid}/spans`),
-  addSpan: (rid: number, body: { a: string; b: string; name?: string; reference?: number }) =>
-    call<Span>("POST", `/api/recordings/${rid}/spans`, body),
-  deleteSpan: (id: number) => call<void>("DELETE", `/api/spans/${id}`),
-  importSpans: (rid: number, csv: string, name: string) =>
-    call<Span[]>("POST", `/api/recordings/${rid}/spans/import`, { csv, name }),
+const withHeaders: Middleware = {
+  onRequest({ request }) {
+    for (const [k, v] of Object.entries(headers())) request.headers.set(k, v);
+    return request;
+  },
+  onResponse({ request, response }) {
+    if (request.method !== "GET" && response.ok) for (const l of editListeners) l();
+    return response;
+  },
 };
+const client = createClient<paths>({ baseUrl: "" });
+client.use(withHeaders);
+
+/** The answer's data, or an Error with the server's reason (SignInNeeded for a 401). */
+async function ok<T>(call: Promise<{ data?: T; error?: unknown; response: Response }>): Promise<T> {
+  const { data, error, response } = await call;
+  if (!response.ok) {
+    const d = (error as { detail?: unknown } | undefined)?.detail;
+    const detail = d === undefined ? `${response.status} ${response.statusText}` : typeof d === "string" ? d : JSON.stringify(d);
+    if (response.status === 401) throw new SignInNeeded(detail);
+    throw new Error(detail);
+  }
+  return data as T;
+}
+
+const rec = (recording_id: number) => ({ params: { path: { recording_id } } });
+
+export const api = {
+  me: () => ok(client.GET("/api/auth/me")),
+  login: (name: string, password: string) => ok(client.POST("/api/auth/login", { body: { name, password } })),
+  logout: () => ok(client.POST("/api/auth/logout")),
+  projects: () => ok(client.GET("/api/projects")),
+  createProject: (name: string) => ok(client.POST("/api/projects", { body: { name } })),
+  recordings: (project_id: number) =>
+    ok(client.GET("/api/projects/{project_id}/recordings", { params: { path: { project_id } } })),
+  jobs: (project_id: number) => ok(client.GET("/api/jobs", { params: { query: { project_id } } })),
+  cancel: (job_id: number) => ok(client.POST("/api/jobs/{job_id}/cancel", { params: { path: { job_id } } })),
+  importPath: (project_id: number, path: string) =>
+    ok(client.POST("/api/projects/{project_id}/recordings/import", { params: { path: { project_id } }, body: { path } })),
+  loops: (recording_id: number, status?: "pending" | "accepted" | "rejected") =>
+    ok(client.GET("/api/recordings/{recording_id}/loops", { params: { path: { recording_id }, query: { status } } })),
+  decide: (candidate_id: number, decision: "approve" | "reject", expected_status: string, reason = "") =>
+    ok(client.POST("/api/loops/{candidate_id}/decision", {
+      params: { path: { candidate_id } },
+      body: { decision, expected_status: expected_status as S["Decision"]["expected_status"], reason },
+    })),
+  weakStretches: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/weak-stretches", rec(rid))),
+  decideStretch: (stretch_id: number, status: "open" | "checked", expected_status: "open" | "checked", note = "") =>
+    ok(client.POST("/api/weak-stretches/{stretch_id}/decision", {
+      params: { path: { stretch_id } }, body: { status, expected_status, note },
+    })),
+  graph: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/graph", rec(rid))),
+  optimise: (rid: number) => ok(client.POST("/api/recordings/{recording_id}/optimise", rec(rid))),
+  submaps: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/submaps", rec(rid))),
+  landmarks: (recording_id: number) =>
+    ok(client.GET("/api/recordings/{recording_id}/landmarks", {
+      params: { path: { recording_id }, query: { include_deleted: true } },
+    })),
+  addLandmark: (rid: number, name: string, observations: ObservationIn[]) =>
+    ok(client.POST("/api/recordings/{recording_id}/landmarks", { ...rec(rid), body: { name, observations } })),
+  deleteLandmark: (landmark_id: number) =>
+    ok(client.DELETE("/api/landmarks/{landmark_id}", { params: { path: { landmark_id } } })),
+  restoreLandmark: (landmark_id: number) =>
+    ok(client.POST("/api/landmarks/{landmark_id}/restore", { params: { path: { landmark_id } } })),
+  updateLandmark: (landmark_id: number, body: LandmarkUpdate) =>
+    ok(client.PATCH("/api/landmarks/{landmark_id}", { params: { path: { landmark_id } }, body })),
+  graphChange: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/graph/change", rec(rid))),
+  viewer: () => ok(client.GET("/api/viewer")),
+  viewerFocus: (body: S["ViewerFocus"]) => ok(client.POST("/api/viewer/focus", { body })),
+  mapGeometry: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/map.json", rec(rid))),
+  targets: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/targets", rec(rid))),
+  addTarget: (rid: number, body: S["TargetCreate"]) =>
+    ok(client.POST("/api/recordings/{recording_id}/targets", { ...rec(rid), body })),
+  moveTarget: (target_id: number, x: number, y: number) =>
+    ok(client.PATCH("/api/targets/{target_id}", { params: { path: { target_id } }, body: { x, y } })),
+  deleteTarget: (target_id: number) =>
+    ok(client.DELETE("/api/targets/{target_id}", { params: { path: { target_id } } })),
+  importTargets: (rid: number, csv: string, role: "control" | "check", name: string) =>
+    ok(client.POST("/api/recordings/{recording_id}/targets/import", { ...rec(rid), body: { csv, role, name } })),
+  spans: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/spans", rec(rid))),
+  addSpan: (rid: number, body: S["SpanCreate"]) =>
+    ok(client.POST("/api/recordings/{recording_id}/spans", { ...rec(rid), body })),
+  deleteSpan: (span_id: number) => ok(client.DELETE("/api/spans/{span_id}", { params: { path: { span_id } } })),
+  importSpans: (rid: number, csv: string, name: string) =>
+    ok(client.POST("/api/recordings/{recording_id}/spans/import", { ...rec(rid), body: { csv, name } })),
+  nextUndo: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/undo", rec(rid))),
+  undo: (rid: number, expected_event_id: number) =>
+    ok(client.POST("/api/recordings/{recording_id}/undo", { ...rec(rid), body: { expected_event_id } })),
+};
+
+// What the calls answer (openapi-fetch's view of the schemas: a tuple there is an array here).
+type Answer<F extends (...a: never[]) => Promise<unknown>> = Awaited<ReturnType<F>>;
+export type Project = Answer<typeof api.projects>[number];
+export type Recording = Answer<typeof api.recordings>[number];
+export type Job = Answer<typeof api.jobs>[number];
+export type LoopCandidate = Answer<typeof api.loops>[number];
+export type SubmapInfo = Answer<typeof api.submaps>[number];
+export type Landmark = Answer<typeof api.landmarks>[number];
+export type GraphChange = Answer<typeof api.graphChange>;
+export type Target = Answer<typeof api.targets>[number];
+export type Span = Answer<typeof api.spans>[number];
+export type WeakStretch = Answer<typeof api.weakStretches>[number];
+export type MapGeometry = Answer<typeof api.mapGeometry>;
+export type Graph = Answer<typeof api.graph>;
+export type Me = Answer<typeof api.me>;
+export type Undo = Answer<typeof api.nextUndo>;
 
 /** Upload with progress (fetch has no upload progress; XHR does). */
 export function upload(pid: number, file: File, onProgress: (f: number) => void): Promise<Job> {

@@ -16,4 +16,12 @@ export function cell(row: HTMLTableRowElement, text: string | Node) {
   return td;
 }
 
-export const fmt = (v: number | null | undefined, digits = 2) => (v === null || v === undefined ? "" : v.toFixed(digits));
+/** A number with `digits` decimals; anything else (missing, or a free-form field that is not a number) blank. */
+export const fmt = (v: unknown, digits = 2) => (typeof v === "number" ? v.toFixed(digits) : "");
+
+/** Where a key types text, it is not a shortcut (a ticked checkbox keeps the focus, and shortcuts still work). */
+export function typesText(el: EventTarget | null): boolean {
+  if (!(el instanceof HTMLElement)) return false;
+  if (el instanceof HTMLInputElement) return !["checkbox", "radio", "button", "submit", "reset"].includes(el.type);
+  return el instanceof HTMLTextAreaElement || el instanceof HTMLSelectElement || el.isContentEditable;
+}

@@ -1,15 +1,12 @@
 // Virtual landmarks in the review panel: two sub-maps side by side, the same feature clicked in
-// each, saved; surveyed coordinates make a control point; move, delete; every edit undone.
-import { api, type Landmark, type Recording, type SubmapInfo } from "./api";
+// each, saved; surveyed coordinates make a control point; move, delete (undo.ts takes each back).
+import { api, type Recording, type SubmapInfo } from "./api";
 import { $, cell, fmt, showError } from "./dom";
 
 let recording: Recording | null = null;
 
-/** Open the landmarks of a recording (the undo steps belong to the one they were made on). */
 export async function openLandmarks(r: Recording) {
   recording = r;
-  undoSteps.length = 0;
-  showUndo();
   await Promise.all([loadSubmaps(), loadLandmarks()]);
 }
 
@@ -56,42 +53,12 @@ function showSubmap(side: "a" | "b") {
   };
 }
 
-// Undo for landmark edits: each step knows how to put back what it changed (the server keeps
-// every version in its event log as well).
-const undoSteps: { label: string; run: () => Promise<unknown> }[] = [];
-
-function pushUndo(label: string, run: () => Promise<unknown>) {
-  undoSteps.push({ label, run });
-  showUndo();
-}
-
-function showUndo() {
-  const b = $<HTMLButtonElement>("#undo-landmark");
-  const last = undoSteps[undoSteps.length - 1];
-  b.disabled = !last;
-  b.textContent = last ? `Undo ${last.label}` : "Undo";
-}
-
-export async function undoLandmark() {
-  const step = undoSteps.pop();
-  showUndo();
-  if (!step) return;
-  try {
-    await step.run();
-  } catch (e) { showError(e); }
-  await loadLandmarks();
-}
-$<HTMLButtonElement>("#undo-landmark").onclick = () => undoLandmark().catch(showError);
-
 function parseSurveyed(text: string): [number, number, number] {
   const v = text.split(/[\s,;]+/).filter((x) => x !== "").map(Number);
   if ((v.length !== 2 && v.length !== 3) || v.some((x) => !Number.isFinite(x)))
     throw new Error(`surveyed coordinates: expected "x, y" or "x, y, z" in metres, got "${text}"`);
   return [v[0], v[1], v[2] ?? 0];
 }
-
-const asObservations = (lm: Landmark) =>
-  lm.observations.map((o) => ({ node_index: o.node_index, x_local: o.x_local, y_local: o.y_local }));
 
 export async function loadLandmarks() {
   if (!recording) return;
@@ -125,7 +92,6 @@ export async function loadLandmarks() {
     set.onclick = async () => {
       try {
         await api.updateLandmark(lm.id, { surveyed: parseSurveyed(input.value) });
-        pushUndo(`surveyed ${lm.name}`, () => api.updateLandmark(lm.id, was ? { surveyed: was } : { clear_surveyed: true }));
         await loadLandmarks();
       } catch (e) { showError(e); }
     };
@@ -138,7 +104,6 @@ export async function loadLandmarks() {
       clear.onclick = async () => {
         try {
           await api.updateLandmark(lm.id, { clear_surveyed: true });
-          pushUndo(`clear ${lm.name}`, () => api.updateLandmark(lm.id, { surveyed: was }));
           await loadLandmarks();
         } catch (e) { showError(e); }
       };
@@ -154,10 +119,8 @@ export async function loadLandmarks() {
       move.title = "replace its observations with the two points clicked above";
       move.onclick = async () => {
         if (!clicks.a || !clicks.b) { showError(new Error("click the feature in both sub-maps first")); return; }
-        const before = asObservations(lm);
         try {
           await api.updateLandmark(lm.id, { observations: [clicks.a, clicks.b] });
-          pushUndo(`move of ${lm.name}`, () => api.updateLandmark(lm.id, { observations: before }));
           showSubmap("a");
           showSubmap("b");
           await loadLandmarks();
@@ -166,16 +129,13 @@ export async function loadLandmarks() {
       actions.append(move);
     }
     const b = document.createElement("button");
-    b.textContent = lm.deleted ? "Undo delete" : "Delete";
+    b.textContent = lm.deleted ? "Restore" : "Delete";
     b.className = lm.deleted ? "restore" : "delete";
     b.dataset.role = "reviewer";
     b.onclick = async () => {
       try {
         if (lm.deleted) await api.restoreLandmark(lm.id);
-        else {
-          await api.deleteLandmark(lm.id);
-          pushUndo(`delete of ${lm.name}`, () => api.restoreLandmark(lm.id));
-        }
+        else await api.deleteLandmark(lm.id);
         await loadLandmarks();
       } catch (e) { showError(e); }
     };
@@ -187,8 +147,7 @@ export async function loadLandmarks() {
 $<HTMLButtonElement>("#save-landmark").onclick = async () => {
   if (!recording || !clicks.a || !clicks.b) return;
   try {
-    const lm = await api.addLandmark(recording.id, $<HTMLInputElement>("#landmark-name").value.trim(), [clicks.a, clicks.b]);
-    pushUndo(`new ${lm.name}`, () => api.deleteLandmark(lm.id));
+    await api.addLandmark(recording.id, $<HTMLInputElement>("#landmark-name").value.trim(), [clicks.a, clicks.b]);
     showSubmap("a");
     showSubmap("b");
     await loadLandmarks();

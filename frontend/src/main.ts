@@ -1,11 +1,14 @@
-// The dashboard: projects, their recordings and jobs, sign-in; the review and survey views live
-// in review.ts (with landmarks.ts and reviewmap.ts) and survey.ts, the job table in jobs.ts.
+// The dashboard: projects, their recordings and jobs, sign-in, and the address of what is open
+// (router.ts); the review and survey views live in review.ts (with landmarks.ts and reviewmap.ts)
+// and survey.ts, the job table in jobs.ts, the one undo in undo.ts.
 import "./style.css";
 import { api, SignInNeeded, upload, type Me, type Project, type Recording } from "./api";
 import { $, cell, showError } from "./dom";
 import { follow, jobRow, loadJobs as loadProjectJobs, onJobEnd } from "./jobs";
-import { openReview, reviewFocus } from "./review";
-import { openSurvey, surveyRecording } from "./survey";
+import { closeReview, openReview, reviewFocus } from "./review";
+import { go, showing, startRouting, type Route } from "./router";
+import { closeSurvey, openSurvey, surveyRecording } from "./survey";
+import { undoFor } from "./undo";
 
 const EXPORTS = ["trajectory.tum", "map.pgm", "map.yaml", "graph.g2o", "cloud.ply", "cloud.las", "cloud.e57"];
 
@@ -20,11 +23,11 @@ async function loadProjects() {
   for (const p of await api.projects()) {
     const li = document.createElement("li");
     const a = document.createElement("a");
-    a.href = `#project-${p.id}`;
+    a.href = `#/projects/${p.id}`;
     a.textContent = p.name;
     a.dataset.projectId = String(p.id);
     if (current?.id === p.id) li.className = "selected";
-    a.onclick = (ev) => { ev.preventDefault(); openProject(p); };
+    a.onclick = (ev) => { ev.preventDefault(); go({ project: p.id }).catch(showError); };
     li.append(a);
     list.append(li);
   }
@@ -32,7 +35,6 @@ async function loadProjects() {
 
 async function openProject(p: Project) {
   current = p;
-  location.hash = `project-${p.id}`;
   $("#project-panel").hidden = false;
   $("#project-title").textContent = p.name;
   await Promise.all([loadProjects(), loadRecordings(), loadJobs()]);
@@ -49,21 +51,22 @@ function renderRecordings(recs: Recording[]) {
     cell(row, r.source_format);
     cell(row, String(r.summary.horizontal_scans ?? ""));
     cell(row, String(r.summary.horizontal_beams ?? ""));
-    cell(row, r.summary.duration_s ? `${Math.round(r.summary.duration_s)} s` : "");
+    cell(row, r.summary.duration_s ? `${Math.round(Number(r.summary.duration_s))} s` : "");
     const show = document.createElement("button");
     show.textContent = "Show";
     show.className = "show-map";
     show.onclick = () => showMap(r);
+    const open = (view: "review" | "survey") => go({ project: r.project_id, recording: r.id, view }).catch(showError);
     cell(row, show);
     const review = document.createElement("button");
     review.textContent = "Review";
     review.className = "review-loops";
-    review.onclick = () => openReview(r).catch(showError);
+    review.onclick = () => open("review");
     cell(row, review);
     const survey = document.createElement("button");
     survey.textContent = "Survey";
     survey.className = "open-survey";
-    survey.onclick = () => openSurvey(r).catch(showError);
+    survey.onclick = () => open("survey");
     cell(row, survey);
     const links = document.createElement("span");
     for (const name of EXPORTS) {
@@ -89,6 +92,42 @@ async function loadRecordings() {
   if (current) renderRecordings(await api.recordings(current.id));
 }
 
+/** Show what an address names: the project, and the recording's review or survey (one at a time). */
+async function applyRoute(r: Route) {
+  const projects = await api.projects();
+  // no project named: the only one, if there is one
+  const p = projects.find((x) => x.id === r.project) ?? (r.project === undefined && projects.length === 1 ? projects[0] : undefined);
+  if (r.project !== undefined && !p) showError(`project ${r.project} does not exist (or is not yours to see)`);
+  if (!p) {
+    current = null;
+    $("#project-panel").hidden = true;
+    closeReview();
+    closeSurvey();
+    undoFor(null);
+    await loadProjects();
+    return;
+  }
+  if (r.project === undefined) showing({ project: p.id });
+  if (current?.id !== p.id) await openProject(p);
+  else await loadProjects();
+  const rec = r.recording === undefined ? undefined : (await api.recordings(p.id)).find((x) => x.id === r.recording);
+  if (r.recording !== undefined && !rec) showError(`recording ${r.recording} is not in project ${p.name}`);
+  if (!rec || !r.view) {
+    closeReview();
+    closeSurvey();
+    undoFor(null);
+    return;
+  }
+  undoFor(rec.id);
+  if (r.view === "review") {
+    closeSurvey();
+    await openReview(rec, r.candidate);
+  } else {
+    closeReview();
+    await openSurvey(rec);
+  }
+}
+
 /** Open the 3D viewer on what is selected here: the candidate under review, else the recording. */
 async function viewerFocus() {
   const review = reviewFocus();
@@ -104,7 +143,7 @@ $<HTMLFormElement>("#new-project").onsubmit = async (ev) => {
   try {
     const p = await api.createProject(name);
     form.reset();
-    await openProject(p);
+    await go({ project: p.id });
   } catch (e) { showError(e); }
 };
 
@@ -191,10 +230,6 @@ $<HTMLButtonElement>("#logout").onclick = async () => {
         } catch (e) { showError(e); }
       };
     }
-    const projects = await api.projects();
-    const m = /^#project-(\d+)$/.exec(location.hash);
-    const p = projects.find((x) => m && x.id === Number(m[1])) ?? (projects.length === 1 ? projects[0] : undefined);
-    await loadProjects();
-    if (p) await openProject(p);
+    await startRouting(applyRoute);
   } catch (e) { showError(e); }
 })();

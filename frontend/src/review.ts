@@ -1,15 +1,18 @@
 // The loop review: the candidates' table with their evidence, approve / reject (one, or the
 // ticked ones), the review map, the weak stretches, the graph's version and what the last
-// re-optimisation changed; keyboard shortcuts.
+// re-optimisation changed; keyboard shortcuts. The selected candidate is in the address.
 import { api, type GraphChange, type LoopCandidate, type Recording, type WeakStretch } from "./api";
-import { $, cell, fmt, showError } from "./dom";
+import { $, cell, fmt, showError, typesText } from "./dom";
 import { follow, jobRow, onJobEnd } from "./jobs";
-import { loadLandmarks, loadSubmaps, openLandmarks, undoLandmark } from "./landmarks";
+import { loadLandmarks, loadSubmaps, openLandmarks } from "./landmarks";
 import { ReviewMap, type MapNode } from "./reviewmap";
+import { showing } from "./router";
+import { onUndone } from "./undo";
 
 let reviewing: Recording | null = null;
 let loops: LoopCandidate[] = [];
 let selected = -1;
+let selectedId: number | null = null;  // kept across reloads: a decision re-sorts the list
 let reviewMap: ReviewMap | null = null;  // made when the review first opens (Leaflet needs a laid-out element)
 let reviewNodes: MapNode[] = [];
 let reviewStretches: WeakStretch[] = [];
@@ -26,21 +29,45 @@ async function drawReviewMap() {
     } else showError(`candidate ${id} is not in the list as filtered: show all`);
   });
   try {
-    const [geometry, graph] = await Promise.all([api.mapGeometry(r.id), api.graph(r.id)]);
+    const [geometry, graph, targets] = await Promise.all([api.mapGeometry(r.id), api.graph(r.id), api.targets(r.id)]);
     if (reviewing !== r) return;
     reviewNodes = graph.nodes;
-    reviewMap.show(r.id, geometry, reviewNodes, loops, reviewStretches);
+    reviewMap.show(r.id, geometry, reviewNodes, loops, reviewStretches, targets);
     $("#review-map").dataset.recording = String(r.id);
   } catch (e) { showError(e); }
 }
 
 
-export async function openReview(r: Recording) {
+/** Open the review of a recording, with a candidate selected (its id; else the first). */
+export async function openReview(r: Recording, candidateId?: number) {
+  const again = reviewing?.id === r.id;
   reviewing = r;
   $("#review-panel").hidden = false;
   $("#review-title").textContent = `Loop review: ${r.name}`;
+  if (!again) { selected = -1; selectedId = null; }
+  wanted = candidateId ?? null;
+  if (again && loops.length) {  // Back or Forward within the review: only the selection changes
+    selectWanted();
+    return;
+  }
   await Promise.all([loadLoops(), showGraphVersion(), openLandmarks(r), showChange(), loadStretches()]);
   await drawReviewMap();
+}
+
+export function closeReview() {
+  reviewing = null;
+  loops = [];
+  $("#review-panel").hidden = true;
+}
+
+let wanted: number | null = null;  // the candidate the address names, selected once the list is in
+
+function selectWanted() {
+  if (wanted === null) return;
+  const k = loops.findIndex((c) => c.id === wanted);
+  if (k < 0) showError(`candidate ${wanted} is not in the list as filtered: show all`);
+  else select(k);
+  wanted = null;
 }
 
 // -- weak stretches: where the map is unsure ----------------------------------------------------------
@@ -120,7 +147,8 @@ let loopsLoad = 0;  // only the latest of overlapping loads draws the table
 async function loadLoops(untick: Iterable<number> = []) {
   if (!reviewing) return;
   const mine = ++loopsLoad;
-  const fresh = await api.loops(reviewing.id, $<HTMLSelectElement>("#loop-filter").value || undefined);
+  const filter = $<HTMLSelectElement>("#loop-filter").value;  // the page's options are the API's statuses
+  const fresh = await api.loops(reviewing.id, filter ? (filter as LoopCandidate["status"]) : undefined);
   if (mine !== loopsLoad) return;
   loops = fresh;
   reviewMap?.setLoops(reviewNodes, loops);
@@ -172,15 +200,20 @@ async function loadLoops(untick: Iterable<number> = []) {
     }
     cell(row, actions);
   });
-  if (loops.length) select(Math.min(Math.max(selected, 0), loops.length - 1));
+  const same = loops.findIndex((c) => c.id === selectedId);
+  if (wanted !== null) selectWanted();
+  else if (same >= 0) select(same);
+  else if (loops.length) select(Math.min(Math.max(selected, 0), loops.length - 1));
 }
 
 function select(k: number) {
   if (k < 0 || k >= loops.length) return;
   selected = k;
+  selectedId = loops[k].id;
   const body = $<HTMLTableElement>("#loops").tBodies[0];
   [...body.rows].forEach((r, i) => r.classList.toggle("selected", i === k));
   const c = loops[k];
+  if (reviewing) showing({ project: reviewing.project_id, recording: reviewing.id, view: "review", candidate: c.id });
   reviewMap?.select(c.id);
   const fig = $<HTMLElement>("#loop-images");
   (fig.querySelector(".side-a") as HTMLImageElement).src = `/api/loops/${c.id}/image/a`;
@@ -201,6 +234,7 @@ async function decide(k: number, decision: "approve" | "reject") {
   try {
     await api.decide(c.id, decision, c.status, reason);
     selected = Math.min(k + 1, loops.length - 1);
+    selectedId = loops[selected].id;  // the next one comes up
   } catch (e) { showError(e); }
   await loadLoops([c.id]);
 }
@@ -237,16 +271,8 @@ $<HTMLButtonElement>("#reoptimise").onclick = async () => {
     follow(job);
   } catch (e) { showError(e); }
 };
-/** Where a key types text, it is not a shortcut (a ticked checkbox keeps the focus, and j/k/x still work). */
-function typesText(el: EventTarget | null): boolean {
-  if (!(el instanceof HTMLElement)) return false;
-  if (el instanceof HTMLInputElement) return !["checkbox", "radio", "button", "submit", "reset"].includes(el.type);
-  return el instanceof HTMLTextAreaElement || el instanceof HTMLSelectElement || el.isContentEditable;
-}
-
 document.addEventListener("keydown", (ev) => {
-  if ($("#review-panel").hidden || typesText(ev.target)) return;
-  if (ev.key === "z" && (ev.ctrlKey || ev.metaKey)) { ev.preventDefault(); undoLandmark().catch(showError); return; }
+  if ($("#review-panel").hidden || typesText(ev.target) || ev.ctrlKey || ev.metaKey || ev.altKey) return;
   if (ev.key === "j") select(selected + 1);
   else if (ev.key === "k") select(selected - 1);
   else if (ev.key === "a" && selected >= 0) decide(selected, "approve");
@@ -262,12 +288,14 @@ export function reviewFocus(): { recording: Recording; candidate: LoopCandidate 
   return reviewing ? { recording: reviewing, candidate: selected >= 0 ? loops[selected] : undefined } : null;
 }
 
-onJobEnd((job) => {
-  if (!reviewing || job.recording_id !== reviewing.id) return;
+function reloadAll() {
   showGraphVersion().catch(showError);
   loadLoops().catch(showError);
   loadLandmarks().catch(showError);
   loadSubmaps().catch(showError);
   showChange().catch(showError);
   drawReviewMap().catch(showError);
-});
+  loadStretches().catch(showError);
+}
+onJobEnd((job) => { if (reviewing && job.recording_id === reviewing.id) reloadAll(); });
+onUndone((rid) => { if (reviewing?.id === rid) reloadAll(); });

@@ -1,13 +1,15 @@
 // The review map: the occupancy map in a pan-and-zoom view (Leaflet, a flat CRS in map metres),
-// with the trajectory, the loop candidates coloured by status and the weak stretches as layers.
+// with the trajectory, the loop candidates coloured by status, the weak stretches and the survey
+// targets as layers.
 // A click on a loop selects it in the review table; selecting one in the table brings it into view.
 import L from "leaflet";
 import "leaflet/dist/leaflet.css";
-import type { LoopCandidate, MapGeometry, WeakStretch } from "./api";
+import type { LoopCandidate, MapGeometry, Target, WeakStretch } from "./api";
 
 export interface MapNode { index: number; x: number; y: number }
 
 const STATUS_COLOURS: Record<string, string> = { pending: "#e08a00", accepted: "#1a8f3a", rejected: "#c0262d" };
+const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
 
 /** Map metres (x east, y north) as Leaflet's flat coordinates (lat = y, lng = x). */
 const at = (x: number, y: number): L.LatLngTuple => [y, x];
@@ -18,6 +20,7 @@ export class ReviewMap {
   private readonly trajectory = L.layerGroup();
   private readonly loops = L.layerGroup();
   private readonly stretches = L.layerGroup();
+  private readonly targets = L.layerGroup();
   private lines = new Map<number, L.Polyline>();
   private markers = new Map<number, L.CircleMarker>();
   private picked: number | null = null;
@@ -26,14 +29,15 @@ export class ReviewMap {
   constructor(el: HTMLElement, private readonly onPick: (candidateId: number) => void) {
     this.map = L.map(el, { crs: L.CRS.Simple, minZoom: -6, maxZoom: 6, zoomSnap: 0.25, attributionControl: false,
       inertia: false });  // a survey map stays where it is dropped
-    for (const layer of [this.trajectory, this.stretches, this.loops]) layer.addTo(this.map);
+    for (const layer of [this.trajectory, this.stretches, this.targets, this.loops]) layer.addTo(this.map);
     L.control.layers(undefined, { "trajectory": this.trajectory, "loop candidates": this.loops,
-      "weak stretches": this.stretches }, { collapsed: false }).addTo(this.map);
+      "weak stretches": this.stretches, "targets": this.targets }, { collapsed: false }).addTo(this.map);
     L.control.scale({ imperial: false, maxWidth: 150 }).addTo(this.map);
   }
 
   /** Draw a recording: its map image and geometry, its nodes (the trajectory) and the layers. */
-  show(recordingId: number, geometry: MapGeometry, nodes: MapNode[], loops: LoopCandidate[], stretches: WeakStretch[]) {
+  show(recordingId: number, geometry: MapGeometry, nodes: MapNode[], loops: LoopCandidate[], stretches: WeakStretch[],
+       targets: Target[]) {
     const g = geometry;
     const bounds = L.latLngBounds(at(g.origin[0], g.origin[1]),
       at(g.origin[0] + g.width * g.resolution, g.origin[1] + g.height * g.resolution));
@@ -53,6 +57,14 @@ export class ReviewMap {
       if (w.path.length < 2) continue;
       L.polyline(w.path.map(([x, y]) => at(x, y)), { color: w.status === "open" ? "#ff9600" : "#999", weight: 7, opacity: 0.55 })
         .bindTooltip(`weak stretch ${w.id}: ${w.length_m.toFixed(1)} m, ${w.status}`).addTo(this.stretches);
+    }
+    this.targets.clearLayers();
+    for (const t of targets) {
+      if (!t.located || t.x === null || t.y === null) continue;  // surveyed only: not in the map yet
+      const mark = L.circleMarker(at(t.x, t.y), { radius: 5, weight: 2, color: ROLE_COLOURS[t.role] ?? "#555",
+        fillOpacity: 0.8, className: "target-mark" }).bindTooltip(`${t.name} (${t.role})`, { permanent: false });
+      mark.on("add", () => mark.getElement()?.setAttribute("data-target", t.name));
+      mark.addTo(this.targets);
     }
     this.setLoops(nodes, loops);
   }

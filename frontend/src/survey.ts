@@ -3,12 +3,18 @@
 import { api, type MapGeometry, type Recording, type Target, type WeakStretch } from "./api";
 import { $, cell, fmt, showError } from "./dom";
 import { onJobEnd } from "./jobs";
+import { onUndone } from "./undo";
 
 let surveying: Recording | null = null;
 let geometry: MapGeometry | null = null;
 let targets: Target[] = [];
 let stretches: WeakStretch[] = [];  // drawn on the survey map
 let measured: { x: number; y: number }[] = [];
+
+export function closeSurvey() {
+  surveying = null;
+  $("#survey-panel").hidden = true;
+}
 
 export async function openSurvey(r: Recording) {
   surveying = r;
@@ -185,7 +191,8 @@ $<HTMLButtonElement>("#import-targets").onclick = async () => {
   if (!surveying) return;
   try {
     const [text, name] = await readFile("targets-file");
-    await api.importTargets(surveying.id, text, $<HTMLSelectElement>("#targets-role").value, name);
+    const role = $<HTMLSelectElement>("#targets-role").value === "control" ? "control" : "check";
+    await api.importTargets(surveying.id, text, role, name);
     await loadSurvey();
   } catch (e) { showError(e); }
 };
@@ -211,6 +218,7 @@ window.addEventListener("resize", () => drawPins());
 /** The recording open in the survey panel, if any. */
 export const surveyRecording = () => surveying;
 
+onUndone((rid) => { if (surveying?.id === rid) loadSurvey().catch(showError); });
 onJobEnd((job) => {
   if (surveying && job.recording_id === surveying.id) loadSurvey().catch(showError);
 });

@@ -138,11 +138,11 @@ def test_place_a_landmark_make_it_a_control_point_move_it_and_undo(office_server
     page.locator("#submap-img-a").click(position={"x": 70, "y": 50})
     page.locator("#submap-img-b").click(position={"x": 30, "y": 20})
     page.locator("#landmarks tbody tr").first.locator("button.move").click()
-    wait_js(page, "document.querySelector('#undo-landmark').textContent.startsWith('Undo move')",
-                           timeout=30_000)
+    wait_js(page, "document.querySelector('#undo').textContent === 'Undo change of landmark pillar corner'",
+            timeout=30_000)
     moved = db.execute("select node_index, x_local, y_local from observation order by id").fetchall()
     assert len(moved) == 2 and moved != before
-    page.click("#undo-landmark")
+    page.click("#undo")
 
     obs = "select node_index, round(x_local, 9), round(y_local, 9) from observation order by id"
     wait_db(db, obs, [(n, round(x, 9), round(y, 9)) for n, x, y in before])
@@ -252,3 +252,48 @@ def test_the_review_map_pans_zooms_and_selects_a_loop(office_server, page):
     mx, my = line["x"] + line["width"] / 2, line["y"] + line["height"] / 2
     assert centre["x"] <= mx <= centre["x"] + centre["width"] and centre["y"] <= my <= centre["y"] + centre["height"]
     page.screenshot(path=str(SHOTS / "review-map.png"))
+
+
+def test_an_address_per_recording_and_candidate_back_works_and_the_undo_outlives_a_reload(office_server, page):
+    """The review's address names the recording and the candidate selected: a reload (or a colleague
+    given the address) opens the same; Back returns to the project. A decision made with a key is
+    taken back by ctrl+z, and the Undo button, kept by the server, still names it after a reload."""
+    db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    page.goto(office_server["url"])
+    page.fill("#user", "ana")
+    page.dispatch_event("#user", "change")
+    expect(page.locator("#recordings tbody tr")).to_have_count(1)
+    wait_js(page, "location.hash === '#/projects/1'")  # the only project, opened: its address
+    page.click("#recordings button.review-loops")
+    rows = page.locator("#loops tbody tr")
+    expect(rows.first).to_have_class("selected")
+    cid = db.execute("select min(id) from loop_candidate where status = 'pending'").fetchone()[0]
+    page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(1).click()
+    wait_js(page, f"location.hash === '#/projects/1/recordings/1/review/loops/{cid}'")
+    page.locator("body").press("a")  # approve it, with the key
+    wait_db(db, f"select status, decided_by from loop_candidate where id = {cid}", [("accepted", "ana")])
+    expect(page.locator("#undo")).to_have_text(f"Undo approval of loop {cid}")
+    # the address opens the same candidate, and the undo is still there (the decision moved the
+    # selection on to the next candidate: the address follows; select it again, then reload)
+    wait_js(page, f"location.hash !== '#/projects/1/recordings/1/review/loops/{cid}'")
+    page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(1).click()
+    wait_js(page, f"location.hash === '#/projects/1/recordings/1/review/loops/{cid}'")
+    page.reload()
+    expect(page.locator(f"#loops tr[data-candidate-id='{cid}']")).to_have_class("selected")
+    expect(page.locator("#loop-images figcaption")).to_contain_text(f"candidate {cid}:")
+    expect(page.locator("#undo")).to_have_text(f"Undo approval of loop {cid}")
+    page.locator("body").press("Control+z")
+    wait_db(db, f"select status, decided_by from loop_candidate where id = {cid}", [("pending", None)])
+    expect(page.locator(f"#loops tr[data-candidate-id='{cid}']")).to_have_attribute("data-status", "pending")
+    expect(page.locator("#undo")).to_be_disabled()
+    # the survey, then Back: the review again; Back once more: the project, no view open
+    page.click("#recordings button.open-survey")
+    wait_js(page, "location.hash === '#/projects/1/recordings/1/survey'")
+    expect(page.locator("#review-panel")).to_be_hidden()
+    page.go_back()
+    expect(page.locator("#review-panel")).to_be_visible()
+    expect(page.locator("#survey-panel")).to_be_hidden()
+    expect(page.locator(f"#loops tr[data-candidate-id='{cid}']")).to_have_class("selected")
+    page.go_back()
+    expect(page.locator("#review-panel")).to_be_hidden()
+    expect(page.locator("#recordings tbody tr")).to_have_count(1)

@@ -21,7 +21,7 @@ from ..hosts import is_loopback
 from .limits import limits
 from .routers import auth, jobs, projects, recordings, review, survey
 from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts
-from .schemas import Health, ViewerFocus
+from .schemas import Health, ViewerAddress, ViewerFocus, ViewerFocusOut
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
@@ -87,12 +87,12 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
         return Health(status="ok", version=__version__, database=store.engine.url.get_backend_name(),
                       worker=getattr(app.state, "worker", None) is not None)
 
-    @app.get("/api/viewer", tags=["health"], dependencies=[Depends(as_viewer)])
+    @app.get("/api/viewer", tags=["health"], dependencies=[Depends(as_viewer)], response_model=ViewerAddress)
     def viewer_address():
         """Where the 3D viewer (viser) listens, if this server started one."""
         return {"url": viewer_url}
 
-    @app.post("/api/viewer/focus", tags=["health"], dependencies=[Depends(as_reviewer)])
+    @app.post("/api/viewer/focus", tags=["health"], dependencies=[Depends(as_reviewer)], response_model=ViewerFocusOut)
     def viewer_focus(body: ViewerFocus):
         """Open the viewer on what the dashboard selected: a recording, a loop candidate (its
         review comes up) or a landmark; the viewer's cameras look at it."""

@@ -13,8 +13,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 MAX_ID = 2**63 - 1
 
 
-class ORM(BaseModel):
-    model_config = ConfigDict(from_attributes=True)
+class Out(BaseModel):
+    """A response: a field with a default is always in it, so the schema marks it required (the
+    dashboard's generated types need not test for it)."""
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+
+class ORM(Out):
+    model_config = ConfigDict(from_attributes=True, json_schema_serialization_defaults_required=True)
 
 
 class Body(BaseModel):
@@ -94,7 +100,7 @@ class JobOut(ORM):
         return PurePath(v).name if v and PurePath(v).is_absolute() else v
 
 
-class Health(BaseModel):
+class Health(Out):
     status: str
     version: str
     database: str
@@ -106,7 +112,7 @@ class LoginRequest(Body):
     password: str = Field(min_length=1, max_length=1000)
 
 
-class Me(BaseModel):
+class Me(Out):
     name: str
     role: str
     mode: str = Field(description="session (signed in), token (API token) or local (no users, loopback)")
@@ -125,7 +131,7 @@ class UserOut(ORM):
     created_at: datetime
 
 
-class UserCreated(BaseModel):
+class UserCreated(Out):
     name: str
     role: str
     token: str = Field(description="the user's API token: shown only now")
@@ -146,7 +152,7 @@ class LoopCandidateOut(ORM):
     icp_rmse: float | None
     time_gap: float | None
     evidence: dict
-    status: str
+    status: Literal["pending", "accepted", "rejected"]
     decided_by: str | None
     decided_at: datetime | None
     reason: str | None
@@ -159,7 +165,7 @@ class Decision(Body):
         "pending", description="the status the reviewer saw: a candidate that changed since is a conflict")
 
 
-class WeakStretchOut(BaseModel):
+class WeakStretchOut(Out):
     """A stretch of the trajectory the scans did not fix: a review item."""
 
     id: int
@@ -173,7 +179,7 @@ class WeakStretchOut(BaseModel):
     information: float | None
     failed_fraction: float
     spread_m: float
-    status: str
+    status: Literal["open", "checked"]
     decided_by: str | None
     decided_at: datetime | None
     note: str | None
@@ -185,6 +191,23 @@ class StretchDecision(Body):
     status: Literal["checked", "open"] = Field(description="checked: tied down or found harmless; open: again")
     note: str = Field("", max_length=2000)
     expected_status: Literal["checked", "open"] = Field("open", description="the status the reviewer saw")
+
+
+class UndoOut(Out):
+    """What an undo would take back now: the person's newest edit on the recording (none: nothing,
+    or an import stands in the way)."""
+    event_id: int | None = None
+    label: str | None = None
+
+
+class UndoRequest(Body):
+    expected_event_id: int | None = Field(None, ge=1, le=MAX_ID,
+                                          description="the edit the undo button showed: another is a 409")
+
+
+class UndoDone(Out):
+    undone: str
+    next: UndoOut
 
 
 class ObservationIn(Body):
@@ -234,7 +257,7 @@ class LandmarkOut(ORM):
     observations: list[ObservationOut] = []
 
 
-class GraphNodeOut(BaseModel):
+class GraphNodeOut(Out):
     index: int
     scan_index: int
     timestamp: float
@@ -244,7 +267,7 @@ class GraphNodeOut(BaseModel):
     submap_index: int | None
 
 
-class GraphEdgeOut(BaseModel):
+class GraphEdgeOut(Out):
     kind: str
     node_from: int
     node_to: int
@@ -258,7 +281,55 @@ class ViewerFocus(Body):
     landmark_id: int | None = Field(None, ge=1, le=MAX_ID)
 
 
-class GraphOut(BaseModel):
+class ViewerAddress(Out):
+    url: str | None = Field(description="where the 3D viewer listens; None: this server runs none")
+
+
+class ViewerFocusOut(Out):
+    recording_id: int
+    candidate_id: int | None
+    landmark_id: int | None
+    at: tuple[float, float] | None = Field(description="the map point the viewer's cameras look at")
+
+
+class MapGeometry(Out):
+    """Where map.png lies in the map frame."""
+    origin: tuple[float, float] = Field(description="its lower-left corner (m)")
+    resolution: float = Field(description="metres per pixel")
+    width: int
+    height: int
+
+
+class SubmapOut(Out):
+    """A sub-map's image geometry: pixel (col, row) of its PNG is at map x = origin_x +
+    (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
+    index: int
+    first_scan: int
+    last_scan: int
+    anchor_node: int | None
+    version: int
+    resolution: float
+    origin: tuple[float, float]
+    width: int
+    height: int
+
+
+class GraphChangeOut(Out):
+    """How far the trajectory moved between two graph versions."""
+    recording_id: int
+    before_version: int
+    after_version: int
+    scans: int
+    mean_m: float
+    p95_m: float
+    max_m: float
+    max_at: tuple[float, float] | None = Field(None, description="where it moved most, after")
+    max_before: tuple[float, float] | None = Field(None, description="that place before")
+    max_time: float | None = None
+    max_rotation_deg: float
+
+
+class GraphOut(Out):
     recording_id: int
     version: int
     nodes: list[GraphNodeOut]
@@ -286,7 +357,7 @@ class TargetUpdate(Body):
     clear_surveyed: bool = False
 
 
-class TargetOut(BaseModel):
+class TargetOut(Out):
     id: int
     name: str
     role: str
@@ -323,7 +394,7 @@ class SpanUpdate(Body):
     tolerance: float | None = Field(None, gt=0)
 
 
-class SpanOut(BaseModel):
+class SpanOut(Out):
     id: int
     name: str
     target_a: str

@@ -27,6 +27,12 @@ def log_event(s: Session, actor: str, action: str, entity: str, entity_id: int |
                   project_id=project_id, details=details))
 
 
+def events_by(s: Session, project_id: int, actor: str, limit: int) -> list[m.Event]:
+    """A person's newest events in a project, newest first."""
+    return list(s.scalars(select(m.Event).where(m.Event.project_id == project_id, m.Event.actor == actor)
+                          .order_by(m.Event.id.desc()).limit(limit)))
+
+
 def get_or_404(s: Session, model, id_: int):
     obj = s.get(model, id_)
     if obj is None:

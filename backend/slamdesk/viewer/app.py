@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import NotFound
 from ..store import repo
+from ..undo import Undoable, last_undoable, undo_last
 from ..store import Store
 from ..store import models as m
 from .follow import StoreFollower
@@ -55,7 +56,7 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
         self._placing: str | None = None  # "a" or "b": the sub-map the next click places a landmark in
         self._lm_clicks: dict[str, np.ndarray | None] = {"a": None, "b": None}
         self._click_marks: dict[str, object] = {}
-        self.undo_steps: list[tuple[str, Callable[[], object]]] = []
+        self._undo_shown: Undoable | None = None  # what the Undo button says it will undo
         self._focus: tuple[float, float] | None = None
         self._marks = (0, 0)  # repo.change_marks when the viewer last read the store
         self._stopped = threading.Event()
@@ -85,6 +86,9 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
         self.refresh_button = gui.add_button("Refresh (after a re-optimisation)")
         self.refresh_button.on_click(lambda _: self.refresh())
         self.status = gui.add_markdown("")
+        # one history per person and recording, shared with the dashboard (undo.py)
+        self.undo_button = gui.add_button("Undo", disabled=True)
+        self.undo_button.on_click(lambda _: self._guard(self.status, self.undo))
         with gui.add_folder("Layers"):
             self.layer_boxes = {k: gui.add_checkbox(k, initial_value=k != "cameras") for k in LAYERS}
             self.submap_colours = gui.add_checkbox("one colour per sub-map (else occupancy grey)", initial_value=True)
@@ -184,7 +188,33 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
         except NotFound as e:
             self.status.content = f"{e}: it comes up when its job has finished."
             return
+        finally:
+            self._show_undo()
         self.load_queue()
+
+    def _show_undo(self) -> None:
+        todo = None
+        if self.scene is not None:
+            with self.store.session() as s:
+                todo = last_undoable(s, self.scene.recording_id, self._actor())
+        self._undo_shown = todo
+        self.undo_button.disabled = todo is None
+        self.undo_button.label = f"Undo {todo.label}" if todo else "Undo"
+
+    def undo(self) -> str:
+        """Take back the reviewer's newest edit on this recording (made here or in the dashboard):
+        the one the button names; one made elsewhere since is a conflict, so the button is redrawn."""
+        if self.scene is None or self._undo_shown is None:
+            raise ValueError("nothing to undo")
+        rid = self.scene.recording_id
+        try:
+            with self.store.session() as s:
+                done = undo_last(s, rid, self._actor(), expected_event_id=self._undo_shown.event_id)
+        finally:
+            self._show_undo()
+        self.show(rid)
+        self.status.content = f"undone: {done.label}"
+        return done.label
 
     def _show(self, recording_id: int) -> None:
         with self._lock:

@@ -1,14 +1,12 @@
 """The viewer's virtual landmarks panel: place (a click in one sub-map, then in another, only the
-one being clicked shown), save, survey (a control point), move, delete, each step undone."""
+one being clicked shown), save, survey (a control point), move, delete; the viewer's Undo takes
+each back (undo.py)."""
 
 from __future__ import annotations
-
-from typing import Callable
 
 import numpy as np
 
 from .. import edits
-from ..errors import NotFound
 from ..store import models as m
 
 
@@ -41,8 +39,6 @@ class LandmarkPanel:
             move.on_click(lambda _: self._guard(self.lm_text, self.move_landmark))
             delete = gui.add_button("Delete it")
             delete.on_click(lambda _: self._guard(self.lm_text, self.delete_landmark))
-            self.undo_button = gui.add_button("Undo", disabled=True)
-            self.undo_button.on_click(lambda _: self._guard(self.lm_text, self.undo))
 
     def _submap_choice(self, side: str) -> int | None:
         v = (self.lm_submap_a if side == "a" else self.lm_submap_b).value
@@ -91,11 +87,7 @@ class LandmarkPanel:
         return [edits.Observation(submap_index=self._submap_choice(side), x=float(self._lm_clicks[side][0]),
                                   y=float(self._lm_clicks[side][1])) for side in ("a", "b")]
 
-    def _after_edit(self, label: str, undo: Callable[[], object] | None, message: str) -> None:
-        if undo is not None:
-            self.undo_steps.append((label, undo))
-        self.undo_button.disabled = not self.undo_steps
-        self.undo_button.label = f"Undo {self.undo_steps[-1][0]}" if self.undo_steps else "Undo"
+    def _after_edit(self, message: str) -> None:
         for h in self._click_marks.values():
             h.remove()
         self._click_marks = {}
@@ -127,20 +119,12 @@ class LandmarkPanel:
         with self.store.session() as s:
             return _landmark_dict(edit(s, *args, actor=self._actor(), **kwargs))
 
-    def _landmark(self, landmark_id: int) -> dict:
-        with self.store.session() as s:
-            lm = s.get(m.Landmark, landmark_id)
-            if lm is None:
-                raise NotFound(f"landmark {landmark_id} not found")
-            return _landmark_dict(lm)
-
     def save_landmark(self) -> dict:
         """The two clicks as a new landmark."""
         lm = self._landmark_call(edits.create_landmark, self.scene.recording_id, self._observations(),
                                  name=self.lm_name.value.strip())
         self.lm_name.value = ""
-        self._after_edit(f"new {lm['name']}", lambda: self._landmark_call(edits.set_landmark_deleted, lm["id"], True),
-                         f"saved landmark {lm['name']} (sub-maps {lm['observations'][0]['submap_index']} and "
+        self._after_edit(f"saved landmark {lm['name']} (sub-maps {lm['observations'][0]['submap_index']} and "
                          f"{lm['observations'][1]['submap_index']}); it pulls them together at the next re-optimisation")
         self.lm_select.value = next(o for o in self.lm_select.options if o.startswith(f"{lm['id']}:"))
         return lm
@@ -148,42 +132,24 @@ class LandmarkPanel:
     def set_surveyed(self, xyz: tuple[float, float, float] | None) -> dict:
         """Surveyed coordinates make the selected landmark a control point; None makes it virtual."""
         lid = self._selected_landmark()
-        was = self._landmark(lid)["surveyed"]
-
-        def survey(point):
-            if point is None:
-                return self._landmark_call(edits.update_landmark, lid, clear_surveyed=True)
-            return self._landmark_call(edits.update_landmark, lid, surveyed=point)
-
-        lm = survey(xyz)
-        self._after_edit(f"surveyed {lm['name']}", lambda: survey(was), f"{lm['name']} is now a {lm['kind']} landmark")
+        if xyz is None:
+            lm = self._landmark_call(edits.update_landmark, lid, clear_surveyed=True)
+        else:
+            lm = self._landmark_call(edits.update_landmark, lid, surveyed=xyz)
+        self._after_edit(f"{lm['name']} is now a {lm['kind']} landmark")
         return lm
 
     def move_landmark(self) -> dict:
         lid = self._selected_landmark()
-        obs = self._observations()
-        back = [edits.Observation(node_index=o["node_index"], x_local=o["x_local"], y_local=o["y_local"])
-                for o in self._landmark(lid)["observations"]]
-        lm = self._landmark_call(edits.update_landmark, lid, observations=obs)
-        self._after_edit(f"move of {lm['name']}",
-                         lambda: self._landmark_call(edits.update_landmark, lid, observations=back),
-                         f"moved {lm['name']}")
+        lm = self._landmark_call(edits.update_landmark, lid, observations=self._observations())
+        self._after_edit(f"moved {lm['name']}")
         return lm
 
     def delete_landmark(self) -> dict:
         lid = self._selected_landmark()
         lm = self._landmark_call(edits.set_landmark_deleted, lid, True)
-        self._after_edit(f"delete of {lm['name']}", lambda: self._landmark_call(edits.set_landmark_deleted, lid, False),
-                         f"deleted {lm['name']} (Undo brings it back)")
+        self._after_edit(f"deleted {lm['name']} (Undo brings it back)")
         return lm
-
-    def undo(self) -> str:
-        if not self.undo_steps:
-            raise ValueError("nothing to undo")
-        label, step = self.undo_steps.pop()
-        step()
-        self._after_edit(label, None, f"undone: {label}")
-        return label
 
 
 def _landmark_dict(lm: m.Landmark) -> dict:

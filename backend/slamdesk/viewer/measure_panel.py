@@ -45,8 +45,9 @@ class MeasurePanel:
 
     def _save_span(self, client=None) -> None:
         try:
-            span = self.save_measurement(self.span_name.value.strip(), actor="viewer")
+            span = self.save_measurement(self.span_name.value.strip(), actor=self._actor())
             self.measure_text.content = f"saved span {span['name']}: {span['distance_3d_m']:.3f} m"
+            self._show_undo()
             self.save_span.disabled = True
         except Exception as e:  # shown to the operator, not swallowed
             self.measure_text.content = f"could not save: {e}"

@@ -19,6 +19,7 @@ class ReviewPanel:
     def _build_review_gui(self, gui) -> None:
         with gui.add_folder("Loop review"):
             self.reviewer = gui.add_text("Reviewer", initial_value="")
+            self.reviewer.on_update(lambda _: self._show_undo())  # the undo is the reviewer's own
             self.queue_filter = gui.add_dropdown("Show", ("pending", "all", "accepted", "rejected"),
                                                  initial_value="pending")
             self.queue_filter.on_update(lambda _: self.load_queue())
@@ -113,6 +114,7 @@ class ReviewPanel:
             result = {"id": out.id, "status": out.status, "decided_by": out.decided_by}
         self._marks = self._read_marks()  # its own decision is no change from elsewhere
         self.reason.value = ""
+        self._show_undo()
         queue = self.load_queue()
         later = [i for i in queue if i > cid]
         if later:  # the next one after it comes up, not the top of the queue

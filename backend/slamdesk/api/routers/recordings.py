@@ -20,7 +20,7 @@ from ...store import repo
 from ..deps import get_session, get_store
 from ..limits import limits
 from ..security import as_admin, as_viewer
-from ..schemas import ImportRequest, JobOut, RecordingOut
+from ..schemas import ImportRequest, JobOut, MapGeometry, RecordingOut
 
 router = APIRouter(tags=["recordings"], dependencies=[Depends(as_viewer)])
 UPLOAD_CHUNK = 1 << 20
@@ -151,8 +151,8 @@ def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: in
     return Response(png.tobytes(), media_type="image/png")
 
 
-@router.get("/api/recordings/{recording_id}/map.json")
-def map_geometry(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600) -> dict:
+@router.get("/api/recordings/{recording_id}/map.json", response_model=MapGeometry)
+def map_geometry(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600):
     """Where map.png lies in the map frame: its lower-left corner, metres per pixel, size."""
     img, origin, res = map_raster(store, recording_id, max_px)
     return {"origin": list(origin), "resolution": res, "width": int(img.shape[1]), "height": int(img.shape[0])}

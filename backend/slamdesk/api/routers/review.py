@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Query, Request, status
 from fastapi.responses import FileResponse, Response
 from sqlalchemy.orm import Session
 
-from ... import edits
+from ... import edits, undo
 from ...errors import InputError, NotFound
 from ...store.recordings import cached_recording
 from ...loops.overlay import end_image
@@ -20,7 +20,8 @@ from ..deps import get_session, get_store
 from ..security import as_reviewer, as_viewer
 from ...slam.uncertainty import REASONS
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
-                       LandmarkUpdate, LoopCandidateOut, StretchDecision, WeakStretchOut)
+                       GraphChangeOut, LandmarkUpdate, LoopCandidateOut, StretchDecision, SubmapOut, UndoDone,
+                       UndoOut, UndoRequest, WeakStretchOut)
 
 router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
 
@@ -196,9 +197,31 @@ def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor:
     return edits.set_landmark_deleted(s, landmark_id, False, actor)
 
 
+# -- one undo for every edit ----------------------------------------------------------------------
+
+def _undo_out(todo: undo.Undoable | None) -> UndoOut:
+    return UndoOut() if todo is None else UndoOut(event_id=todo.event_id, label=todo.label)
+
+
+@router.get("/api/recordings/{recording_id}/undo", response_model=UndoOut)
+def next_undo(recording_id: int, s: Session = Depends(get_session), who=Depends(as_viewer)):
+    """What the signed-in person's undo would take back on this recording: their newest edit
+    (a decision, a landmark, a target, a span), made in the dashboard or in the viewer."""
+    return _undo_out(undo.last_undoable(s, recording_id, who.name))
+
+
+@router.post("/api/recordings/{recording_id}/undo", response_model=UndoDone)
+def undo_edit(recording_id: int, body: UndoRequest, s: Session = Depends(get_session),
+              actor: str = Depends(as_reviewer)):
+    """Take back that edit. 409 (nothing changed) where it is not the one the button showed, or
+    someone changed the same thing since."""
+    done = undo.undo_last(s, recording_id, actor, body.expected_event_id)
+    return UndoDone(undone=done.label, next=_undo_out(undo.last_undoable(s, recording_id, actor)))
+
+
 # -- sub-maps, for placing landmarks --------------------------------------------------------------
 
-@router.get("/api/recordings/{recording_id}/submaps")
+@router.get("/api/recordings/{recording_id}/submaps", response_model=list[SubmapOut])
 def list_submaps(recording_id: int, s: Session = Depends(get_session)):
     """Each sub-map's image geometry: pixel (col, row) of its PNG is at map x = origin_x +
     (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
@@ -255,9 +278,9 @@ def _change(s: Session, recording_id: int, before: int | None, after: int | None
     return row_b.version, row_a.version, trajectory_change(t_b, p_b, t_a, p_a)
 
 
-@router.get("/api/recordings/{recording_id}/graph/change")
+@router.get("/api/recordings/{recording_id}/graph/change", response_model=GraphChangeOut)
 def graph_change(recording_id: int, before: int | None = None, after: int | None = None,
-                 s: Session = Depends(get_session)) -> dict:
+                 s: Session = Depends(get_session)):
     """How far the trajectory moved between two graph versions (by default the latest and the
     one before it): mean, 95th percentile and largest displacement, and where."""
     v_before, v_after, change = _change(s, recording_id, before, after)
