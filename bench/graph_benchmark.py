@@ -44,17 +44,23 @@ def main(n: int = 10_000, loops: int = 500, wrong: float = 0.1, seed: int = 0) -
             d = d + np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-0.5, 0.5)])
         edges.append(GraphEdge(a, b, d + rng.normal(0, [0.01, 0.01, 0.005]), info_loop, "loop", ref=made))
         made += 1
-    t0 = time.perf_counter()
-    opts = GraphOptions(robust_kernel="cauchy", graduated_from=PipelineConfig().graph.graduated_from)
-    res = optimise(initial, edges, opts=opts)
-    wall = time.perf_counter() - t0
-    est = np.stack([res.poses[i] for i in range(n)])
-    err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
-    down = sum(r.weight < 0.1 for r in res.residuals if r.kind == "loop")
     print(f"machine: {platform.machine()}, {platform.platform()}, python {platform.python_version()}")
-    print(f"pose graph: {n} nodes, {n - 1} odometry + {loops} loop edges ({int(wrong * 100)}% wrong), from dead "
-          f"reckoning: optimised in {wall:.3f} s ({res.iterations} LM iterations, GTSAM, Cauchy); node error vs "
-          f"truth mean {err.mean():.3f} m, max {err.max():.3f} m; {down} loop edges down-weighted below 0.1")
+    graduated = PipelineConfig().graph.graduated_from
+    # the first optimisation of a recording is graduated (the kernel widened, then narrowed);
+    # the plain kernel from dead reckoning is the comparison
+    for label, opts in ((f"graduated Cauchy (from {graduated}x)", GraphOptions(robust_kernel="cauchy",
+                                                                                graduated_from=graduated)),
+                        ("plain Cauchy", GraphOptions(robust_kernel="cauchy"))):
+        t0 = time.perf_counter()
+        res = optimise(initial, edges, opts=opts)
+        wall = time.perf_counter() - t0
+        est = np.stack([res.poses[i] for i in range(n)])
+        err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+        down = sum(r.weight < 0.1 for r in res.residuals if r.kind == "loop")
+        print(f"pose graph: {n} nodes, {n - 1} odometry + {loops} loop edges ({int(wrong * 100)}% wrong), from dead "
+              f"reckoning, {label}: optimised in {wall:.3f} s ({res.iterations} LM iterations, GTSAM); node error "
+              f"vs truth mean {err.mean():.3f} m, max {err.max():.3f} m; {down} loop edges down-weighted below 0.1")
+    res = optimise(initial, edges, opts=GraphOptions(robust_kernel="cauchy", graduated_from=graduated))
     # the interactive case: a reviewer rejects the five worst loops, re-optimise from where the
     # graph is now
     worst = sorted((r for r in res.residuals if r.kind == "loop"), key=lambda r: r.weight)[:5]

@@ -13,8 +13,8 @@ Each run is `slamdesk map` in a subprocess, so the numbers are those of the prod
 from __future__ import annotations
 
 import json
+import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -33,15 +33,19 @@ def run_map(log: Path, out: Path, config: str | None = None, extra: tuple[str, .
         cfg = out.parent / f"{out.name}.toml"
         cfg.write_text(config)
         cmd += ["--config", str(cfg)]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+    # this run's own peak: wait4 gives the child's rusage (RUSAGE_CHILDREN would be the largest
+    # of all the runs so far)
+    _, code, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(code)
+    if child.returncode != 0:
+        raise subprocess.CalledProcessError(child.returncode, cmd)
     wall = time.perf_counter() - t0
     report = json.loads((out / "report.json").read_text())
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {"wall": wall, "slam_s": report["seconds"]["slam"], "loops_s": report["seconds"].get("loops", 0.0),
             "optimise_s": report["seconds"].get("optimise", 0.0), "report": report,
-            "peak_mib": max(peak, before) / 1024}
+            "peak_mib": usage.ru_maxrss / 1024}
 
 
 def relations(out: Path, rel: Path) -> str:

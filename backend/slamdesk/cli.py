@@ -9,6 +9,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from . import __version__
 from .errors import InputError, SlamdeskError
@@ -43,8 +44,8 @@ class _Bar:
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
-        self.bar = None
-        self.stage = None
+        self.bar: Any = None  # a tqdm bar while a stage runs
+        self.stage: str | None = None
 
     def __call__(self, stage: str, fraction: float, message: str) -> None:
         if not self.enabled:
@@ -245,7 +246,7 @@ def cmd_map(args) -> int:
     from .config import load_config
     from .jobs import create_job
     from .jobs.products import export_products
-    from .store import Store
+    from .store import Store, repo
     from .store import models as m
 
     out = Path(args.out)
@@ -262,8 +263,11 @@ def cmd_map(args) -> int:
     if status != "done":
         raise SlamdeskError(f"{src}: job {job_id} {status}: {_job_error(store, job_id)}")
     with store.session() as s:
-        job = s.get(m.Job, job_id)
-        rec_id, stage_report, summary = job.recording_id, job.report, s.get(m.Recording, job.recording_id).summary
+        job = repo.get_or_404(s, m.Job, job_id)
+        if job.recording_id is None:
+            raise SlamdeskError(f"{src}: job {job_id} made no recording")
+        rec_id, stage_report = job.recording_id, job.report
+        summary = repo.get_or_404(s, m.Recording, rec_id).summary
     t1 = time.perf_counter()
     files = export_products(store, rec_id, out, cfg)
     report = {
@@ -350,8 +354,8 @@ def cmd_calibrate(args) -> int:
           f"{100 * res.rms_m:.2f} cm, corner reprojection {res.reprojection_px:.2f} px; 1-sigma "
           f"{res.sigma_rotation_deg:.3f} deg, {1000 * res.sigma_translation_m:.1f} mm")
     if "error_vs_truth" in report:
-        e = report["error_vs_truth"]
-        print(f"against the simulated truth: {1000 * e['translation_m']:.1f} mm, {e['rotation_deg']:.3f} deg")
+        truth = report["error_vs_truth"]
+        print(f"against the simulated truth: {1000 * truth['translation_m']:.1f} mm, {truth['rotation_deg']:.3f} deg")
     print(f"wrote {out} (T_base_camera for the recording) and the check image {check}")
     return 0
 

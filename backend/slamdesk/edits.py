@@ -52,7 +52,7 @@ def _one_of(where: str, field: str, value: str, allowed: Sequence[str]) -> None:
 def _decided_meanwhile(s: Session, model, what: str, row_id: int, expected: str) -> Conflict:
     """The conflict of a decision on a row someone else decided since the reviewer saw it."""
     s.rollback()
-    row = s.get(model, row_id)
+    row = repo.get_or_404(s, model, row_id)
     who = f" by {row.decided_by}" if row.decided_by else ""
     return Conflict(f"{what} {row_id} is {row.status}{who}, not {expected} as expected: reload it and decide again")
 
@@ -121,8 +121,9 @@ def _observation(s: Session, recording_id: int, o: Observation, k: int) -> m.Obs
     if not nodes:
         raise InputError(where, f"sub-map {o.submap_index} does not exist in recording {recording_id}",
                          field="submap_index")
-    node = min(nodes, key=lambda n: (n.x - o.x) ** 2 + (n.y - o.y) ** 2)
-    local = se2.between([node.x, node.y, node.theta], [o.x, o.y, 0.0])
+    x, y = o.x, o.y
+    node = min(nodes, key=lambda n: (n.x - x) ** 2 + (n.y - y) ** 2)
+    local = se2.between([node.x, node.y, node.theta], [x, y, 0.0])
     return m.Observation(node_index=node.index, submap_index=o.submap_index, x_local=float(local[0]),
                          y_local=float(local[1]))
 
@@ -150,7 +151,8 @@ def _estimate(s: Session, lm: m.Landmark) -> None:
         if node is not None:
             pts.append(se2.compose([node.x, node.y, node.theta], [o.x_local, o.y_local, 0.0])[:2])
     if pts:
-        lm.x, lm.y = (float(v) for v in sum(pts) / len(pts))
+        mean = np.mean(pts, axis=0)
+        lm.x, lm.y = float(mean[0]), float(mean[1])
 
 
 def landmark_observations(lm: m.Landmark) -> list[Observation]:
@@ -160,7 +162,9 @@ def landmark_observations(lm: m.Landmark) -> list[Observation]:
 
 
 def landmark_surveyed(lm: m.Landmark) -> Point3 | None:
-    return None if lm.surveyed_x is None else (lm.surveyed_x, lm.surveyed_y, lm.surveyed_z or 0.0)
+    if lm.surveyed_x is None or lm.surveyed_y is None:
+        return None
+    return lm.surveyed_x, lm.surveyed_y, lm.surveyed_z or 0.0
 
 
 def _snapshot(lm: m.Landmark) -> dict:
@@ -224,6 +228,8 @@ def set_landmark_deleted(s: Session, landmark_id: int, deleted: bool, actor: str
 
 def _locate(s: Session, t: m.Target, x: float, y: float, z: float) -> None:
     """Anchor a target clicked at map (x, y, z) to the nearest node: it follows the map."""
+    if t.recording_id is None:
+        raise Conflict(f"target {t.name} belongs to no recording: it cannot be placed in a map")
     nodes = repo.load_nodes(s, t.recording_id)
     if not nodes:
         raise Conflict(f"recording {t.recording_id} has no map yet: a target cannot be placed before the slam stage")
@@ -255,7 +261,7 @@ def create_target(s: Session, recording_id: int, name: str, actor: str, role: st
                  source="click" if x is not None else "typed", x=x or 0.0, y=y or 0.0, z=z, created_by=actor)
     if surveyed is not None:
         t.surveyed_x, t.surveyed_y, t.surveyed_z = (float(v) for v in surveyed)
-    if x is not None:
+    if x is not None and y is not None:
         _locate(s, t, x, y, z)
     s.add(t)
     s.flush()
@@ -306,7 +312,7 @@ def update_target(s: Session, target_id: int, actor: str, name: str | None = Non
         raise InputError(f"target {t.id}", "a control point needs its surveyed coordinates", field="surveyed")
     if (x is None) != (y is None):
         raise InputError(f"target {t.id}", "give both x and y to move it", field="x" if x is None else "y")
-    if x is not None:
+    if x is not None and y is not None:
         _locate(s, t, x, y, t.z if z is None else z)
         t.source = "click"
     elif z is not None:

@@ -5,13 +5,14 @@ metrics). The numba kernels (slam/kernels.py) inline the same formulas."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """a ⊕ b."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
@@ -22,7 +23,7 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def inverse(a: np.ndarray) -> np.ndarray:
+def inverse(a: ArrayLike) -> np.ndarray:
     a = np.asarray(a, float)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     out = np.empty(a.shape)
@@ -32,7 +33,7 @@ def inverse(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def between(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """a^-1 ⊕ b."""
     return compose(inverse(a), b)
 

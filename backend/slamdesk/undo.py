@@ -74,7 +74,7 @@ def undo_last(s: Session, recording_id: int, actor: str, expected_event_id: int 
         raise Conflict(f"nothing of {actor}'s on recording {recording_id} can be undone")
     if expected_event_id is not None and todo.event_id != expected_event_id:
         raise Conflict(f"the newest edit is now the {todo.label}, not the one shown: look at it and undo again")
-    e = s.get(m.Event, todo.event_id)
+    e = repo.get_or_404(s, m.Event, todo.event_id)
     _, _, moved = _history(s, recording_id, actor)
     ids = _Ids(moved)
     _UNDO[e.entity](s, e, ids)
@@ -114,12 +114,19 @@ def _same(row, name: str | None, what: str):
     _expect(row is not None and (name is None or row.name == name), f"{what} {name} is no longer there as it was")
     return row
 
+def _entity(e: m.Event) -> int:
+    """The id of the row an edit's event names (every undoable edit names one)."""
+    if e.entity_id is None:
+        raise Conflict(f"event {e.id} names no {e.entity}: it cannot be undone")
+    return e.entity_id
+
+
 def _decision(model, text_field: str, what: str):
     def undo(s: Session, e: m.Event, ids: _Ids) -> None:
         d = e.details
         at = datetime.fromisoformat(d["previous_at"]) if d.get("previous_at") else None
-        row = repo.get_or_404(s, model, e.entity_id)
-        if not repo.set_status_if(s, model, e.entity_id, _STATUS_OF[e.action], status=d["previous"],
+        row = repo.get_or_404(s, model, _entity(e))
+        if not repo.set_status_if(s, model, _entity(e), _STATUS_OF[e.action], status=d["previous"],
                                   decided_by=d.get("previous_by"), decided_at=at,
                                   **{text_field: d.get(f"previous_{text_field}")}):
             who = f" by {row.decided_by}" if row.decided_by else ""
@@ -129,7 +136,7 @@ def _decision(model, text_field: str, what: str):
 
 
 def _landmark(s: Session, e: m.Event, ids: _Ids) -> None:
-    lm = repo.get_or_404(s, m.Landmark, e.entity_id)
+    lm = repo.get_or_404(s, m.Landmark, _entity(e))
     if e.action in ("create", "restore"):
         _expect(not lm.deleted, f"landmark {lm.name} is deleted already")
         lm.deleted = True
@@ -153,18 +160,18 @@ def _submap_of(s: Session, recording_id: int, node_index: int) -> int | None:
 
 
 def _place_landmark(s: Session, lm: m.Landmark) -> None:
-    pts = [_in_map(s, lm.recording_id, o.node_index, o.x_local, o.y_local) for o in lm.observations]
-    pts = [p for p in pts if p is not None]
+    pts = [p for o in lm.observations if (p := _in_map(s, lm.recording_id, o.node_index, o.x_local, o.y_local))]
     if pts:
         lm.x, lm.y = (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
 
 
-def _in_map(s: Session, recording_id: int, node_index: int | None, x_local, y_local) -> tuple[float, float] | None:
-    node = None if node_index is None else repo.node_row(s, recording_id, node_index)
+def _in_map(s: Session, recording_id: int | None, node_index: int | None, x_local,
+            y_local) -> tuple[float, float] | None:
+    node = None if node_index is None or recording_id is None else repo.node_row(s, recording_id, node_index)
     if node is None:
         return None
-    x, y, _ = se2.compose([node.x, node.y, node.theta], [x_local, y_local, 0.0])
-    return float(x), float(y)
+    p = se2.compose([node.x, node.y, node.theta], [x_local, y_local, 0.0])
+    return float(p[0]), float(p[1])
 
 
 def _expect(ok: bool, why: str) -> None:
@@ -175,12 +182,12 @@ def _expect(ok: bool, why: str) -> None:
 def _target(s: Session, e: m.Event, ids: _Ids) -> None:
     d = e.details
     if e.action == "create":
-        t = _same(s.get(m.Target, ids.now("target", e.entity_id)), d.get("name"), "target")
+        t = _same(s.get(m.Target, ids.now("target", _entity(e))), d.get("name"), "target")
         _expect(not repo.spans_of_target(s, t.id), f"spans now use target {t.name}: delete them first")
         s.delete(t)
     elif e.action == "update":
         b = d["before"]
-        t = _same(s.get(m.Target, ids.now("target", e.entity_id)), d["after"].get("name", b["name"]), "target")
+        t = _same(s.get(m.Target, ids.now("target", _entity(e))), d["after"].get("name", b["name"]), "target")
         if b["name"] != t.name:
             _expect(repo.target_named(s, b["name"], project_id=t.project_id, exclude=t.id) is None,
                     f"another target is named {b['name']} now")
@@ -191,7 +198,7 @@ def _target(s: Session, e: m.Event, ids: _Ids) -> None:
     else:  # delete: the target back, with its spans
         _expect(repo.target_named(s, d["name"], project_id=e.project_id) is None,
                 f"another target is named {d['name']} now")
-        t = m.Target(id=ids.free(s, m.Target, "target", e.entity_id), project_id=e.project_id,
+        t = m.Target(id=ids.free(s, m.Target, "target", _entity(e)), project_id=e.project_id,
                      recording_id=d["recording_id"], name=d["name"], role=d["role"], source=d.get("source", ""),
                      created_by=d.get("created_by", ""), node_index=d["node_index"], x_local=d["x_local"],
                      y_local=d["y_local"], z=d["z"])
@@ -199,12 +206,12 @@ def _target(s: Session, e: m.Event, ids: _Ids) -> None:
         t.x, t.y = _in_map(s, t.recording_id, t.node_index, t.x_local, t.y_local) or (0.0, 0.0)
         s.add(t)
         s.flush()
-        ids.record("target", e.entity_id, t.id)
+        ids.record("target", _entity(e), t.id)
         for sp in d.get("spans", []):
             _add_span(s, e.project_id, d["recording_id"], sp["id"], sp, ids)
 
 
-def _add_span(s: Session, project_id: int, recording_id: int, span_id: int, d: dict, ids: _Ids) -> None:
+def _add_span(s: Session, project_id: int | None, recording_id: int, span_id: int, d: dict, ids: _Ids) -> None:
     ends = [ids.now("target", d[end]) for end in ("a", "b")]
     for end in ends:
         _expect(s.get(m.Target, end) is not None, f"a target of span {d['name']} no longer exists")
@@ -220,14 +227,14 @@ def _add_span(s: Session, project_id: int, recording_id: int, span_id: int, d: d
 def _span(s: Session, e: m.Event, ids: _Ids) -> None:
     d = e.details
     if e.action == "create":
-        s.delete(_same(s.get(m.Measurement, ids.now("span", e.entity_id)), d.get("name"), "span"))
+        s.delete(_same(s.get(m.Measurement, ids.now("span", _entity(e))), d.get("name"), "span"))
     elif e.action == "update":
         b = d["before"]
-        row = _same(s.get(m.Measurement, ids.now("span", e.entity_id)), d["after"].get("name", b["name"]), "span")
+        row = _same(s.get(m.Measurement, ids.now("span", _entity(e))), d["after"].get("name", b["name"]), "span")
         row.name, row.reference_distance, row.reference_kind, row.tolerance = (b["name"], b["reference"], b["kind"],
                                                                               b["tolerance"])
     else:
-        _add_span(s, e.project_id, d["recording_id"], e.entity_id, d, ids)
+        _add_span(s, e.project_id, d["recording_id"], _entity(e), d, ids)
 
 
 _UNDO = {"loop_candidate": _decision(m.LoopCandidate, "reason", "loop candidate"),

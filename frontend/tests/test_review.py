@@ -259,6 +259,7 @@ def test_an_address_per_recording_and_candidate_back_works_and_the_undo_outlives
     given the address) opens the same; Back returns to the project. A decision made with a key is
     taken back by ctrl+z, and the Undo button, kept by the server, still names it after a reload."""
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    page.set_viewport_size({"width": 1800, "height": 1150})  # the wide layout: list, map, detail side by side
     page.goto(office_server["url"])
     page.fill("#user", "ana")
     page.dispatch_event("#user", "change")
@@ -273,6 +274,11 @@ def test_an_address_per_recording_and_candidate_back_works_and_the_undo_outlives
     page.locator("body").press("a")  # approve it, with the key
     wait_db(db, f"select status, decided_by from loop_candidate where id = {cid}", [("accepted", "ana")])
     expect(page.locator("#undo")).to_have_text(f"Undo approval of loop {cid}")
+    grid = [page.locator(s).bounding_box() for s in (".review-list", "#review-map", "#loop-images")]
+    assert grid[0]["x"] < grid[1]["x"] < grid[2]["x"] and abs(grid[0]["y"] - grid[1]["y"]) < 40  # side by side
+    wait_js(page, "document.querySelector('#loop-images .overlay').naturalWidth > 400", timeout=30_000)
+    page.locator("#review-title").scroll_into_view_if_needed()
+    page.screenshot(path=str(SHOTS / "review-wide.png"))
     # the address opens the same candidate, and the undo is still there (the decision moved the
     # selection on to the next candidate: the address follows; select it again, then reload)
     wait_js(page, f"location.hash !== '#/projects/1/recordings/1/review/loops/{cid}'")

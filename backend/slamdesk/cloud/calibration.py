@@ -102,7 +102,7 @@ def find_board(pano: np.ndarray, camera: CameraModel, board: Board, capture: int
     found = None
     for yaw, pitch in directions:
         R = view_rotation(yaw, pitch)
-        ok, corners = cv2.findChessboardCorners(pinhole_view(gray_pano, R, size, focal), pattern, flags)
+        ok, corners = cv2.findChessboardCorners(pinhole_view(gray_pano, R, size, focal), pattern, flags=flags)
         if ok:
             found = (R, corners)
             break
@@ -114,7 +114,7 @@ def find_board(pano: np.ndarray, camera: CameraModel, board: Board, capture: int
     ray = R @ np.array([(c[0] - (size - 1) / 2) / focal, (c[1] - (size - 1) / 2) / focal, 1.0])
     R = view_rotation(math.atan2(ray[1], ray[0]), math.atan2(ray[2], math.hypot(ray[0], ray[1])))
     view = pinhole_view(gray_pano, R, size, focal)
-    ok, corners = cv2.findChessboardCorners(view, pattern, flags)
+    ok, corners = cv2.findChessboardCorners(view, pattern, flags=flags)
     if not ok:
         return None
     corners = cv2.cornerSubPix(view, corners, (5, 5), (-1, -1),
@@ -167,15 +167,16 @@ def solve_extrinsic(planes: list[tuple[np.ndarray, float, np.ndarray]], T0: np.n
     T = T0.copy()
     it = 0
     for it in range(1, iterations + 1):
-        A, b = [], []
+        rows: list[np.ndarray] = []
+        rhs: list[np.ndarray] = []
         for n, d, P in planes:
             q = P @ T[:3, :3].T + T[:3, 3]
             r = q @ n - d
             J = np.c_[np.cross(q, n), np.broadcast_to(n, q.shape)]
             w = 1.0 / math.sqrt(len(P))
-            A.append(J * w)
-            b.append(-r * w)
-        A, b = np.vstack(A), np.concatenate(b)
+            rows.append(J * w)
+            rhs.append(-r * w)
+        A, b = np.vstack(rows), np.concatenate(rhs)
         dx = np.linalg.lstsq(A, b, rcond=None)[0]
         dR = cv2.Rodrigues(dx[:3])[0]
         T[:3, :3] = dR @ T[:3, :3]

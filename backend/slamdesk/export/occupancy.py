@@ -23,7 +23,7 @@ def occupancy_image(grid: CountGrid, occupied_threshold: float = 0.25) -> tuple[
     img[seen] = FREE
     img[seen & (p >= occupied_threshold)] = OCCUPIED
     img = np.flipud(img.T)  # axis 0 along x -> image columns; y up
-    origin = grid.spec.cell_centre([i0, j0]) - grid.spec.resolution / 2
+    origin = grid.spec.cell_centre(np.array([i0, j0])) - grid.spec.resolution / 2
     return img, (float(origin[0]), float(origin[1]))
 
 

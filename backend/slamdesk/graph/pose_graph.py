@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, Sequence
 
 import gtsam
 import numpy as np
@@ -114,7 +114,7 @@ def _information_model(info: np.ndarray):
 
 
 def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
-             observations: list[LandmarkObservation] = (), controls: list[ControlPoint] = (),
+             observations: Sequence[LandmarkObservation] = (), controls: Sequence[ControlPoint] = (),
              opts: GraphOptions | None = None) -> GraphResult:
     """Optimise node poses (and landmark positions) starting from `node_poses`."""
     opts = opts or GraphOptions()

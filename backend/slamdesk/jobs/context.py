@@ -4,15 +4,16 @@ cancellation, and a commit fenced to the worker and attempt that own the job."""
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, cast
 
-from sqlalchemy import update
+from sqlalchemy import CursorResult, update
 
 from ..config import PipelineConfig
 from ..store import Store
 from ..store import models as m
 from ..store.models import utcnow
 from ..store.recordings import load_recording_of
+from ..store.repo import get_or_404
 
 
 class JobCancelled(Exception):
@@ -33,7 +34,7 @@ def fence(s, job_id: int, worker: str, attempt: int) -> None:
     JobLost. The conditional update holds the row (SQLite: the database) until the commit, so a
     stage's outputs are committed only by the attempt that owns the job, and at most once."""
     res = s.execute(update(m.Job).where(*owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
-    if res.rowcount != 1:
+    if cast(CursorResult, res).rowcount != 1:
         raise JobLost(f"job {job_id} is no longer run by {worker} (attempt {attempt})")
 
 
@@ -44,7 +45,7 @@ class StageContext:
         self.worker, self.attempt = worker, attempt
         self.job_id = job.id
         self.project_id = job.project_id
-        self.recording_id = job.recording_id
+        self._recording_id = job.recording_id
         self.config = PipelineConfig.model_validate(job.config)
         self.seed = job.seed
         self.stage = stage
@@ -53,6 +54,17 @@ class StageContext:
         self._last_write = 0.0
         self._recording = None
         self.finished = False
+
+    @property
+    def recording_id(self) -> int:
+        """The job's recording (the import stage makes it; every later stage has one)."""
+        if self._recording_id is None:
+            raise RuntimeError(f"job {self.job_id} has no recording yet: its import stage has not run")
+        return self._recording_id
+
+    @recording_id.setter
+    def recording_id(self, value: int) -> None:
+        self._recording_id = value
 
     def recording(self):
         if self._recording is None:
@@ -69,7 +81,7 @@ class StageContext:
         self._last_write = now
         with self.store.session() as s:
             fence(s, self.job_id, self.worker, self.attempt)
-            job = s.get(m.Job, self.job_id)
+            job = get_or_404(s, m.Job, self.job_id)
             if job.cancel_requested:
                 raise JobCancelled()
             job.fraction, job.message = float(fraction), message
@@ -79,11 +91,11 @@ class StageContext:
         worker's attempt."""
         with self.store.session() as s:
             fence(s, self.job_id, self.worker, self.attempt)
-            job = s.get(m.Job, self.job_id)
+            job = get_or_404(s, m.Job, self.job_id)
             if job.cancel_requested:
                 raise JobCancelled()
             out = commit(s) or {}
-            job = s.get(m.Job, self.job_id)
+            job = get_or_404(s, m.Job, self.job_id)
             job.finished_stages = [*job.finished_stages, self.stage]
             job.report = {**job.report, self.stage: {**job.report.get(self.stage, {}), **out}}
         self.finished = True

@@ -6,9 +6,9 @@ import logging
 import threading
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, cast
 
-from sqlalchemy import select, update
+from sqlalchemy import CursorResult, select, update
 
 from ..config import PipelineConfig
 from ..errors import Conflict, InputError, NotFound
@@ -108,7 +108,7 @@ def _heartbeat(store: Store, job_id: int, worker: str, attempt: int, stop: threa
         try:
             with store.session() as s:
                 res = s.execute(update(m.Job).where(*owned(job_id, worker, attempt)).values(heartbeat_at=utcnow()))
-            if res.rowcount != 1:
+            if cast(CursorResult, res).rowcount != 1:
                 return  # taken over: the stage finds out at its next progress or commit
         except Exception as e:  # a busy database must not kill the job; the next beat retries
             log.warning("job %s: heartbeat not written (%s); retrying", job_id, e)
@@ -120,7 +120,7 @@ def claim(store: Store, job_id: int, worker: str) -> int | None:
         res = s.execute(update(m.Job).where(m.Job.id == job_id, m.Job.status == "queued")
                         .values(status="running", worker=worker, attempts=m.Job.attempts + 1,
                                 heartbeat_at=utcnow()))
-        if res.rowcount != 1:
+        if cast(CursorResult, res).rowcount != 1:
             return None
         return s.scalar(select(m.Job.attempts).where(m.Job.id == job_id))
 
@@ -131,17 +131,14 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
     attempt = claim(store, job_id, worker)
     if attempt is None:
         with store.session() as s:
-            job = s.get(m.Job, job_id)
-            if job is None:
-                raise NotFound(f"job {job_id} does not exist")
-            return job.status
+            return repo.get_or_404(s, m.Job, job_id).status
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeat, args=(store, job_id, worker, attempt, stop), daemon=True)
     beat.start()
     status, error = "done", None
     try:
         with store.session() as s:
-            job = s.get(m.Job, job_id)
+            job = repo.get_or_404(s, m.Job, job_id)
             if job.started_at is None:
                 job.started_at = utcnow()
             todo = [st for st in job.stages if st not in job.finished_stages]
@@ -151,13 +148,13 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
         for stage in todo:
             with store.session() as s:
                 fence(s, job_id, worker, attempt)
-                job = s.get(m.Job, job_id)
+                job = repo.get_or_404(s, m.Job, job_id)
                 if job.cancel_requested:
                     raise JobCancelled()
                 job.stage, job.fraction, job.message = stage, 0.0, f"{stage}: starting"
             t0 = time.perf_counter()
             with store.session() as s:
-                job = s.get(m.Job, job_id)
+                job = repo.get_or_404(s, m.Job, job_id)
             ctx = StageContext(store, job, stage, on_progress, actor, worker, attempt)
             STAGES[stage](ctx)
             if not ctx.finished:
@@ -165,7 +162,7 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
             seconds = time.perf_counter() - t0
             with store.session() as s:
                 fence(s, job_id, worker, attempt)
-                job = s.get(m.Job, job_id)
+                job = repo.get_or_404(s, m.Job, job_id)
                 job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3)}}
                 job.fraction = 1.0
             if on_progress:
@@ -187,7 +184,7 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
     try:
         with store.session() as s:
             fence(s, job_id, worker, attempt)
-            job = s.get(m.Job, job_id)
+            job = repo.get_or_404(s, m.Job, job_id)
             job.status, job.error, job.finished_at = status, error, utcnow()
             job.message = {"done": "finished", "cancelled": "cancelled", "failed": error or "failed"}[status]
             repo.log_event(s, actor, status, "job", job_id, job.project_id, error=error)

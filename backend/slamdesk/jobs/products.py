@@ -69,17 +69,18 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
 
     with store.session() as s:
         rec = repo.get_or_404(s, m.Recording, recording_id)
-        project = s.get(m.Project, rec.project_id).name
+        project = repo.get_or_404(s, m.Project, rec.project_id).name
         traj, _, _ = repo.latest_trajectory(s, recording_id)
         nodes = repo.load_nodes(s, recording_id)
         pos = repo.target_positions(s, recording_id, nodes)
-        targets = []
+        targets: list[ReportTarget] = []
         controls = 0
-        for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)):
-            surveyed = None if t.surveyed_x is None else [t.surveyed_x, t.surveyed_y, t.surveyed_z or 0.0]
-            p = pos[t.id]
-            controls += t.role == "control" and surveyed is not None and p is not None
-            targets.append(ReportTarget(t.name, t.role, None if p is None else [float(v) for v in p], surveyed))
+        for row in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)):
+            surveyed = (None if row.surveyed_x is None or row.surveyed_y is None
+                        else [row.surveyed_x, row.surveyed_y, row.surveyed_z or 0.0])
+            p = pos[row.id]
+            controls += row.role == "control" and surveyed is not None and p is not None
+            targets.append(ReportTarget(row.name, row.role, None if p is None else [float(v) for v in p], surveyed))
         spans = [res for _, res, _ in repo.span_results(s, recording_id, nodes)]
         cands = list(s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)))
         loops = {"candidates": len(cands),
@@ -92,7 +93,7 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
         loop_edges = []
         for e in s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "loop")
                            .order_by(m.Edge.residual.desc())):
-            c = by_id.get(e.loop_candidate_id)
+            c = None if e.loop_candidate_id is None else by_id.get(e.loop_candidate_id)
             loop_edges.append({"candidate": e.loop_candidate_id, "node_from": e.node_from, "node_to": e.node_to,
                                "method": c.method if c else None, "decided_by": c.decided_by if c else None,
                                "residual": e.residual})

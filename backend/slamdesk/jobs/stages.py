@@ -28,7 +28,7 @@ from .context import StageContext
 def stage_import(ctx: StageContext) -> None:
     """Read the input (any supported format) and keep it as a native recording folder."""
     with ctx.store.session() as s:
-        job = s.get(m.Job, ctx.job_id)
+        job = repo.get_or_404(s, m.Job, ctx.job_id)
         src, options = job.input_path, dict(job.input_options or {})
     if not src:
         raise InputError("job", "has no input path to import", field="input_path")
@@ -56,7 +56,7 @@ def stage_import(ctx: StageContext) -> None:
                               source_format=rec.source_format, folder=rel, summary=rec.summary())
             s.add(row)
             s.flush()
-            s.get(m.Job, ctx.job_id).recording_id = row.id
+            repo.get_or_404(s, m.Job, ctx.job_id).recording_id = row.id
             ctx.recording_id = row.id
             repo.log_event(s, ctx.actor, "import", "recording", row.id, ctx.project_id, source=source)
             return {"recording_id": row.id, **rec.summary()}

@@ -38,7 +38,9 @@ def find_loops(rec: Recording, nodes: list[Node], weak_ranges: list[tuple[int, i
     report = progress or (lambda f, msg: None)
     report(0.01, "preparing the loop search")
     verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map, weak_ranges)
-    visual, image_matches, vectors = [], [], None
+    visual: list[LoopCandidate] = []
+    image_matches: list = []
+    vectors = None
     cam = rec.cameras[0] if rec.cameras and rec.cameras[0].image_paths else None
     if cam is not None and cfg.loops.visual:
         voc = Vocabulary.load(cfg.loops.vocabulary)
@@ -49,7 +51,7 @@ def find_loops(rec: Recording, nodes: list[Node], weak_ranges: list[tuple[int, i
     if cfg.loops.lidar:
         a = 0.5 if vectors is not None else 0.0
         lidar = lidar_candidates(verifier, cfg.loops, lambda f, msg: report(a + (0.95 - a) * f, msg))
-    if vectors is not None:
+    if vectors is not None and cam is not None:
         # where there are images, a LiDAR loop is accepted only if they agree too: repeated
         # geometry (a row of identical bays) matches scans at the wrong place
         for c in lidar:

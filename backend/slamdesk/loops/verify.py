@@ -182,7 +182,7 @@ class LoopVerifier:
         sensor = se2.compose(m.pose, self.mount)
         own = self.scans.own_beams(nb.scan_index)
         src_p, src_n = scan_points(rb[own].astype(np.float64), self.cos_a[own], self.sin_a[own], np.zeros(3))
-        if len(src_p) < 3 or len(self._target.points) < 3:
+        if len(src_p) < 3 or self._target is None or len(self._target.points) < 3:
             return None  # too few surfaces in the scan or the map to verify anything by ICP
         # how well the scan's walls pin down the position in every direction: the eigenvalues of
         # sum(n n^T) of its normals; a corridor's walls all face one way and leave the other free

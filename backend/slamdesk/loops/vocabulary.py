@@ -39,7 +39,7 @@ def hamming(a: np.ndarray, b: np.ndarray, block: int = 8192) -> np.ndarray:
 def orb_features(image: np.ndarray, n_features: int = 500) -> np.ndarray:
     """ORB descriptors [M, 32] uint8 of a grey or colour image."""
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    orb = cv2.ORB_create(nfeatures=n_features)
+    orb = cv2.ORB_create(nfeatures=n_features)  # type: ignore[attr-defined]  # in cv2, not in its stubs
     _, desc = orb.detectAndCompute(grey, None)
     return desc if desc is not None else np.zeros((0, 32), np.uint8)
 
@@ -49,7 +49,8 @@ def _majority(desc: np.ndarray) -> np.ndarray:
     return np.packbits(bits.sum(0) * 2 >= len(desc))
 
 
-def _k_majority(desc: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 10) -> np.ndarray:
+def _k_majority(desc: np.ndarray, k: int, rng: np.random.Generator,
+                iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """k centres by k-majority with k-means++ seeding; returns the assignment of each descriptor."""
     n = len(desc)
     centres = [desc[rng.integers(n)]]
@@ -94,22 +95,22 @@ class Vocabulary:
             all_desc = all_desc[rng.choice(len(all_desc), max_descriptors, replace=False)]
         centres = [np.zeros(32, np.uint8)]
         children = [[-1] * k]
-        word_of_node = [-1]
+        word_list = [-1]
         stack = [(0, all_desc, 0)]
         while stack:
             node, desc, depth = stack.pop()
             if depth == levels or len(desc) <= k:
-                word_of_node[node] = -2  # a leaf: numbered below
+                word_list[node] = -2  # a leaf: numbered below
                 continue
             C, assign = _k_majority(desc, k, rng)
             for c in range(len(C)):
                 child = len(centres)
                 centres.append(C[c])
                 children.append([-1] * k)
-                word_of_node.append(-1)
+                word_list.append(-1)
                 children[node][c] = child
                 stack.append((child, desc[assign == c], depth + 1))
-        word_of_node = np.array(word_of_node, np.int32)
+        word_of_node = np.array(word_list, np.int32)
         leaves = np.flatnonzero(word_of_node == -2)
         word_of_node[leaves] = np.arange(len(leaves))
         voc = cls(k, levels, np.stack(centres), np.array(children, np.int32), word_of_node, np.ones(len(leaves)))
@@ -222,9 +223,8 @@ class ImageDatabase:
             return np.zeros(len(self.vectors))
         v = np.repeat([r[0] for r in reps], [r[1] for r in reps])
         # |v| + |w| - |v - w| = 2 min(v, w) for positive weights
-        scores = np.bincount(np.concatenate(imgs), 2.0 * np.minimum(v, np.concatenate(pws)),
-                             minlength=len(self.vectors))
-        scores *= 0.5
+        scores = 0.5 * np.bincount(np.concatenate(imgs), 2.0 * np.minimum(v, np.concatenate(pws)),
+                                   minlength=len(self.vectors))
         if max_image is not None:
             scores[max_image:] = 0.0
         return scores

@@ -73,7 +73,7 @@ def _key(t: float) -> int:
 
 
 def evaluate_relations(timestamps: np.ndarray, poses: np.ndarray, relations: np.ndarray) -> RelationsResult:
-    index = {}
+    index: dict[int, int] = {}
     for i, t in enumerate(timestamps):
         index.setdefault(_key(t), i)
     i1, i2, keep = [], [], []

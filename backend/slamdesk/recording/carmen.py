@@ -12,7 +12,7 @@ import bz2
 import gzip
 import math
 from pathlib import Path
-from typing import IO
+from typing import IO, overload
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class _Laser:
         self.laser_pose: list[tuple[float, float, float]] = []
         self.layouts: list[Layout] = []  # each scan's own (layouts.py)
         self.lines: list[int] = []
-        self.range_max: float | None = None
+        self.range_max: float = CARMEN_NO_RETURN_M  # set again from the first scan's line
         self.first_line = 0
 
 
@@ -86,6 +86,10 @@ def _numbers(path: Path, lineno: int, fields: list[str], start: int, stop: int) 
     return out
 
 
+@overload
+def _param_number(path: Path, params: dict[str, str], name: str, default: float) -> float: ...
+@overload
+def _param_number(path: Path, params: dict[str, str], name: str, default: None) -> float | None: ...
 def _param_number(path: Path, params: dict[str, str], name: str, default: float | None) -> float | None:
     raw = params.get(name)
     if raw is None:
@@ -288,8 +292,8 @@ def _read_old_laser(path, lineno, fields, L: _Laser, params, check_time) -> None
     L.layouts.append(Layout(*_old_style_fov(path, n, params, "rear" if kind == "RLASER" else "front"), n))
     L.lines.append(lineno)
     L.ranges.append(_to_ranges(vals, L.range_max))
-    L.laser_pose.append(tuple(poses[0:3]))
-    L.odom.append(tuple(poses[3:6]))
+    L.laser_pose.append((poses[0], poses[1], poses[2]))
+    L.odom.append((poses[3], poses[4], poses[5]))
     L.stamps.append(t)
 
 
@@ -326,6 +330,6 @@ def _read_robotlaser(path, lineno, fields, L: _Laser, check_time) -> None:
     L.layouts.append(Layout(head[1], head[3], n))
     L.lines.append(lineno)
     L.ranges.append(_to_ranges(vals, L.range_max))
-    L.laser_pose.append(tuple(poses[0:3]))
-    L.odom.append(tuple(poses[3:6]))
+    L.laser_pose.append((poses[0], poses[1], poses[2]))
+    L.odom.append((poses[3], poses[4], poses[5]))
     L.stamps.append(t)

@@ -22,6 +22,7 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ def _stream_meta(s: ScanStream) -> dict:
 
 
 def _save_stream(folder: Path, name: str, s: ScanStream) -> None:
-    arrays = {"timestamps": s.timestamps.astype(np.float64), "ranges": s.ranges.astype(np.float32)}
+    arrays: dict[str, Any] = {"timestamps": s.timestamps.astype(np.float64), "ranges": s.ranges.astype(np.float32)}
     if s.odom_poses is not None:
         arrays["odom_poses"] = s.odom_poses.astype(np.float64)
     if s.scan_layout is not None:
@@ -67,7 +68,7 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=out.parent))
     try:
-        meta = {
+        meta: dict[str, Any] = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "name": rec.name,
@@ -271,13 +272,13 @@ def _recording_from_meta(folder: Path, mpath: Path, meta) -> Recording:
         gdir = folder / "ground_truth"
         if (gdir / "trajectory.npz").is_file():
             a = _load_npz(gdir / "trajectory.npz", ("timestamps", "poses"))
-            t, p = a["timestamps"], a["poses"]
+            gt_times, gt_poses = a["timestamps"], a["poses"]
         else:
             tum = inside(folder, "ground_truth/trajectory.tum", gdir / "trajectory.tum")
             if not tum.is_file():
                 raise InputError(mpath, "names a ground truth, but ground_truth/trajectory.tum is missing",
                                  field="ground_truth")
-            t, p = read_tum(tum)
+            gt_times, gt_poses = read_tum(tum)
         targets = []
         tpath = gdir / "targets.csv"
         if tpath.is_file():
@@ -290,7 +291,7 @@ def _recording_from_meta(folder: Path, mpath: Path, meta) -> Recording:
                         targets.append(Target(row[0], float(row[1]), float(row[2]), float(row[3])))
                     except (ValueError, IndexError):
                         raise InputError(tpath, "expected id,x,y,z with numeric x, y, z", line=lineno) from None
-        gt = GroundTruth(t, p, targets)
+        gt = GroundTruth(gt_times, gt_poses, targets)
     return Recording(
         name=meta.get("name", folder.name),
         horizontal=horizontal,

@@ -60,7 +60,7 @@ class ScanStream:
 
     def own_beams(self, i: int) -> np.ndarray | slice:
         """The beams of scan i's own layout, in order (neighbours in it are neighbours in the scan)."""
-        if self.layouts is None:
+        if self.layouts is None or self.scan_layout is None:
             return slice(None)
         f, s, n = self.layouts[self.scan_layout[i]]
         return np.arange(f, f + s * n, s)

@@ -12,6 +12,7 @@ import math
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -167,7 +168,7 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
     if image_topics:
         image_dir = Path(image_dir) if image_dir else Path(tempfile.mkdtemp(prefix="slamdesk-bag-images-"))
     images: dict[str, list] = {t: [] for t in image_topics}
-    infos: dict[str, object] = {}
+    infos: dict[str, Any] = {}  # a camera's CameraInfo message, by its namespace
     odo_t, odo_p, odo_child = [], [], ""
     tf = _TfTree()
     wanted = [c for c in conns if c.topic in scans or c.topic in images
@@ -237,6 +238,8 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
         return T
 
     def stream(s: _Scans) -> ScanStream:
+        if s.meta is None:
+            raise InputError(path, "has no LaserScan message with its angles and ranges", field=s.topic)
         _, _, rmin, rmax = s.meta
         try:
             ranges, a0, da, layouts, scan_layout = merge_layouts(s.layouts, s.ranges)
@@ -255,7 +258,7 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
         ns = topic.rsplit("/", 1)[0]
         info = infos.get(ns)
         if info is not None:
-            K = np.asarray(info.k, dtype=float).reshape(3, 3)
+            K = np.asarray(info.k, dtype=np.float64).reshape(3, 3)
             model = CameraModel("pinhole", int(info.width), int(info.height), K[0, 0], K[1, 1], K[0, 2], K[1, 2],
                                 [float(d) for d in info.d])
         elif wid == 2 * hgt:
@@ -305,7 +308,7 @@ def _decode_raw_image(path, topic, k, msg) -> np.ndarray:
     import cv2
 
     if enc == "rgb8":
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+        img = cv2.cvtColor(cast(np.ndarray, img), cv2.COLOR_RGB2BGR)
     elif enc == "rgba8":
-        img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
+        img = cv2.cvtColor(cast(np.ndarray, img), cv2.COLOR_RGBA2BGRA)
     return np.ascontiguousarray(img)

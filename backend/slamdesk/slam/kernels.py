@@ -21,7 +21,7 @@ from numba import config as _numba_config
 from numba import njit, prange
 
 # OpenMP first: the TBB that pip's tbb wheel brings can be older than numba accepts (it warns)
-_numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+_numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]  # type: ignore[attr-defined]
 
 # No "free check" (refusing a cell whose neighbour one step back along the beam is occupied):
 # a noisy laser (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, the check then

@@ -257,7 +257,7 @@ class LidarOdometry:
             w = scan_weak_direction(ranges[k], self.cos_all, self.sin_all, self.idx, self.max_free) \
                 if cfg.weak_axis_from_prediction else None
             weak = w is not None and w.information < cfg.weak_information
-            if weak and len(recent) >= cfg.lo_hold_min_scans:
+            if w is not None and weak and len(recent) >= cfg.lo_hold_min_scans:
                 v = moving_velocity(recent)
                 if v is not None:
                     base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)

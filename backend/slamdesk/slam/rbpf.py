@@ -156,7 +156,8 @@ class ParticleFilter:
         self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
         self.X = np.zeros((self.P, 3))
         self.logw = np.zeros(self.P)
-        self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
+        # each update's (scan, particles, their parents, whose match was checked)
+        self.history: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         # each update's scan, the fraction of particles whose match failed, and the particles'
         # spread (m, the larger standard deviation of their weighted motion over the last
         # doubt_window_m): where the map is unsure

@@ -3,10 +3,10 @@ algorithm dataclasses and the tables)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar, cast
 
 import numpy as np
-from sqlalchemy import delete, or_, select, update
+from sqlalchemy import CursorResult, delete, or_, select, update
 from sqlalchemy.orm import Session
 
 from ..errors import NotFound
@@ -16,6 +16,8 @@ from ..slam.result import Node, OdometryEdge, SlamResult, Submap
 from ..slam.uncertainty import WeakStretch
 from . import models as m
 from .arrays import pack_array, unpack_array
+
+T = TypeVar("T")
 
 if TYPE_CHECKING:
     from ..loops.verify import LoopCandidate
@@ -33,10 +35,10 @@ def events_by(s: Session, project_id: int, actor: str, limit: int) -> list[m.Eve
                           .order_by(m.Event.id.desc()).limit(limit)))
 
 
-def get_or_404(s: Session, model, id_: int):
+def get_or_404(s: Session, model: type[T], id_: int) -> T:
     obj = s.get(model, id_)
     if obj is None:
-        raise NotFound(f"{model.__tablename__} {id_} does not exist")
+        raise NotFound(f"{getattr(model, '__tablename__', model.__name__)} {id_} does not exist")
     return obj
 
 
@@ -156,8 +158,8 @@ def save_submaps(s: Session, recording_id: int, submaps: list[Submap], nodes: li
                      for (ti, tj), (h, mi) in sorted(sm.grid.tiles.items())]
         s.add(row)
     by_index = {n.index: n.submap_index for n in nodes}
-    for row in s.scalars(select(m.Node).where(m.Node.recording_id == recording_id)):
-        row.submap_index = by_index.get(row.index)
+    for node in s.scalars(select(m.Node).where(m.Node.recording_id == recording_id)):
+        node.submap_index = by_index.get(node.index)
 
 
 def load_submaps(s: Session, recording_id: int) -> list[Submap]:
@@ -199,7 +201,7 @@ def target_positions(s: Session, recording_id: int, nodes: list[Node] | None = N
 
     nodes = load_nodes(s, recording_id) if nodes is None else nodes
     pose_of = {n.index: n.pose for n in nodes}
-    out = {}
+    out: dict[int, np.ndarray | None] = {}
     for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id)):
         if t.node_index is None or t.node_index not in pose_of:
             out[t.id] = None
@@ -226,16 +228,18 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
         ref, source = row.reference_distance, "typed"
         if ref is None:
             source = "none"
-            if a.surveyed_x is not None and b.surveyed_x is not None:
+            if a.surveyed_x is not None and b.surveyed_x is not None and a.surveyed_y is not None \
+                    and b.surveyed_y is not None:
                 d = np.array([b.surveyed_x - a.surveyed_x, b.surveyed_y - a.surveyed_y,
                               (b.surveyed_z or 0.0) - (a.surveyed_z or 0.0)])
                 ref = float(np.linalg.norm(d) if row.reference_kind == "3d" else np.hypot(d[0], d[1]))
                 source = "surveyed"
         res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
         if res.distance_3d_m is not None and paths:
-            anchors = (scan_of.get(a.node_index), scan_of.get(b.node_index))
+            sa = None if a.node_index is None else scan_of.get(a.node_index)
+            sb = None if b.node_index is None else scan_of.get(b.node_index)
             res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths,
-                                                  between_scans=None if None in anchors else anchors)
+                                                  between_scans=None if sa is None or sb is None else (sa, sb))
         out.append((row, res, source))
     return out
 
@@ -291,6 +295,7 @@ def load_graph_inputs(s: Session, recording_id: int, click_sigma: float, control
     for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id, m.Target.role == "control",
                                               m.Target.node_index.is_not(None), m.Target.surveyed_x.is_not(None))
                        .order_by(m.Target.id)):
+        assert t.node_index is not None  # the query's condition
         observations.append(LandmarkObservation(-t.id, t.node_index, np.array([t.x_local, t.y_local])))
         controls.append(ControlPoint(-t.id, np.array([t.surveyed_x, t.surveyed_y]), control_sigma))
     return nodes, edges, observations, controls
@@ -307,9 +312,9 @@ def save_optimisation(s: Session, recording_id: int, version: int, timestamps: n
         row.x, row.y, row.theta = float(p[0]), float(p[1]), float(p[2])
     res_of = {(r.kind, edges[r.index].node_from, edges[r.index].node_to, edges[r.index].ref): r
               for r in result.residuals}
-    for row in s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "odometry")):
-        r = res_of.get(("odometry", row.node_from, row.node_to, None))
-        row.residual = r.mahalanobis if r else None
+    for edge in s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "odometry")):
+        r = res_of.get(("odometry", edge.node_from, edge.node_to, None))
+        edge.residual = r.mahalanobis if r else None
     s.execute(delete(m.Edge).where(m.Edge.recording_id == recording_id, m.Edge.kind == "loop"))
     for r in result.residuals:
         e = edges[r.index]
@@ -321,7 +326,7 @@ def save_optimisation(s: Session, recording_id: int, version: int, timestamps: n
     for lid, xy in result.landmarks.items():
         if lid < 0:  # a control target: it follows its anchor node
             continue
-        lm = s.get(m.Landmark, lid)
+        lm = get_or_404(s, m.Landmark, lid)
         lm.x, lm.y = float(xy[0]), float(xy[1])
 
 
@@ -335,7 +340,7 @@ def set_status_if(s: Session, model, row_id: int, expected: str, **values) -> bo
     """A reviewer's decision as one conditional update: the row changes only if its status is
     still the one the reviewer saw. False (nothing written) if someone decided it meanwhile."""
     res = s.execute(update(model).where(model.id == row_id, model.status == expected).values(**values))
-    return res.rowcount == 1
+    return cast(CursorResult, res).rowcount == 1
 
 
 def node_row(s: Session, recording_id: int, index: int) -> m.Node | None:

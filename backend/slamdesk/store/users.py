@@ -10,11 +10,12 @@ from __future__ import annotations
 import hashlib
 import re
 import secrets
+from typing import cast
 from datetime import datetime, timedelta, timezone
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import delete, select
+from sqlalchemy import CursorResult, delete, select
 from sqlalchemy.orm import Session
 
 from ..errors import Conflict, InputError, NotFound
@@ -96,7 +97,7 @@ def new_token(s: Session, user: m.User, label: str = "") -> str:
 
 
 def revoke_tokens(s: Session, user: m.User) -> int:
-    return s.execute(delete(m.ApiToken).where(m.ApiToken.user_id == user.id)).rowcount
+    return cast(CursorResult, s.execute(delete(m.ApiToken).where(m.ApiToken.user_id == user.id))).rowcount
 
 
 def user_for_token(s: Session, token: str) -> m.User | None:
@@ -118,7 +119,7 @@ def check_password(s: Session, name: str, password: str) -> m.User | None:
         _hasher.verify(stored or _DUMMY_HASH, password)
     except (VerificationError, InvalidHashError):
         return None
-    if stored is None:
+    if stored is None or user is None:
         return None
     if _hasher.check_needs_rehash(stored):
         user.password_hash = _hasher.hash(password)

@@ -10,7 +10,7 @@ its widgets and callbacks together; follow.py brings in what changed in the stor
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -50,7 +50,7 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
         self.measure_points: list[np.ndarray] = []
         self._queue: dict[int, str] = {}  # the review queue: candidate id -> the status shown
         self._lock = threading.RLock()
-        self._tiles_shown: dict[int, tuple[int, object]] = {}  # tile -> (points shown, handle)
+        self._tiles_shown: dict[int, tuple[int, Any]] = {}  # tile -> (points shown, handle)
         self._eye: np.ndarray | None = None
         self._detail_timer: threading.Timer | None = None
         self._placing: str | None = None  # "a" or "b": the sub-map the next click places a landmark in
@@ -331,7 +331,7 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
                     self._tiles_shown.pop(k, None)
                     continue
                 handle = sc.add_point_cloud(f"/cloud/{k}", tiles.points[k][:n], tiles.colours[k][:n], point_size=0.02,
-                                            precision="float32", position=tuple(float(v) for v in tiles.origin),
+                                            precision="float32", position=_xyz(tiles.origin),
                                             visible=self.layer_boxes["cloud"].value)
                 self.handles["cloud"].append(handle)
                 self._tiles_shown[k] = (n, handle)
@@ -340,7 +340,7 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
 
     def _marker(self, layer: str, name: str, xyz, colour, label: str) -> None:
         sc = self.server.scene
-        p = tuple(float(v) for v in xyz)
+        p = _xyz(xyz)
         self.handles[layer].append(sc.add_icosphere(name, radius=0.08, color=colour, position=p))
         # a sibling, not a child: removing the marker would remove a child label with it
         self.handles[layer].append(sc.add_label(name + "_label", label, position=(p[0], p[1], p[2] + 0.15)))
@@ -377,3 +377,7 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
     def stop(self) -> None:
         self._stopped.set()
         self.server.stop()
+
+
+def _xyz(v) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])

@@ -33,6 +33,12 @@ class ViewerParts:
     _lm_clicks: dict[str, np.ndarray | None]
     _click_marks: dict[str, Any]
 
+    def _shown(self) -> SceneData:
+        """The recording on screen; an action that needs one says so if there is none."""
+        if self.scene is None:
+            raise ValueError("no recording is shown: pick one (or wait for its first job to finish)")
+        return self.scene
+
     if TYPE_CHECKING:  # defined by MapViewer or one of the panels
         def show(self, recording_id: int) -> None: ...
         def recording_ids(self) -> list[int]: ...

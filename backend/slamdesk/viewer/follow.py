@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from ..store import repo
 from ..store import models as m
+from .base import ViewerParts
 
 
-class StoreFollower:
+class StoreFollower(ViewerParts):
     """A part of MapViewer (viewer/app.py)."""
 
     def _read_marks(self) -> tuple[int, int]:

@@ -53,5 +53,5 @@ def install() -> None:
 
         return original(*args, process_request=guarded, **kwargs)
 
-    websockets.asyncio.server.serve = serve
+    websockets.asyncio.server.serve = serve  # type: ignore[misc,assignment]  # the one patch, on purpose
     _installed = True

@@ -8,9 +8,10 @@ import numpy as np
 
 from .. import edits
 from ..store import models as m
+from .base import ViewerParts
 
 
-class LandmarkPanel:
+class LandmarkPanel(ViewerParts):
     """A part of MapViewer (viewer/app.py): its widgets and their callbacks; the scene, the store
     and the other panels are the viewer's."""
 
@@ -32,7 +33,7 @@ class LandmarkPanel:
             self.lm_select.on_update(lambda _: self._landmark_selected())
             set_surveyed = gui.add_button("Make it a control point (surveyed)")
             set_surveyed.on_click(lambda _: self._guard(self.lm_text, lambda: self.set_surveyed(
-                tuple(float(v) for v in self.lm_surveyed.value))))
+                _xyz(self.lm_surveyed.value))))
             clear = gui.add_button("Clear surveyed")
             clear.on_click(lambda _: self._guard(self.lm_text, lambda: self.set_surveyed(None)))
             move = gui.add_button("Move it to the two clicks")
@@ -82,16 +83,19 @@ class LandmarkPanel:
         self._show_placing()
 
     def _observations(self) -> list[edits.Observation]:
-        if self._lm_clicks["a"] is None or self._lm_clicks["b"] is None:
-            raise ValueError("click the feature in both sub-maps first (Place)")
-        return [edits.Observation(submap_index=self._submap_choice(side), x=float(self._lm_clicks[side][0]),
-                                  y=float(self._lm_clicks[side][1])) for side in ("a", "b")]
+        out = []
+        for side in ("a", "b"):
+            click = self._lm_clicks[side]
+            if click is None:
+                raise ValueError("click the feature in both sub-maps first (Place)")
+            out.append(edits.Observation(submap_index=self._submap_choice(side), x=float(click[0]), y=float(click[1])))
+        return out
 
     def _after_edit(self, message: str) -> None:
         for h in self._click_marks.values():
             h.remove()
         self._click_marks = {}
-        self.show(self.scene.recording_id)
+        self.show(self._shown().recording_id)
         self.lm_text.content = message
 
     def _landmark_selected(self) -> None:
@@ -103,8 +107,7 @@ class LandmarkPanel:
             lm = s.get(m.Landmark, int(v))
             if lm is None:
                 return
-            xyz = ((lm.surveyed_x, lm.surveyed_y, lm.surveyed_z or 0.0) if lm.surveyed_x is not None
-                   else (lm.x or 0.0, lm.y or 0.0, 0.0))
+            xyz = edits.landmark_surveyed(lm) or (lm.x or 0.0, lm.y or 0.0, 0.0)
         self.lm_surveyed.value = tuple(round(float(c), 3) for c in xyz)
 
     def _selected_landmark(self) -> int:
@@ -121,7 +124,7 @@ class LandmarkPanel:
 
     def save_landmark(self) -> dict:
         """The two clicks as a new landmark."""
-        lm = self._landmark_call(edits.create_landmark, self.scene.recording_id, self._observations(),
+        lm = self._landmark_call(edits.create_landmark, self._shown().recording_id, self._observations(),
                                  name=self.lm_name.value.strip())
         self.lm_name.value = ""
         self._after_edit(f"saved landmark {lm['name']} (sub-maps {lm['observations'][0]['submap_index']} and "
@@ -159,3 +162,7 @@ def _landmark_dict(lm: m.Landmark) -> dict:
             "created_by": lm.created_by, "created_at": lm.created_at,
             "observations": [{"node_index": o.node_index, "submap_index": o.submap_index, "x_local": o.x_local,
                               "y_local": o.y_local} for o in lm.observations]}
+
+
+def _xyz(v) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])

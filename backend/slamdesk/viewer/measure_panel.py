@@ -8,9 +8,10 @@ import numpy as np
 from .. import edits
 from ..store import repo
 from ..store.models import utcnow
+from .base import ViewerParts
 
 
-class MeasurePanel:
+class MeasurePanel(ViewerParts):
     """A part of MapViewer (viewer/app.py): its widgets and their callbacks; the scene, the store
     and the other panels are the viewer's."""
 
@@ -30,7 +31,7 @@ class MeasurePanel:
         pts.append(np.asarray(xyz, np.float64))
         sc = self.server.scene
         sc.add_icosphere(f"/measure/{len(pts)}", radius=0.06, color=(230, 30, 30),
-                         position=tuple(float(v) for v in xyz))
+                         position=(float(xyz[0]), float(xyz[1]), float(xyz[2])))
         if len(pts) == 1:
             self.measure_text.content = f"first point on the {where}: ({xyz[0]:.3f}, {xyz[1]:.3f}, {xyz[2]:.3f})"
             self.save_span.disabled = True

@@ -5,15 +5,19 @@ from __future__ import annotations
 
 import threading
 import time
-
+from typing import Any
 
 from .. import edits
 from ..store import models as m
+from ..store import repo
+from .base import ViewerParts
 
 
-class ReoptimisePanel:
+class ReoptimisePanel(ViewerParts):
     """A part of MapViewer (viewer/app.py): its widgets and their callbacks; the scene, the store
     and the other panels are the viewer's."""
+
+    job_text: Any  # the job's line (markdown), made below its button
 
     def _build_reoptimise_gui(self, gui) -> None:
         with gui.add_folder("Re-optimise"):
@@ -38,7 +42,7 @@ class ReoptimisePanel:
     def _follow(self, job_id: int, recording_id: int, poll_s: float = 0.5) -> None:
         while True:
             with self.store.session() as s:
-                job = s.get(m.Job, job_id)
+                job = repo.get_or_404(s, m.Job, job_id)
                 status_, stage, fraction, message = job.status, job.stage, job.fraction or 0.0, job.message
                 done, total, error = len(job.finished_stages), max(len(job.stages), 1), job.error
             if status_ in ("done", "failed", "cancelled"):

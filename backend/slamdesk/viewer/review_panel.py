@@ -10,9 +10,10 @@ from .. import edits
 from ..store import repo
 from ..store import models as m
 from ..store.recordings import cached_recording
+from .base import ViewerParts
 
 
-class ReviewPanel:
+class ReviewPanel(ViewerParts):
     """A part of MapViewer (viewer/app.py): its widgets and their callbacks; the scene, the store
     and the other panels are the viewer's."""
 
@@ -61,7 +62,7 @@ class ReviewPanel:
             self.candidate_text.content = "No candidate to review here."
             return
         with self.store.session() as s:
-            c = s.get(m.LoopCandidate, int(v))
+            c = repo.get_or_404(s, m.LoopCandidate, int(v))
             nodes = {n.index: n for n in repo.load_nodes(s, c.recording_id)}
 
             def r(x, d):

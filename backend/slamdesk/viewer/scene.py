@@ -99,8 +99,7 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
                for lm in repo.landmarks(s, recording_id)
                if lm.x is not None]
         pos = repo.target_positions(s, recording_id, nodes)
-        tgs = [(tg.name, tg.role, pos[tg.id]) for tg in
-               repo.targets(s, recording_id) if pos[tg.id] is not None]
+        tgs = [(tg.name, tg.role, xyz) for tg in repo.targets(s, recording_id) if (xyz := pos[tg.id]) is not None]
         weak = [(w.id, w.status, poses[w.first_scan:min(w.last_scan, len(poses) - 1) + 1, :2])
                 for w in repo.load_weak_stretches(s, recording_id)]
         cloud_row = repo.newest_cloud(s, recording_id)

@@ -116,8 +116,8 @@ def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session),
 
 # -- weak stretches: where the map is unsure ----------------------------------------------------------
 
-def _stretch_out(row: m.WeakStretch, path: np.ndarray | None) -> WeakStretchOut:
-    path = [] if path is None else [[round(float(x), 3), round(float(y), 3)] for x, y in path]
+def _stretch_out(row: m.WeakStretch, path_xy: np.ndarray | None) -> WeakStretchOut:
+    path = [] if path_xy is None else [[round(float(x), 3), round(float(y), 3)] for x, y in path_xy]
     if row.reasons == ["unconstrained"] and row.direction_deg is not None:
         advice = (f"the scans leave the position along {row.direction_deg:.0f} degrees unfixed over {row.length_m:.1f} m: "
                   "place a landmark seen from both ends of it, or a control point inside it, then re-optimise")

@@ -9,7 +9,7 @@ from fastapi.responses import PlainTextResponse, Response
 from sqlalchemy.orm import Session
 
 from ... import edits
-from ...errors import NotFound
+from ...errors import Conflict, NotFound
 from ...jobs.products import survey_report
 from ...store import Store
 from ...store import models as m
@@ -66,7 +66,7 @@ def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_s
     """Rename, change the role, move (a new map position), or set / clear surveyed coordinates."""
     t = edits.update_target(s, target_id, actor, body.name, body.role, body.x, body.y, body.z, body.surveyed,
                             body.clear_surveyed)
-    return _target_out(t, repo.target_positions(s, t.recording_id)[t.id])
+    return _target_out(t, None if t.recording_id is None else repo.target_positions(s, t.recording_id)[t.id])
 
 
 @router.delete("/api/targets/{target_id}", status_code=status.HTTP_204_NO_CONTENT)
@@ -124,6 +124,8 @@ def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_se
 def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
     row = edits.update_span(s, span_id, actor, body.name, body.reference, body.clear_reference, body.reference_kind,
                             body.tolerance)
+    if row.recording_id is None:
+        raise Conflict(f"span {row.id} belongs to no recording: it has no measured distance")
     return next(o for o in _span_outs(s, row.recording_id) if o.id == row.id)
 
 

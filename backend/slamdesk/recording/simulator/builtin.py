@@ -21,7 +21,7 @@ def office_loop() -> World:
     ap["pillar"] = Appearance(style="bricks", seed=12, colour=(170, 90, 70), tile_size=(1.0, 1.0))
     walls = []
     # outer walls, one appearance per stretch so that places differ; doorways (1.2 m) into two rooms
-    outer = [[(-3, 5), (-3, -3), (5.9, -3)], [(7.1, -3), (9, -3), (21, -3), (21, 5), (21, 8.9)],
+    outer: list[list[tuple[float, float]]] = [[(-3, 5), (-3, -3), (5.9, -3)], [(7.1, -3), (9, -3), (21, -3), (21, 5), (21, 8.9)],
              [(21, 10.1), (21, 13), (9, 13), (-3, 13), (-3, 5)]]
     k = 0
     for line in outer:

@@ -214,8 +214,8 @@ def generate_world(seed: int) -> World:
             continue
         free.append(spur)
         taken[side.name].append((a, a + sw))
-        c = a + sw / 2
-        excursions[side.name].append((c, [(c, 0.0), (c, edge + sl - 1.0), (c, 0.0)]))
+        mid = a + sw / 2
+        excursions[side.name].append((mid, [(mid, 0.0), (mid, edge + sl - 1.0), (mid, 0.0)]))
         n_spurs += 1
     if n_spurs:
         features.append(f"{n_spurs} dead-end spur{'s' if n_spurs > 1 else ''}")
@@ -248,8 +248,8 @@ def generate_world(seed: int) -> World:
     wp = [corner["south"]]
     for name in ("south", "east", "north", "west"):
         side = sides[name]
-        for _, legs in sorted(excursions[name]):
-            wp += [side.xy(*p) for p in legs]
+        for _, visit in sorted(excursions[name]):
+            wp += [side.xy(*p) for p in visit]
         nxt = {"south": "east", "east": "north", "north": "west", "west": "south"}[name]
         wp.append(corner[nxt])
     if cross is not None:

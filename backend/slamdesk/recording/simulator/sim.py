@@ -57,19 +57,19 @@ def compile_world(world: World, base_dir: Path | None = None) -> CompiledWorld:
             sapp.append(idx[w.appearance])
             u += math.dist(a, b)
     tops, tapp = [], []
-    for b in world.boxes:
-        c, s = math.cos(math.radians(b.yaw_deg)), math.sin(math.radians(b.yaw_deg))
-        hx, hy = b.size[0] / 2, b.size[1] / 2
-        corners = [(b.center[0] + c * x - s * y, b.center[1] + s * x + c * y)
+    for box in world.boxes:
+        c, s = math.cos(math.radians(box.yaw_deg)), math.sin(math.radians(box.yaw_deg))
+        hx, hy = box.size[0] / 2, box.size[1] / 2
+        corners = [(box.center[0] + c * x - s * y, box.center[1] + s * x + c * y)
                    for x, y in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy))]
         u = 0.0
         for p, q in zip(corners[:-1], corners[1:]):
-            segs.append((p[0], p[1], q[0], q[1], 0.0, b.size[2]))
+            segs.append((p[0], p[1], q[0], q[1], 0.0, box.size[2]))
             u0.append(u)
-            sapp.append(idx[b.appearance])
+            sapp.append(idx[box.appearance])
             u += math.dist(p, q)
-        tops.append((b.center[0], b.center[1], hx, hy, math.radians(b.yaw_deg), b.size[2]))
-        tapp.append(idx[b.appearance])
+        tops.append((box.center[0], box.center[1], hx, hy, math.radians(box.yaw_deg), box.size[2]))
+        tapp.append(idx[box.appearance])
     for r in world.roofs:
         tops.append((r.center[0], r.center[1], r.size[0] / 2, r.size[1] / 2, math.radians(r.yaw_deg), r.z))
         tapp.append(idx[r.appearance])
@@ -125,7 +125,7 @@ class Motion:
 
 def plan_motion(world: World) -> Motion:
     wp = [np.array(p, float) for p in world.path.waypoints]
-    pauses = {}
+    pauses: dict[int, float] = {}
     for p in world.path.pauses:
         pauses[p.waypoint] = pauses.get(p.waypoint, 0.0) + p.seconds
     starts, ends, p0, p1 = [], [], [], []
@@ -235,13 +235,13 @@ def render_panorama(cw: CompiledWorld, T_wc: np.ndarray, width: int, height: int
     dirs[..., 0] = cl * col_dirs[None, :, 0]
     dirs[..., 1] = cl * col_dirs[None, :, 1]
     dirs[..., 2] = np.sin(lat)[:, None]
-    dirs = dirs.reshape(-1, 3)
+    rays = dirs.reshape(-1, 3)
     hit = tuple(a.reshape(-1) for a in hit)
     bank, offset = None, 0
     if noise > 0 and rng is not None:
         bank = noise_bank if noise_bank is not None else rng.normal(0.0, noise, 1 << 16)
         offset = int(rng.integers(0, bank.shape[0]))
-    return shade(cw, dirs, hit, brightness, bank, offset).reshape(height, width, 3)
+    return shade(cw, rays, hit, brightness, bank, offset).reshape(height, width, 3)
 
 
 # The pinhole camera's optical frame (x right, y down, z forward) in the base frame (x forward,

@@ -17,6 +17,7 @@ SIZE = 256
 def make_texture(a: Appearance, base_dir: Path | None = None) -> np.ndarray:
     """[SIZE, SIZE, 3] uint8 RGB; the same appearance always gives the same pixels."""
     if a.kind == "image":
+        assert a.image is not None  # Appearance's validator: an image kind names its file
         p = Path(a.image)
         if not p.is_absolute() and base_dir is not None:
             p = base_dir / p
@@ -31,8 +32,8 @@ def make_texture(a: Appearance, base_dir: Path | None = None) -> np.ndarray:
     if a.style == "plain":
         img += rng.normal(0, 2.0, (SIZE, SIZE, 1))
     elif a.style == "noise":
-        n = cv2.GaussianBlur(rng.normal(0, 1, (SIZE, SIZE)).astype(np.float32), (0, 0), 3)
-        img += (n / (np.abs(n).max() + 1e-9) * 60)[..., None]
+        blur = cv2.GaussianBlur(rng.normal(0, 1, (SIZE, SIZE)).astype(np.float32), (0, 0), 3)
+        img += (blur / (np.abs(blur).max() + 1e-9) * 60)[..., None]
     elif a.style == "tiles":
         yy, xx = np.mgrid[0:SIZE, 0:SIZE]
         grout = ((xx % (SIZE // 2)) < 4) | ((yy % (SIZE // 2)) < 4)

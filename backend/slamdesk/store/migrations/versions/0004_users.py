@@ -10,6 +10,7 @@ from typing import Sequence, Union
 
 from alembic import op
 import sqlalchemy as sa
+from sqlalchemy.schema import SchemaItem
 
 revision: str = '0004'
 down_revision: Union[str, Sequence[str], None] = '0003'
@@ -28,7 +29,7 @@ def upgrade() -> None:
         sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
     )
     for table in ('api_token', 'login_session'):
-        cols = [
+        cols: list[SchemaItem] = [
             sa.Column('id', sa.Integer(), primary_key=True),
             sa.Column('user_id', sa.Integer(), sa.ForeignKey('app_user.id', ondelete='CASCADE'), nullable=False),
             sa.Column('digest', sa.String(64), nullable=False, unique=True),
