@@ -3,20 +3,16 @@
 // targets as layers.
 // A click on a loop selects it in the review table; selecting one in the table brings it into view.
 import L from "leaflet";
-import "leaflet/dist/leaflet.css";
 import type { LoopCandidate, MapGeometry, Target, WeakStretch } from "./api";
+import { at, MapView, tag } from "./mapview";
 
 export interface MapNode { index: number; x: number; y: number }
 
 const STATUS_COLOURS: Record<string, string> = { pending: "#e08a00", accepted: "#1a8f3a", rejected: "#c0262d" };
 const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
 
-/** Map metres (x east, y north) as Leaflet's flat coordinates (lat = y, lng = x). */
-const at = (x: number, y: number): L.LatLngTuple => [y, x];
-
 export class ReviewMap {
-  readonly map: L.Map;
-  private image: L.ImageOverlay | null = null;
+  private readonly view: MapView;
   private readonly trajectory = L.layerGroup();
   private readonly loops = L.layerGroup();
   private readonly stretches = L.layerGroup();
@@ -24,32 +20,18 @@ export class ReviewMap {
   private lines = new Map<number, L.Polyline>();
   private markers = new Map<number, L.CircleMarker>();
   private picked: number | null = null;
-  private framed: number | null = null;  // the recording the view was last fitted to
 
   constructor(el: HTMLElement, private readonly onPick: (candidateId: number) => void) {
-    this.map = L.map(el, { crs: L.CRS.Simple, minZoom: -6, maxZoom: 6, zoomSnap: 0.25, attributionControl: false,
-      inertia: false });  // a survey map stays where it is dropped
-    for (const layer of [this.trajectory, this.stretches, this.targets, this.loops]) layer.addTo(this.map);
-    L.control.layers(undefined, { "trajectory": this.trajectory, "loop candidates": this.loops,
-      "weak stretches": this.stretches, "targets": this.targets }, { collapsed: false }).addTo(this.map);
-    L.control.scale({ imperial: false, maxWidth: 150 }).addTo(this.map);
+    this.view = new MapView(el, "review-map-image", { "trajectory": this.trajectory, "weak stretches": this.stretches,
+      "targets": this.targets, "loop candidates": this.loops });
   }
+
+  get map(): L.Map { return this.view.map; }
 
   /** Draw a recording: its map image and geometry, its nodes (the trajectory) and the layers. */
   show(recordingId: number, geometry: MapGeometry, nodes: MapNode[], loops: LoopCandidate[], stretches: WeakStretch[],
        targets: Target[]) {
-    const g = geometry;
-    const bounds = L.latLngBounds(at(g.origin[0], g.origin[1]),
-      at(g.origin[0] + g.width * g.resolution, g.origin[1] + g.height * g.resolution));
-    if (this.framed !== recordingId) {  // a new recording: its whole map in view
-      this.map.invalidateSize();
-      this.map.fitBounds(bounds);
-      this.framed = recordingId;
-    }
-    this.image?.remove();
-    this.image = L.imageOverlay(`/api/recordings/${recordingId}/map.png?t=${Date.now()}`, bounds,
-      { className: "review-map-image" }).addTo(this.map);
-    this.image.bringToBack();
+    this.view.showImage(recordingId, geometry);
     this.trajectory.clearLayers();
     if (nodes.length > 1) L.polyline(nodes.map((n) => at(n.x, n.y)), { color: "#2060d0", weight: 2 }).addTo(this.trajectory);
     this.stretches.clearLayers();
@@ -63,7 +45,7 @@ export class ReviewMap {
       if (!t.located || t.x === null || t.y === null) continue;  // surveyed only: not in the map yet
       const mark = L.circleMarker(at(t.x, t.y), { radius: 5, weight: 2, color: ROLE_COLOURS[t.role] ?? "#555",
         fillOpacity: 0.8, className: "target-mark" }).bindTooltip(`${t.name} (${t.role})`, { permanent: false });
-      mark.on("add", () => mark.getElement()?.setAttribute("data-target", t.name));
+      tag(mark, "data-target", t.name);
       mark.addTo(this.targets);
     }
     this.setLoops(nodes, loops);
@@ -88,8 +70,7 @@ export class ReviewMap {
       hit.on("click", () => this.onPick(c.id));
       this.markers.set(c.id, hit);
       for (const l of [hit, line]) {
-        // the path exists once the map has a view: tag it then
-        l.on("add", () => l.getElement()?.setAttribute("data-candidate-id", String(c.id)));
+        tag(l, "data-candidate-id", String(c.id));
         l.addTo(this.loops);
       }
       this.lines.set(c.id, line);

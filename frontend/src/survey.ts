@@ -1,6 +1,9 @@
 // The survey panel: targets (clicked on the map, or imported), spans with reference distances,
-// measuring on the map, the weak stretches drawn, the accuracy report and its exports.
+// measuring on the map (pan and zoom, mapview.ts), the weak stretches drawn, the accuracy report
+// and its exports.
+import L from "leaflet";
 import { api, type MapGeometry, type Recording, type Target, type WeakStretch } from "./api";
+import { at, MapView, tag } from "./mapview";
 import { $, cell, fmt, showError } from "./dom";
 import { onJobEnd } from "./jobs";
 import { onUndone } from "./undo";
@@ -10,6 +13,9 @@ let geometry: MapGeometry | null = null;
 let targets: Target[] = [];
 let stretches: WeakStretch[] = [];  // drawn on the survey map
 let measured: { x: number; y: number }[] = [];
+const layers = { targets: L.layerGroup(), "weak stretches": L.layerGroup(), measure: L.layerGroup() };
+let view: MapView | null = null;  // made when the survey first opens (Leaflet needs a laid-out element)
+const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
 
 export function closeSurvey() {
   surveying = null;
@@ -21,9 +27,12 @@ export async function openSurvey(r: Recording) {
   $("#survey-panel").hidden = false;
   $("#survey-title").textContent = `Survey: ${r.name}`;
   geometry = await api.mapGeometry(r.id);
-  const img = $<HTMLImageElement>("#survey-map-img");
-  img.src = `/api/recordings/${r.id}/map.png?t=${Date.now()}`;
-  img.onload = () => drawPins();
+  if (!view) {
+    view = new MapView($("#survey-map"), "survey-map-image", layers);
+    view.map.on("click", (ev: L.LeafletMouseEvent) => { clicked(ev.latlng.lng, ev.latlng.lat).catch(showError); });
+  }
+  view.showImage(r.id, geometry);
+  $("#survey-map").dataset.recording = String(r.id);
   for (const [id, file] of [["export-csv", "report.csv"], ["report-html", "report.html"], ["report-pdf", "report.pdf"], ["report-json", "report"]]) {
     const a = $<HTMLAnchorElement>(`#${id}`);
     a.href = `/api/recordings/${r.id}/${file}`;
@@ -34,62 +43,43 @@ export async function openSurvey(r: Recording) {
   await loadSurvey();
 }
 
-function mapToPixel(x: number, y: number): [number, number] {
-  const g = geometry!;
-  const img = $<HTMLImageElement>("#survey-map-img");
-  const sx = img.clientWidth / g.width, sy = img.clientHeight / g.height;
-  return [((x - g.origin[0]) / g.resolution) * sx, (g.height - (y - g.origin[1]) / g.resolution) * sy];
-}
-
+/** The targets placed in the map, the weak stretches under them, the points being measured. */
 function drawPins() {
-  const layer = $<HTMLDivElement>("#survey-markers");
-  layer.replaceChildren();
-  if (!geometry) return;
-  const pin = (x: number, y: number, cls: string, label: string) => {
-    const [px, py] = mapToPixel(x, y);
-    const p = document.createElement("span");
-    p.className = `pin ${cls}`;
-    p.style.left = `${px}px`;
-    p.style.top = `${py}px`;
-    const l = document.createElement("span");
-    l.className = "label";
-    l.style.left = `${px}px`;
-    l.style.top = `${py}px`;
-    l.textContent = label;
-    layer.append(p, l);
-  };
-  // the weak stretches under the pins: orange paths, each named
-  const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
-  svg.classList.add("stretches");
+  for (const layer of Object.values(layers)) layer.clearLayers();
+  if (!view) return;
   for (const w of stretches) {
     if (w.path.length < 2) continue;
-    const line = document.createElementNS("http://www.w3.org/2000/svg", "polyline");
-    line.setAttribute("points", w.path.map(([x, y]) => mapToPixel(x, y).join(",")).join(" "));
-    line.setAttribute("class", `stretch ${w.status}`);
-    line.dataset.stretchId = String(w.id);
-    const title = document.createElementNS("http://www.w3.org/2000/svg", "title");
-    title.textContent = `weak stretch ${w.id} (${w.status}): ${w.explanation.join("; ")}`;
-    line.append(title);
-    svg.append(line);
+    const line = L.polyline(w.path.map(([x, y]) => at(x, y)), { className: `stretch ${w.status}`,
+      color: w.status === "open" ? "#f29900" : "#80868b", weight: w.status === "open" ? 6 : 3, opacity: 0.75,
+      dashArray: w.status === "open" ? undefined : "4 4", interactive: true })
+      .bindTooltip(`weak stretch ${w.id} (${w.status}): ${w.explanation.join("; ")}`);
+    tag(line, "data-stretch-id", String(w.id));
+    line.addTo(layers["weak stretches"]);
   }
-  layer.append(svg);
-  for (const t of targets) if (t.located && t.x !== null && t.y !== null) pin(t.x, t.y, t.role, t.name);
-  measured.forEach((m, k) => pin(m.x, m.y, "measure", k === 0 ? "A" : "B"));
+  const pin = (x: number, y: number, cls: string, label: string, colour: string) => {
+    const mark = L.circleMarker(at(x, y), { radius: 5, weight: 2, color: colour, fillOpacity: 0.6,
+      className: `pin ${cls}` }).bindTooltip(label, { permanent: true, direction: "right", className: "pin-label" });
+    tag(mark, "data-name", label);
+    return mark;
+  };
+  for (const t of targets) {
+    if (t.located && t.x !== null && t.y !== null) pin(t.x, t.y, t.role, t.name, ROLE_COLOURS[t.role] ?? "#555").addTo(layers.targets);
+  }
+  measured.forEach((m, k) => pin(m.x, m.y, "measure", k === 0 ? "A" : "B", "#d93025").addTo(layers.measure));
+  if (measured.length === 2) {
+    L.polyline(measured.map((m) => at(m.x, m.y)), { color: "#d93025", weight: 2, interactive: false }).addTo(layers.measure);
+  }
 }
 
-$<HTMLImageElement>("#survey-map-img").onclick = async (ev) => {
+/** A click on the map at map (x, y): place the chosen target there, or a point of the measure. */
+async function clicked(x: number, y: number) {
   if (!surveying || !geometry) return;
-  const img = ev.target as HTMLImageElement;
-  const r = img.getBoundingClientRect();
-  const col = ((ev.clientX - r.left) / r.width) * geometry.width;
-  const row = ((ev.clientY - r.top) / r.height) * geometry.height;
-  const x = geometry.origin[0] + col * geometry.resolution;
-  const y = geometry.origin[1] + (geometry.height - row) * geometry.resolution;
   const mode = (document.querySelector("input[name=map-mode]:checked") as HTMLInputElement).value;
   if (mode === "place") {
     const id = Number($<HTMLSelectElement>("#place-target").value);
     if (!id) return showError("pick the target to place first");
-    try { await api.moveTarget(id, x, y); await loadSurvey(); } catch (e) { showError(e); }
+    await api.moveTarget(id, x, y);
+    await loadSurvey();
     return;
   }
   measured = measured.length >= 2 ? [{ x, y }] : [...measured, { x, y }];
@@ -103,7 +93,7 @@ $<HTMLImageElement>("#survey-map-img").onclick = async (ev) => {
   }
   $<HTMLButtonElement>("#save-span").disabled = measured.length !== 2;
   drawPins();
-};
+}
 
 $<HTMLButtonElement>("#save-span").onclick = async () => {
   if (!surveying || measured.length !== 2) return;
@@ -213,7 +203,6 @@ $<HTMLButtonElement>("#add-span").onclick = async () => {
     await loadSurvey();
   } catch (e) { showError(e); }
 };
-window.addEventListener("resize", () => drawPins());
 
 /** The recording open in the survey panel, if any. */
 export const surveyRecording = () => surveying;

@@ -80,12 +80,12 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     page.goto(viewer_server["url"])
     # 5. measure a span on the map, with a reference, and export the CSV
     page.click("#recordings button.open-survey")
-    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
-    img = page.locator("#survey-map-img")
-    img.scroll_into_view_if_needed()
-    box = img.bounding_box()
-    img.click(position={"x": 0.2 * box["width"], "y": 0.3 * box["height"]})
-    img.click(position={"x": 0.7 * box["width"], "y": 0.6 * box["height"]})
+    wait_js(page, "document.querySelector('#survey-map img.survey-map-image')?.naturalWidth > 100")
+    img = page.locator("#survey-map img.survey-map-image")
+    page.locator("#survey-map").scroll_into_view_if_needed()
+    box = img.bounding_box()  # the map image takes no pointer events: the clicks go to the map under it
+    page.mouse.click(box["x"] + 0.2 * box["width"], box["y"] + 0.3 * box["height"])
+    page.mouse.click(box["x"] + 0.7 * box["width"], box["y"] + 0.6 * box["height"])
     expect(page.locator("#measure-readout")).to_contain_text("distance")
     shown = float(page.locator("#measure-readout").get_attribute("data-distance"))
     page.fill("#span-name", "hall diagonal")

@@ -21,7 +21,7 @@ def test_measure_a_span_and_export_the_csv(office_server, office, page):
     page.fill("#user", "mo")
     page.dispatch_event("#user", "change")
     page.click("#recordings button.open-survey")
-    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
+    wait_js(page, "document.querySelector('#survey-map img.survey-map-image')?.naturalWidth > 100")
     # 1. the surveyed targets, as check points
     page.set_input_files("#targets-file", str(office / "ground_truth" / "targets.csv"))
     page.click("#import-targets")
@@ -30,13 +30,13 @@ def test_measure_a_span_and_export_the_csv(office_server, office, page):
     # 2. place T3 on the map
     page.check("input[name=map-mode][value=place]")
     page.select_option("#place-target", label="T3")
-    img = page.locator("#survey-map-img")
+    img = page.locator("#survey-map img.survey-map-image")
     box = img.bounding_box()
     page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + 0.5 * box["height"])
     expect(page.locator("#targets tbody tr", has_text="T3").locator("td").nth(3)).not_to_have_text("not placed")
     node, source = db.execute("select node_index, source from target where name = 'T3'").fetchone()
     assert node is not None and source == "click"
-    expect(page.locator("#survey-markers .pin.check")).to_have_count(1)
+    expect(page.locator("#survey-map path.pin.check")).to_have_count(1)
     # 3. measure with two clicks, save as a span with a reference
     page.check("input[name=map-mode][value=measure]")
     page.mouse.click(box["x"] + 0.25 * box["width"], box["y"] + 0.3 * box["height"])
@@ -58,6 +58,20 @@ def test_measure_a_span_and_export_the_csv(office_server, office, page):
     assert all(n is not None and role == "clicked" for _, _, n, role in ends)
     assert abs(((ends[0][0] - ends[1][0]) ** 2 + (ends[0][1] - ends[1][1]) ** 2) ** 0.5 - shown) < 1e-3
     page.screenshot(path=str(SHOTS / "survey.png"), full_page=True)
+    # the map zooms: the same two clicks on the screen measure half the distance at twice the zoom
+    frame = page.locator("#survey-map").bounding_box()
+    cx, cy = frame["x"] + frame["width"] / 2, frame["y"] + frame["height"] / 2
+    page.mouse.click(cx - 100, cy)
+    page.mouse.click(cx + 100, cy)
+    expect(readout).to_contain_text("distance")
+    wide = float(readout.get_attribute("data-distance"))
+    page.click("#survey-map .leaflet-control-zoom-in")
+    page.wait_for_timeout(600)  # the zoom animation
+    page.mouse.click(cx - 100, cy)
+    expect(readout).to_have_text("click the second point")
+    page.mouse.click(cx + 100, cy)
+    expect(readout).to_contain_text("distance")
+    assert abs(float(readout.get_attribute("data-distance")) / wide - 0.5) < 0.01
     # 4. the CSV export: the span with the same numbers
     with page.expect_download() as dl:
         page.click("#export-csv")

@@ -166,17 +166,14 @@ def test_a_weak_stretch_is_drawn_and_marked_checked(office_server, page):
     page.fill("#user", "ana")
     page.dispatch_event("#user", "change")
     page.click("#recordings button.open-survey")
-    wait_js(page, "document.querySelector('#survey-map-img').naturalWidth > 100")
-    line = page.locator(f"#survey-markers polyline.stretch[data-stretch-id='{sid}']")
+    wait_js(page, "document.querySelector('#survey-map img.survey-map-image')?.naturalWidth > 100")
+    line = page.locator(f"#survey-map path.stretch[data-stretch-id='{sid}']")
     expect(line).to_have_count(1)
-    # the path lies on the map image (its points inside the picture)
-    inside = page.evaluate("""() => {
-        const img = document.querySelector('#survey-map-img');
-        const pts = document.querySelector('#survey-markers polyline.stretch').getAttribute('points').split(' ')
-            .map(p => p.split(',').map(Number));
-        return pts.length > 100 && pts.every(([x, y]) => x >= 0 && y >= 0 && x <= img.clientWidth && y <= img.clientHeight);
-    }""")
-    assert inside
+    # the path lies on the map image, and is drawn along the trajectory (not a dot)
+    box, img = line.bounding_box(), page.locator("#survey-map img.survey-map-image").bounding_box()
+    assert box["width"] + box["height"] > 30
+    assert img["x"] - 5 <= box["x"] and box["x"] + box["width"] <= img["x"] + img["width"] + 5
+    assert img["y"] - 5 <= box["y"] and box["y"] + box["height"] <= img["y"] + img["height"] + 5
     page.click("#recordings button.review-loops")
     page.locator(f"#loops tr[data-candidate-id='{cid}'] td").nth(1).click()
     expect(page.locator("#loop-held")).to_have_text("Held for review: ambiguous: both ends lie in weak stretches of the map")
