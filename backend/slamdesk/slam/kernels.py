@@ -24,12 +24,12 @@ from numba import njit, prange
 _numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]  # type: ignore[attr-defined]
 
 # No "free check" (refusing a cell whose neighbour one step back along the beam is occupied):
-# a noisy laser (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, the check then
-# matches only the front cell, whose mean hit point lies ~2 cm in front of the wall, and each
-# scan inserted at the pose it gave pushed the walls further: the simulated office loop came
-# out 0.28% short. Without it Intel improves too (0.0217 -> 0.0211 m).
-# the surface near an endpoint is fitted to the hits around it weighed by a Gaussian of this
-# many cells (score_pose)
+# a noisy laser (3 cm on a UTM-30LX) spreads a wall over 2-3 cells of 5 cm, the check would then
+# match only the front cell, whose mean hit point lies ~2 cm in front of the wall, and each scan
+# inserted at the pose it gave would push the walls further (a map that comes out short).
+# The surface near an endpoint is fitted to the hits around it weighed by a Gaussian of this
+# many cells (score_pose): on a curved surface (a post) the unweighed mean of the window lies
+# inside it and pulls the match towards it (docs/slam.md has the measurements).
 SURFACE_SIGMA_CELLS = 0.5
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks no return
 
