@@ -1,5 +1,5 @@
 // Virtual landmarks in the review panel: two sub-maps side by side, the same feature clicked in
-// each, saved; surveyed coordinates make a control point; move, delete (undo.ts takes each back).
+// each, saved; surveyed coordinates make a control point; move, delete (undobutton.ts takes each back).
 import { api, type Recording, type SubmapInfo } from "./api";
 import { $, cell, fmt, showError } from "./dom";
 

@@ -1,6 +1,6 @@
 // The dashboard: projects, their recordings and jobs, sign-in, and the address of what is open
 // (router.ts); the review and survey views live in review.ts (with landmarks.ts and reviewmap.ts)
-// and survey.ts, the job table in jobs.ts, the one undo in undo.ts.
+// and survey.ts, the job table in jobs.ts, the one undo in undobutton.ts.
 import "./style.css";
 import { api, SignInNeeded, upload, type Me, type Project, type Recording } from "./api";
 import { $, cell, showError } from "./dom";
@@ -8,7 +8,7 @@ import { follow, jobRow, loadJobs as loadProjectJobs, onJobEnd } from "./jobs";
 import { closeReview, openReview, reviewFocus } from "./review";
 import { go, showing, startRouting, type Route } from "./router";
 import { closeSurvey, openSurvey, surveyRecording } from "./survey";
-import { undoFor } from "./undo";
+import { undoFor } from "./undobutton";
 
 const EXPORTS = ["trajectory.tum", "map.pgm", "map.yaml", "graph.g2o", "cloud.ply", "cloud.las", "cloud.e57"];
 

@@ -7,7 +7,7 @@ import { follow, jobRow, onJobEnd } from "./jobs";
 import { loadLandmarks, loadSubmaps, openLandmarks } from "./landmarks";
 import { ReviewMap, type MapNode } from "./reviewmap";
 import { showing } from "./router";
-import { onUndone } from "./undo";
+import { onUndone } from "./undobutton";
 
 let reviewing: Recording | null = null;
 let loops: LoopCandidate[] = [];

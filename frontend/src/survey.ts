@@ -6,7 +6,7 @@ import { api, type MapGeometry, type Recording, type Target, type WeakStretch } 
 import { at, MapView, tag } from "./mapview";
 import { $, cell, fmt, showError } from "./dom";
 import { onJobEnd } from "./jobs";
-import { onUndone } from "./undo";
+import { onUndone } from "./undobutton";
 
 let surveying: Recording | null = null;
 let geometry: MapGeometry | null = null;
