@@ -38,7 +38,7 @@ class ScanMatcher:
         self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams)
         self.search_sigma = search_sigma
         self._points: list[np.ndarray] = []
-        self._field = None
+        self._field: tuple[np.ndarray, float, float] | None = None  # (field, x0, y0), made on demand
 
     def add_scan(self, base_pose: np.ndarray, ranges: np.ndarray) -> None:
         pf = self._pf

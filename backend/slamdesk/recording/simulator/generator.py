@@ -344,7 +344,7 @@ def point_segment_distance(c, p, q) -> float:
 
 
 def _dedupe(wp):
-    out = []
+    out: list[tuple[float, float]] = []
     for p in wp:
         p = (round(p[0], 3), round(p[1], 3))
         if not out or math.dist(out[-1], p) > 1e-6:
