@@ -233,3 +233,29 @@ def test_control_points_stretch_a_corridor_where_the_scans_did_not_fix_it():
     # isotropic edges: every edge the same, the measured ones 1.2 cm too long each
     assert stretch["isotropic"][0] == pytest.approx(stretch["isotropic"][1], abs=1e-4), stretch
     assert stretch["isotropic"][1] > 0.01
+
+
+def test_the_residuals_are_each_edges_error_and_kernel_weight():
+    """The residuals of all edges at once equal each edge's own: its error at the poses, the
+    Mahalanobis length under its information, and the robust kernel's weight for robust loops."""
+    from slamdesk.graph.pose_graph import _residuals
+
+    rng = np.random.default_rng(1)
+    poses = {i: rng.normal(0, 5, 3) for i in range(60)}
+    edges = []
+    for k in range(150):
+        a, b = rng.integers(0, 60, 2)
+        M = rng.normal(0, 1, (3, 3))
+        edges.append(GraphEdge(int(a), int(b), rng.normal(0, 1, 3), M @ M.T + np.eye(3),
+                               "loop" if k % 3 == 0 else "odometry", ref=k, robust=k % 2 == 0))
+    for kernel in ("cauchy", "huber", "none"):
+        got = _residuals(edges, poses, GraphOptions(robust_kernel=kernel, robust_scale=2.0))
+        for e, r in zip(edges, got):
+            err = se2.between(se2.compose(poses[e.node_from], e.delta), poses[e.node_to])
+            maha = math.sqrt(err @ e.information @ err)
+            w = 1.0
+            if e.kind == "loop" and e.robust and kernel != "none":
+                w = 1 / (1 + (maha / 2.0) ** 2) if kernel == "cauchy" else min(1.0, 2.0 / maha)
+            assert r.mahalanobis == pytest.approx(maha, rel=1e-9) and r.weight == pytest.approx(w, rel=1e-12)
+            assert r.translation == pytest.approx(math.hypot(err[0], err[1]), abs=1e-9)
+            assert r.rotation_deg == pytest.approx(math.degrees(abs(err[2])), abs=1e-9)

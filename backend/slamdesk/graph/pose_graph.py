@@ -194,18 +194,7 @@ def _optimise(node_poses, edges, observations, controls, opts: GraphOptions) -> 
         poses[i] = np.array([q.x(), q.y(), q.theta()])
     landmarks = {lid: np.asarray(result.atPoint2(L(lid)), float) for lid in set(first_obs) | set(controlled)}
 
-    residuals = []
-    for k in range(n_edge_factors):
-        e = edges[k]
-        err = se2.between(se2.compose(poses[e.node_from], e.delta), poses[e.node_to])
-        info = np.asarray(e.information, float)
-        maha = float(math.sqrt(max(err @ info @ err, 0.0)))
-        weight = 1.0
-        if e.kind == "loop" and e.robust and opts.robust_kernel != "none":
-            c = opts.robust_scale
-            weight = 1.0 / (1.0 + (maha / c) ** 2) if opts.robust_kernel == "cauchy" else min(1.0, c / max(maha, 1e-12))
-        residuals.append(EdgeResidual(k, e.kind, e.ref, maha, weight, float(math.hypot(err[0], err[1])),
-                                      float(math.degrees(abs(err[2])))))
+    residuals = _residuals(edges[:n_edge_factors], poses, opts)
     lm_sq: dict[int, list[float]] = {}
     for o in observations:
         pred = se2.between(poses[o.node], np.array([*landmarks[o.landmark], 0.0]))[:2]
@@ -218,6 +207,32 @@ def _optimise(node_poses, edges, observations, controls, opts: GraphOptions) -> 
         out.covariances = {i: marg.marginalCovariance(X(i)) for i in node_poses}
         out.landmark_covariances = {lid: marg.marginalCovariance(L(lid)) for lid in landmarks}
     return out
+
+
+def _residuals(edges: list[GraphEdge], poses: dict[int, np.ndarray], opts: GraphOptions) -> list[EdgeResidual]:
+    """Every edge's error at the optimum, its Mahalanobis length and the robust kernel's weight:
+    all edges at once (one per node on a long walk: a Python loop over them cost twice the solve)."""
+    if not edges:
+        return []
+    at = {i: k for k, i in enumerate(poses)}
+    P = np.stack(list(poses.values()))
+    a = P[[at[e.node_from] for e in edges]]
+    b = P[[at[e.node_to] for e in edges]]
+    D = np.stack([np.asarray(e.delta, float) for e in edges])
+    info = np.stack([np.asarray(e.information, float) for e in edges])
+    err = se2.between(se2.compose(a, D), b)
+    maha = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", err, info, err), 0.0))
+    c = opts.robust_scale
+    if opts.robust_kernel == "cauchy":
+        kernel = 1.0 / (1.0 + (maha / c) ** 2)
+    else:
+        kernel = np.minimum(1.0, c / np.maximum(maha, 1e-12))
+    robust = np.array([e.kind == "loop" and e.robust and opts.robust_kernel != "none" for e in edges])
+    weight = np.where(robust, kernel, 1.0)
+    trans = np.hypot(err[:, 0], err[:, 1])
+    rot = np.degrees(np.abs(err[:, 2]))
+    return [EdgeResidual(k, e.kind, e.ref, float(maha[k]), float(weight[k]), float(trans[k]), float(rot[k]))
+            for k, e in enumerate(edges)]
 
 
 def correct_scan_poses(scan_poses: np.ndarray, node_scans: np.ndarray, before: np.ndarray,
