@@ -21,6 +21,12 @@ def captures():
     return simulate_captures(n=24, seed=4)
 
 
+@pytest.fixture(scope="module")
+def calibrated(captures):
+    """The calibration of those captures (7 s): the tests below read the one result."""
+    return calibrate(captures)
+
+
 def test_the_board_pose_comes_back_from_the_panorama(captures):
     c = captures
     v = find_board(c.images[0], c.camera, c.board, 0)
@@ -31,11 +37,11 @@ def test_the_board_pose_comes_back_from_the_panorama(captures):
     assert abs(v.d - float(n_true @ T_true[:3, 3])) < 0.005
 
 
-def test_calibration_recovers_the_extrinsic(captures):
+def test_calibration_recovers_the_extrinsic(captures, calibrated):
     c = captures
     nominal = transform_error(c.T_base_camera, c.true_T_base_camera)
     assert nominal[0] > 0.015 and nominal[1] > 1.0  # the nominal mounting is off: there is something to find
-    res, views = calibrate(c)
+    res, views = calibrated
     dt, dr = transform_error(res.T_base_camera, c.true_T_base_camera)
     assert dt < 0.01 and dr < 0.2, (dt, dr)  # the issue's bar: 1 cm, 0.2 degrees
     assert len(res.boards_used) >= 20 and res.rms_m < 0.015  # the LiDAR's 1 cm noise
@@ -49,9 +55,9 @@ def test_calibration_recovers_the_extrinsic(captures):
         assert (on.sum() > 40) == close
 
 
-def test_the_check_image_draws_the_scan_on_the_board(captures):
+def test_the_check_image_draws_the_scan_on_the_board(captures, calibrated):
     c = captures
-    res, views = calibrate(c)
+    res, views = calibrated
     img = check_image(c, res.T_camera_lidar, views, capture=views[0].capture)
     assert img.shape == c.images[0].shape
     assert (np.abs(img.astype(int) - c.images[views[0].capture][..., ::-1].astype(int)).sum(axis=2) > 60).sum() > 500
