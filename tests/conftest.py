@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import bz2
+import math
 from pathlib import Path
 
 import pytest
@@ -20,3 +21,27 @@ def intel_head(tmp_path, intel_lines) -> Path:
     p = tmp_path / "intel-head.clf"
     p.write_text("".join(intel_lines[:1000]))
     return p
+
+
+@pytest.fixture
+def three_nodes(tmp_path):
+    """A store with one recording of three nodes along x (one every metre, the last turned 90
+    degrees), two sub-maps and one pending loop candidate: what the edit service and the undo
+    work on."""
+    from slamdesk.store import Store
+    from slamdesk.store import models as m
+
+    store = Store(tmp_path / "data")
+    with store.session() as s:
+        p = m.Project(name="site")
+        s.add(p)
+        s.flush()
+        r = m.Recording(project_id=p.id, name="walk", source_path="-", source_format="simulator", folder="-")
+        s.add(r)
+        s.flush()
+        for i, (x, th, sm) in enumerate([(0.0, 0.0, 0), (1.0, 0.0, 0), (2.0, math.pi / 2, 1)]):
+            s.add(m.Node(recording_id=r.id, index=i, scan_index=10 * i, timestamp=float(i), x=x, y=0.0, theta=th,
+                         submap_index=sm))
+        s.add(m.LoopCandidate(recording_id=r.id, node_a=0, node_b=2, dx=2.0, dy=0.0, dtheta=0.0,
+                              information=[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], method="lidar"))
+    return store

@@ -3,35 +3,17 @@ refused without a trace where it conflicts."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from slamdesk import edits
 from slamdesk.errors import Conflict, InputError
-from slamdesk.store import Store
 from slamdesk.store import models as m
 from slamdesk.store import repo
 
 
 @pytest.fixture
-def store(tmp_path):
-    """A recording with three nodes along x (one every metre, the last turned 90 degrees), two
-    sub-maps and one pending loop candidate."""
-    store = Store(tmp_path / "data")
-    with store.session() as s:
-        p = m.Project(name="site")
-        s.add(p)
-        s.flush()
-        r = m.Recording(project_id=p.id, name="walk", source_path="-", source_format="simulator", folder="-")
-        s.add(r)
-        s.flush()
-        for i, (x, th, sm) in enumerate([(0.0, 0.0, 0), (1.0, 0.0, 0), (2.0, math.pi / 2, 1)]):
-            s.add(m.Node(recording_id=r.id, index=i, scan_index=10 * i, timestamp=float(i), x=x, y=0.0, theta=th,
-                         submap_index=sm))
-        s.add(m.LoopCandidate(recording_id=r.id, node_a=0, node_b=2, dx=2.0, dy=0.0, dtheta=0.0,
-                              information=[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], method="lidar"))
-    return store
+def store(three_nodes):
+    return three_nodes  # tests/conftest.py
 
 
 def events(store) -> list[tuple[str, str, str]]:

@@ -4,35 +4,21 @@ refused without a trace where someone changed the same thing since."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from slamdesk import edits, undo
 from slamdesk.errors import Conflict
-from slamdesk.store import Store
 from slamdesk.store import models as m
 from slamdesk.survey.targets import read_targets_csv
 
 
 @pytest.fixture
-def store(tmp_path):
-    store = Store(tmp_path / "data")
-    with store.session() as s:
-        p = m.Project(name="site")
-        s.add(p)
-        s.flush()
-        r = m.Recording(project_id=p.id, name="walk", source_path="-", source_format="simulator", folder="-")
-        s.add(r)
-        s.flush()
-        for i, (x, th, sm) in enumerate([(0.0, 0.0, 0), (1.0, 0.0, 0), (2.0, math.pi / 2, 1)]):
-            s.add(m.Node(recording_id=r.id, index=i, scan_index=10 * i, timestamp=float(i), x=x, y=0.0, theta=th,
-                         submap_index=sm))
-        s.add(m.LoopCandidate(recording_id=r.id, node_a=0, node_b=2, dx=2.0, dy=0.0, dtheta=0.0,
-                              information=[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], method="lidar"))
-        s.add(m.WeakStretch(recording_id=r.id, first_scan=0, last_scan=20, reasons=["unconstrained"], length_m=2.0,
+def store(three_nodes):
+    """tests/conftest.py's three nodes, and an open weak stretch to check."""
+    with three_nodes.session() as s:
+        s.add(m.WeakStretch(recording_id=1, first_scan=0, last_scan=20, reasons=["unconstrained"], length_m=2.0,
                             direction_deg=0.0))
-    return store
+    return three_nodes
 
 
 def state(store) -> dict:
