@@ -54,28 +54,32 @@ def _history(s: Session, recording_id: int, actor: str):
     return events, undone, moved
 
 
-def last_undoable(s: Session, recording_id: int, actor: str) -> Undoable | None:
-    """The edit an undo would take back now, or None (nothing, or an import stands in the way)."""
-    events, undone, _ = _history(s, recording_id, actor)
+def _newest(events: list[m.Event], undone: set) -> m.Event | None:
+    """The newest edit not undone yet; None where there is none or an import stands first."""
     for e in events:
         if e.action == "undo" or e.id in undone:
             continue
-        if e.action == "import" or e.entity not in _UNDO:
-            return None
-        return Undoable(e.id, _label(e))
+        return None if e.action == "import" or e.entity not in _UNDO else e
     return None
+
+
+def last_undoable(s: Session, recording_id: int, actor: str) -> Undoable | None:
+    """The edit an undo would take back now, or None (nothing, or an import stands in the way)."""
+    events, undone, _ = _history(s, recording_id, actor)
+    e = _newest(events, undone)
+    return None if e is None else Undoable(e.id, _label(e))
 
 
 def undo_last(s: Session, recording_id: int, actor: str, expected_event_id: int | None = None) -> Undoable:
     """Undo the person's newest edit on the recording. With `expected_event_id` (what the button
     showed), a different newest edit (one made in another window meanwhile) is a conflict."""
-    todo = last_undoable(s, recording_id, actor)
-    if todo is None:
+    events, undone, moved = _history(s, recording_id, actor)
+    e = _newest(events, undone)
+    if e is None:
         raise Conflict(f"nothing of {actor}'s on recording {recording_id} can be undone")
+    todo = Undoable(e.id, _label(e))
     if expected_event_id is not None and todo.event_id != expected_event_id:
         raise Conflict(f"the newest edit is now the {todo.label}, not the one shown: look at it and undo again")
-    e = repo.get_or_404(s, m.Event, todo.event_id)
-    _, _, moved = _history(s, recording_id, actor)
     ids = _Ids(moved)
     _UNDO[e.entity](s, e, ids)
     repo.log_event(s, actor, "undo", e.entity, e.entity_id, e.project_id, recording_id=recording_id,
@@ -99,7 +103,9 @@ class _Ids:
             old = self.moved[(entity, old)]
         return old
 
-    def free(self, s: Session, model, entity: str, old: int) -> int | None:
+    @staticmethod
+    def free(s: Session, model, old: int) -> int | None:
+        """The old id where no row has it now (None: the database gives a new one)."""
         return old if s.get(model, old) is None else None
 
     def record(self, entity: str, old: int, new: int) -> None:
@@ -198,7 +204,7 @@ def _target(s: Session, e: m.Event, ids: _Ids) -> None:
     else:  # delete: the target back, with its spans
         _expect(repo.target_named(s, d["name"], project_id=e.project_id) is None,
                 f"another target is named {d['name']} now")
-        t = m.Target(id=ids.free(s, m.Target, "target", _entity(e)), project_id=e.project_id,
+        t = m.Target(id=ids.free(s, m.Target, _entity(e)), project_id=e.project_id,
                      recording_id=d["recording_id"], name=d["name"], role=d["role"], source=d.get("source", ""),
                      created_by=d.get("created_by", ""), node_index=d["node_index"], x_local=d["x_local"],
                      y_local=d["y_local"], z=d["z"])
@@ -215,7 +221,7 @@ def _add_span(s: Session, project_id: int | None, recording_id: int, span_id: in
     ends = [ids.now("target", d[end]) for end in ("a", "b")]
     for end in ends:
         _expect(s.get(m.Target, end) is not None, f"a target of span {d['name']} no longer exists")
-    row = m.Measurement(id=ids.free(s, m.Measurement, "span", span_id), project_id=project_id,
+    row = m.Measurement(id=ids.free(s, m.Measurement, span_id), project_id=project_id,
                         recording_id=recording_id, name=d["name"], target_a=ends[0], target_b=ends[1],
                         reference_distance=d["reference"], reference_kind=d.get("kind", "3d"),
                         tolerance=d.get("tolerance", 0.05), created_by=d.get("created_by", ""))
