@@ -9,6 +9,7 @@ from sqlalchemy import select
 
 from ..cloud import Cloud
 from ..config import PipelineConfig
+from ..export.occupancy import occupancy_image
 from ..export.pointcloud import write_cloud
 from ..export import write_g2o, write_pgm_yaml, write_tum
 from ..slam.submaps import fuse, grid_spec
@@ -16,6 +17,8 @@ from ..slam.uncertainty import REASONS
 from ..store import Store
 from ..store import models as m
 from ..store import repo
+from ..store.models import utcnow
+from ..survey import ReportInputs, ReportTarget, build_report, draw_targets
 
 
 PRODUCTS = ("trajectory", "graph", "map", "cloud.ply")
@@ -63,10 +66,6 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
 def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tuple[dict, np.ndarray | None]:
     """The accuracy report of a recording from the database as it is now (the current graph
     version): (the report as a dict, the map with the targets drawn, BGR)."""
-    from ..export.occupancy import occupancy_image
-    from ..survey import ReportInputs, ReportTarget, build_report, draw_targets
-    from ..store.models import utcnow
-
     with store.session() as s:
         rec = repo.get_or_404(s, m.Recording, recording_id)
         project = repo.get_or_404(s, m.Project, rec.project_id).name

@@ -9,11 +9,13 @@ import numpy as np
 from sqlalchemy import CursorResult, delete, or_, select, update
 from sqlalchemy.orm import Session
 
+from ..config import PipelineConfig
 from ..errors import NotFound
 from ..graph import ControlPoint, GraphEdge, GraphResult, LandmarkObservation
 from ..slam.grid import CountGrid, GridSpec
 from ..slam.result import Node, OdometryEdge, SlamResult, Submap
 from ..slam.uncertainty import WeakStretch
+from ..survey import Anchor, StretchPath, locate, measure, stretches_across
 from . import models as m
 from .arrays import pack_array, unpack_array
 
@@ -44,8 +46,6 @@ def get_or_404(s: Session, model: type[T], id_: int) -> T:
 
 def config_of_recording(s: Session, recording_id: int):
     """The config the recording was last processed with (the defaults if never)."""
-    from ..config import PipelineConfig
-
     job = s.scalars(select(m.Job).where(m.Job.recording_id == recording_id).order_by(m.Job.id.desc())).first()
     return PipelineConfig.model_validate(job.config) if job else PipelineConfig()
 
@@ -93,8 +93,6 @@ def stretch_paths(s: Session, recording_id: int, max_points: int = 200, include_
     """The recording's open weak stretches (and the checked ones too, with `include_checked`) as
     survey.StretchPath: the base's path through each in the current trajectory, at most
     `max_points` points. A stretch a reviewer marked checked no longer counts against a span."""
-    from ..survey import StretchPath
-
     rows = [r for r in load_weak_stretches(s, recording_id) if include_checked or r.status == "open"]
     if not rows:
         return []
@@ -197,8 +195,6 @@ def latest_cloud(s: Session, recording_id: int) -> m.Cloud:
 def target_positions(s: Session, recording_id: int, nodes: list[Node] | None = None) -> dict[int, np.ndarray | None]:
     """Every target's position in the current map (its anchor node's latest pose), None where
     it is not located."""
-    from ..survey import Anchor, locate
-
     nodes = load_nodes(s, recording_id) if nodes is None else nodes
     pose_of = {n.index: n.pose for n in nodes}
     out: dict[int, np.ndarray | None] = {}
@@ -214,8 +210,6 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
     """[(measurement row, SpanResult, reference source)] in the current map. A span without a
     typed reference takes the distance between its targets' surveyed coordinates, if both have
     them."""
-    from ..survey import measure, stretches_across
-
     nodes = load_nodes(s, recording_id) if nodes is None else nodes
     scan_of = {n.index: n.scan_index for n in nodes}
     pos = target_positions(s, recording_id, nodes)

@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 from .. import edits
+from ..graph import trajectory_change
 from ..store import models as m
 from ..store import repo
 from .base import ViewerParts
@@ -64,8 +65,6 @@ class ReoptimisePanel(ViewerParts):
     def change_text(self) -> str:
         """How far the last optimisation moved the trajectory (the graph's versions in the store,
         as GET .../graph/change gives them)."""
-        from ..graph import trajectory_change
-
         if self.scene is None or self.scene.previous is None:
             return ""
         version, t_prev, p_prev = self.scene.previous

@@ -4,9 +4,11 @@ skip, through the edit service."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .. import edits
+from ..loops.overlay import end_image, overlay_image, relative, scan_in_base
 from ..store import repo
 from ..store import models as m
 from ..store.recordings import cached_recording
@@ -53,8 +55,6 @@ class ReviewPanel(ViewerParts):
     def select_candidate(self, candidate_id: int | None = None) -> None:
         """Show a candidate: its scores, both scans before and after the match, both camera
         images, its edge on the map."""
-        from ..loops.overlay import end_image, overlay_image, relative, scan_in_base
-
         if candidate_id is not None:
             self.candidate.value = str(candidate_id)
         v = self.candidate.value
@@ -84,8 +84,6 @@ class ReviewPanel(ViewerParts):
         self.server.scene.add_line_segments("/review/edge", np.array([[[*na.pose[:2], 0.3], [*nb.pose[:2], 0.3]]]),
                                             (230, 0, 230), thickness=0.12)
         if rec.cameras and rec.cameras[0].image_paths:
-            import cv2
-
             cam, width, shown = rec.cameras[0], 260, []
             for side, n in (("a", na), ("b", nb)):
                 img = cv2.imread(str(cam.image_paths[end_image(cam, evidence, side, n.timestamp)]),

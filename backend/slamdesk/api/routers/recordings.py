@@ -5,15 +5,18 @@ import uuid
 import zipfile
 from pathlib import Path
 
+import cv2
+import numpy as np
 from fastapi import APIRouter, Depends, File, Request, UploadFile, status
 from fastapi.responses import FileResponse, Response
 from starlette.background import BackgroundTask
-import numpy as np
 from sqlalchemy.orm import Session
 
 from ...errors import InputError, NotFound
+from ...export.occupancy import occupancy_image
 from ...jobs import create_job
 from ...jobs.products import export_products
+from ...slam.submaps import fuse, grid_spec
 from ...store import Store
 from ...store import models as m
 from ...store import repo
@@ -122,9 +125,6 @@ def get_recording(recording_id: int, s: Session = Depends(get_session)):
 
 def map_raster(store: Store, recording_id: int, max_px: int):
     """The fused map image (min-pooled down to max_px), its lower-left corner and cell size."""
-    from ...export.occupancy import occupancy_image
-    from ...slam.submaps import fuse, grid_spec
-
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         submaps = repo.load_submaps(s, recording_id)
@@ -144,8 +144,6 @@ def map_raster(store: Store, recording_id: int, max_px: int):
 def map_preview(recording_id: int, store: Store = Depends(get_store), max_px: int = 1600):
     """The fused 2D map as a PNG for the dashboard (occupied black, free white, unknown grey);
     its geometry is `map.json` with the same max_px."""
-    import cv2
-
     img, _, _ = map_raster(store, recording_id, max_px)
     ok, png = cv2.imencode(".png", img)
     return Response(png.tobytes(), media_type="image/png")

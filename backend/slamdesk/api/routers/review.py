@@ -4,6 +4,7 @@ made it; decisions are conditional updates, so two reviewers cannot overwrite ea
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, status
 from fastapi.responses import FileResponse, Response
@@ -12,12 +13,16 @@ from sqlalchemy.orm import Session
 from ... import edits, undo
 from ...errors import InputError, NotFound
 from ...store.recordings import cached_recording
-from ...loops.overlay import end_image
+from ...export.occupancy import occupancy_image
+from ...graph import trajectory_change
+from ...graph.change import change_image
+from ...loops.overlay import end_image, overlay_image, relative, scan_in_base
 from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ..deps import get_session, get_store
 from ..security import as_reviewer, as_viewer
+from .recordings import map_raster
 from ...slam.uncertainty import REASONS
 from ..schemas import (Decision, GraphEdgeOut, GraphNodeOut, GraphOut, JobOut, LandmarkCreate, LandmarkOut,
                        GraphChangeOut, LandmarkUpdate, LoopCandidateOut, StretchDecision, SubmapOut, UndoDone,
@@ -74,8 +79,6 @@ def loop_image(candidate_id: int, side: str, request: Request, store: Store = De
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers=cache)
     if width is not None:
-        import cv2
-
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             raise NotFound(f"{path.name} cannot be read as an image")
@@ -90,10 +93,6 @@ def loop_image(candidate_id: int, side: str, request: Request, store: Store = De
 def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
     """Both scans of a candidate overlaid in the first node's frame: before (the graph's current
     estimate) and after (the candidate's relative pose). Red: node a, blue: node b."""
-    import cv2
-
-    from ...loops.overlay import overlay_image, relative, scan_in_base
-
     with store.session() as s:
         cand = repo.get_or_404(s, m.LoopCandidate, candidate_id)
         nodes = {n.index: n for n in repo.load_nodes(s, cand.recording_id)}
@@ -240,10 +239,6 @@ def list_submaps(recording_id: int, s: Session = Depends(get_session)):
 @router.get("/api/recordings/{recording_id}/submaps/{index}.png")
 def submap_image(recording_id: int, index: int, store: Store = Depends(get_store)):
     """One sub-map as a PNG at full resolution (occupied black, free white, unknown grey)."""
-    import cv2
-
-    from ...export.occupancy import occupancy_image
-
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
@@ -270,8 +265,6 @@ def get_graph(recording_id: int, s: Session = Depends(get_session)):
 
 
 def _change(s: Session, recording_id: int, before: int | None, after: int | None):
-    from ...graph import trajectory_change
-
     repo.get_or_404(s, m.Recording, recording_id)
     row_a, t_a, p_a = repo.trajectory_version(s, recording_id, after)
     row_b, t_b, p_b = repo.trajectory_version(s, recording_id, before, below=None if before is not None else row_a.version)
@@ -291,11 +284,6 @@ def graph_change(recording_id: int, before: int | None = None, after: int | None
 def graph_change_image(recording_id: int, before: int | None = None, after: int | None = None, max_px: int = 1600,
                        store: Store = Depends(get_store)):
     """The map with the trajectory before (orange) and after (blue) and where it moved most."""
-    import cv2
-
-    from ...graph.change import change_image
-    from .recordings import map_raster
-
     with store.session() as s:
         _, _, change = _change(s, recording_id, before, after)
     grey, origin, res = map_raster(store, recording_id, max_px)
