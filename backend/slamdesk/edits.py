@@ -128,7 +128,7 @@ def _observation(s: Session, recording_id: int, o: Observation, k: int) -> m.Obs
                          y_local=float(local[1]))
 
 
-def _observations(s: Session, recording_id: int, obs: Iterable[Observation]) -> list[m.Observation]:
+def observation_rows(s: Session, recording_id: int, obs: Iterable[Observation]) -> list[m.Observation]:
     out = [_observation(s, recording_id, o, k) for k, o in enumerate(obs)]
     if not out:
         raise InputError("observations", "a landmark needs at least one observation", field="observations")
@@ -143,7 +143,7 @@ def _set_surveyed(lm: m.Landmark, surveyed: Point3 | None) -> None:
         lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = (float(v) for v in surveyed)
 
 
-def _estimate(s: Session, lm: m.Landmark) -> None:
+def estimate_landmark(s: Session, lm: m.Landmark) -> None:
     """Until the next optimisation, the landmark is where its observations put it now."""
     pts = []
     for o in lm.observations:
@@ -177,13 +177,13 @@ def create_landmark(s: Session, recording_id: int, observations: Sequence[Observ
     """A virtual landmark: the same feature clicked in two (or more) sub-maps; with surveyed
     coordinates, a control point."""
     repo.get_or_404(s, m.Recording, recording_id)
-    obs = _observations(s, recording_id, observations)
+    obs = observation_rows(s, recording_id, observations)
     n = repo.last_landmark_id(s, recording_id)
     lm = m.Landmark(recording_id=recording_id, name=name.strip() or f"L{n + 1}", created_by=actor, observations=obs)
     _set_surveyed(lm, surveyed)
     s.add(lm)
     s.flush()
-    _estimate(s, lm)
+    estimate_landmark(s, lm)
     repo.log_event(s, actor, "create", "landmark", lm.id, repo.project_of(s, recording_id), recording_id=recording_id,
                    name=lm.name, observations=len(obs), control=surveyed is not None)
     return lm
@@ -205,9 +205,9 @@ def update_landmark(s: Session, landmark_id: int, actor: str, name: str | None =
     elif surveyed is not None:
         _set_surveyed(lm, surveyed)
     if observations is not None:
-        lm.observations = _observations(s, lm.recording_id, observations)
+        lm.observations = observation_rows(s, lm.recording_id, observations)
         s.flush()
-        _estimate(s, lm)
+        estimate_landmark(s, lm)
     repo.log_event(s, actor, "update", "landmark", lm.id, repo.project_of(s, lm.recording_id),
                    recording_id=lm.recording_id, name=lm.name, before=before)
     s.flush()

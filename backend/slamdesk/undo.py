@@ -14,7 +14,7 @@ from datetime import datetime
 
 from sqlalchemy.orm import Session
 
-from . import se2
+from . import edits, se2
 from .errors import Conflict
 from .store import models as m
 from .store import repo
@@ -154,21 +154,10 @@ def _landmark(s: Session, e: m.Event, ids: _Ids) -> None:
         b = e.details["before"]
         lm.name, lm.kind = b["name"], b["kind"]
         lm.surveyed_x, lm.surveyed_y, lm.surveyed_z = b["surveyed"]
-        lm.observations = [m.Observation(node_index=n, submap_index=_submap_of(s, lm.recording_id, n), x_local=xl,
-                                         y_local=yl) for n, xl, yl in b["observations"]]
+        lm.observations = edits.observation_rows(s, lm.recording_id, [
+            edits.Observation(node_index=n, x_local=xl, y_local=yl) for n, xl, yl in b["observations"]])
         s.flush()
-        _place_landmark(s, lm)
-
-
-def _submap_of(s: Session, recording_id: int, node_index: int) -> int | None:
-    node = repo.node_row(s, recording_id, node_index)
-    return None if node is None else node.submap_index
-
-
-def _place_landmark(s: Session, lm: m.Landmark) -> None:
-    pts = [p for o in lm.observations if (p := _in_map(s, lm.recording_id, o.node_index, o.x_local, o.y_local))]
-    if pts:
-        lm.x, lm.y = (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
+        edits.estimate_landmark(s, lm)
 
 
 def _in_map(s: Session, recording_id: int | None, node_index: int | None, x_local,

@@ -5,6 +5,9 @@ import L from "leaflet";
 import "leaflet/dist/leaflet.css";
 import type { MapGeometry } from "./api";
 
+/** A survey target's colour by its role, on either map. */
+export const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
+
 /** Map metres (x east, y north) as Leaflet's flat coordinates. */
 export const at = (x: number, y: number): L.LatLngTuple => [y, x];
 

@@ -4,12 +4,11 @@
 // A click on a loop selects it in the review table; selecting one in the table brings it into view.
 import L from "leaflet";
 import type { LoopCandidate, MapGeometry, Target, WeakStretch } from "./api";
-import { at, MapView, tag } from "./mapview";
+import { at, MapView, ROLE_COLOURS, tag } from "./mapview";
 
 export interface MapNode { index: number; x: number; y: number }
 
 const STATUS_COLOURS: Record<string, string> = { pending: "#e08a00", accepted: "#1a8f3a", rejected: "#c0262d" };
-const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
 
 export class ReviewMap {
   private readonly view: MapView;

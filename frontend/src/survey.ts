@@ -3,7 +3,7 @@
 // and its exports.
 import L from "leaflet";
 import { api, type MapGeometry, type Recording, type Target, type WeakStretch } from "./api";
-import { at, MapView, tag } from "./mapview";
+import { at, MapView, ROLE_COLOURS, tag } from "./mapview";
 import { $, cell, fmt, showError } from "./dom";
 import { onJobEnd } from "./jobs";
 import { onUndone } from "./undobutton";
@@ -15,7 +15,6 @@ let stretches: WeakStretch[] = [];  // drawn on the survey map
 let measured: { x: number; y: number }[] = [];
 const layers = { targets: L.layerGroup(), "weak stretches": L.layerGroup(), measure: L.layerGroup() };
 let view: MapView | null = null;  // made when the survey first opens (Leaflet needs a laid-out element)
-const ROLE_COLOURS: Record<string, string> = { control: "#c5221f", check: "#e37400", clicked: "#0b57d0" };
 
 export function closeSurvey() {
   surveying = null;
