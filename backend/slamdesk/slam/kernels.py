@@ -215,45 +215,96 @@ def score_pose(tm, px, py, pth, beams, lik):
     return score, loglik, matched
 
 
+@njit(cache=True, inline="always")
+def _move(bx, by, bth, mv, ld, ad):
+    """Hill-climb move mv (0-5: +x, -x, +y, -y, +theta, -theta); mv ^ 1 undoes mv."""
+    if mv == 0:
+        return bx + ld, by, bth
+    if mv == 1:
+        return bx - ld, by, bth
+    if mv == 2:
+        return bx, by + ld, bth
+    if mv == 3:
+        return bx, by - ld, bth
+    if mv == 4:
+        return bx, by, bth + ad
+    return bx, by, bth - ad
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
     """GMapping's optimiser: try +-lstep in x and y and +-astep in theta, keep the best move,
-    halve the steps when no move helps, stop after `iterations` halvings."""
+    halve the steps when no move helps, stop after `iterations` halvings. The move back to
+    where the last move came from is not tried: it scores what that pose scored, less than now."""
     bx, by, bth = x0, y0, th0
     best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
     ld = lstep
     ad = astep
     refinement = 0
     evals = 1
+    back = -1
     while refinement <= iterations and evals < 400:
         cx, cy, cth = bx, by, bth
         cbest = best
+        taken = -1
         for mv in range(6):
-            tx, ty, tth = bx, by, bth
-            if mv == 0:
-                tx += ld
-            elif mv == 1:
-                tx -= ld
-            elif mv == 2:
-                ty += ld
-            elif mv == 3:
-                ty -= ld
-            elif mv == 4:
-                tth += ad
-            else:
-                tth -= ad
+            evals += 1  # the move not tried counts: a climb stops where it stopped before
+            if mv == back:
+                continue
+            tx, ty, tth = _move(bx, by, bth, mv, ld, ad)
             sc, _, _ = score_pose(tm, tx, ty, tth, beams, lik)
-            evals += 1
             if sc > cbest:
                 cbest = sc
                 cx, cy, cth = tx, ty, tth
+                taken = mv
         if cbest > best:
             best = cbest
             bx, by, bth = cx, cy, cth
+            back = taken ^ 1
         else:
             ld *= 0.5
             ad *= 0.5
             refinement += 1
+            back = -1
+    return bx, by, bth, best
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
+    """hill_climb with each round's moves scored in parallel: the same climb, for a single scan
+    (LiDAR odometry) where the cores are otherwise idle. Not for use inside a prange."""
+    bx, by, bth = x0, y0, th0
+    best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
+    ld = lstep
+    ad = astep
+    refinement = 0
+    evals = 1
+    back = -1
+    scores = np.empty(6)
+    while refinement <= iterations and evals < 400:
+        for mv in prange(6):
+            if mv == back:
+                scores[mv] = -1.0
+            else:
+                tx, ty, tth = _move(bx, by, bth, mv, ld, ad)
+                scores[mv], _, _ = score_pose(tm, tx, ty, tth, beams, lik)
+        taken = -1
+        cbest = best
+        for mv in range(6):  # in order, as hill_climb takes them
+            evals += 1
+            if mv != back:
+                if scores[mv] > cbest:
+                    cbest = scores[mv]
+                    taken = mv
+        if taken >= 0:
+            best = cbest
+            bx, by, bth = _move(bx, by, bth, taken, ld, ad)
+            back = taken ^ 1
+        else:
+            ld *= 0.5
+            ad *= 0.5
+            refinement += 1
+            back = -1
     return bx, by, bth, best
 
 

@@ -163,9 +163,9 @@ class LidarOdometry:
         tm = self._tiles()
         x, y, th = start
         if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
-            x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.lik_coarse, 2 * lstep, astep,
+            x, y, th, _ = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik_coarse, 2 * lstep, astep,
                                              cfg.match_iterations - 1)
-        x, y, th, sc = kernels.hill_climb(tm, x, y, th, beams, self.lik, lstep, astep, cfg.match_iterations)
+        x, y, th, sc = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik, lstep, astep, cfg.match_iterations)
         _, _, mt = kernels.score_pose(tm, x, y, th, beams, self.lik)
         b = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         d = se2.between(prev, b)

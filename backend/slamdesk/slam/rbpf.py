@@ -60,7 +60,9 @@ class TileMaps:
         self.n = n
         self.shift = n.bit_length() - 1
         self.half = spec.grid_size // 2
-        self.C = np.zeros((slots, n, n, 4), np.float32)  # hits, misses, sum x, sum y (kernels.py)
+        # hits, misses, sum x, sum y (kernels.py); a slot is cleared when it is taken from FREE, so
+        # the pool is never zeroed: on some machines zeroing fresh memory costs ~15 ms per MiB
+        self.C = np.empty((slots, n, n, 4), np.float32)
         self.REF = np.zeros(slots, np.int32)
         self.FREE = np.arange(slots - 1, -1, -1, dtype=np.int64)
         self.nfree = slots
@@ -76,7 +78,7 @@ class TileMaps:
             return
         old = self.slots
         new = max(2 * old, old + need - self.nfree)
-        C = np.zeros((new,) + self.C.shape[1:], self.C.dtype)
+        C = np.empty((new,) + self.C.shape[1:], self.C.dtype)
         C[:old] = self.C
         self.C = C
         ref = np.zeros(new, np.int32)
