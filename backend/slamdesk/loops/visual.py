@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -36,14 +38,20 @@ def image_band(image: np.ndarray, kind: str) -> np.ndarray:
 
 
 def describe_camera(camera: Camera, cfg: LoopConfig, progress: Progress | None = None) -> list[np.ndarray]:
-    out = []
+    """Every image's ORB descriptors, in order. Decoding and ORB release the GIL: one thread a core."""
     n = len(camera.image_paths)
-    for k, p in enumerate(camera.image_paths):
+
+    def describe(p) -> np.ndarray:
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        out.append(np.zeros((0, 32), np.uint8) if img is None
-                   else orb_features(image_band(img, camera.model.kind), cfg.orb_features))
-        if progress and k % 20 == 0:
-            progress(k / max(n, 1), f"ORB features: image {k}/{n}")
+        return np.zeros((0, 32), np.uint8) if img is None else orb_features(image_band(img, camera.model.kind),
+                                                                            cfg.orb_features)
+
+    out = []
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        for k, desc in enumerate(pool.map(describe, camera.image_paths)):
+            out.append(desc)
+            if progress and k % 20 == 0:
+                progress(k / max(n, 1), f"ORB features: image {k}/{n}")
     return out
 
 
