@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..npz import save_npz
 from ..recording.model import ScanStream, interpolate_poses
 from . import kernels
 
@@ -30,7 +31,7 @@ class Cloud:
                      self.image_index[keep])
 
     def save(self, path) -> None:
-        np.savez_compressed(path, xyz=self.xyz, rgb=self.rgb, coloured=self.coloured, scan_index=self.scan_index,
+        save_npz(path, xyz=self.xyz, rgb=self.rgb, coloured=self.coloured, scan_index=self.scan_index,
                             image_index=self.image_index)
 
     @classmethod

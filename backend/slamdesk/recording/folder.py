@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..npz import save_npz
 from .paths import inside, safe_name
 from .tum import read_tum, write_tum
 from .model import Camera, CameraModel, GroundTruth, Odometry, Recording, ScanStream, Target
@@ -57,7 +58,7 @@ def _save_stream(folder: Path, name: str, s: ScanStream) -> None:
         arrays["odom_poses"] = s.odom_poses.astype(np.float64)
     if s.scan_layout is not None:
         arrays["scan_layout"] = s.scan_layout.astype(np.int64)
-    np.savez_compressed(folder / f"{name}.npz", **arrays)
+    save_npz(folder / f"{name}.npz", **arrays)
 
 
 def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = True) -> Path:
@@ -84,7 +85,7 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
         if rec.vertical:
             _save_stream(tmp, "vertical", rec.vertical)
         if rec.odometry is not None:
-            np.savez_compressed(
+            save_npz(
                 tmp / "odometry.npz",
                 timestamps=rec.odometry.timestamps.astype(np.float64),
                 poses=rec.odometry.poses.astype(np.float64),
@@ -117,7 +118,7 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
             gdir.mkdir()
             write_tum(gdir / "trajectory.tum", gt.timestamps, gt.poses)
             # The TUM file is for other tools; the npz keeps the bits for an exact round trip.
-            np.savez_compressed(gdir / "trajectory.npz", timestamps=gt.timestamps, poses=gt.poses)
+            save_npz(gdir / "trajectory.npz", timestamps=gt.timestamps, poses=gt.poses)
             with open(gdir / "targets.csv", "w", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(["id", "x", "y", "z"])
