@@ -26,6 +26,14 @@ MEMORY_BOUND = 300 << 20
 FUZZ = settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
                 database=None)
 WORK = Path(tempfile.mkdtemp(prefix="slamdesk-fuzz-"))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _remove_work():
+    yield
+    shutil.rmtree(WORK, ignore_errors=True)
+
+
 TOKENS = ["nan", "inf", "-inf", "-1", "0", "1e308", "-1e308", "abc", "", "99999999999", "0.5", "1e-320", "\x00",
           "ROBOTLASER1", "FLASER", "PARAM", "ODOM", "../../etc/passwd", "/etc/passwd"]
 
@@ -39,12 +47,12 @@ def _resident() -> tuple[int, int]:
     return get("VmRSS"), get("VmHWM")
 
 
-def _read_checked(path: Path, source_files: set[str]) -> None:
+def _read_checked(path: Path, source_files: set[str], **options) -> None:
     Path("/proc/self/clear_refs").write_text("5")  # resets the peak to the current size
     before, _ = _resident()
     t0 = time.perf_counter()
     try:
-        rec = read_recording(path)
+        rec = read_recording(path, **options)
         assert isinstance(rec, Recording)
     except InputError as e:
         assert any(e.path.startswith(f) for f in source_files), f"error names {e.path!r}, not the input: {e}"
@@ -230,6 +238,8 @@ def test_rosbag_reader_on_mutated_bags(bags, kind):
             shutil.rmtree(path, ignore_errors=True)
             shutil.copytree(source, path)
             (path / member.name).write_bytes(bytes(data))
-        _read_checked(path, {str(path)})
+        images = WORK / "mutated-images"
+        shutil.rmtree(images, ignore_errors=True)
+        _read_checked(path, {str(path)}, image_dir=images)
 
     check()

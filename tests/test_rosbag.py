@@ -1,4 +1,6 @@
 import math
+import shutil
+import tempfile
 
 import cv2
 import numpy as np
@@ -66,6 +68,33 @@ def test_bag_topic_choice_and_errors(tmp_path):
     assert rec.horizontal.num_beams == V_BEAMS
     with pytest.raises(InputError, match="/nope.*is not a laser scan topic"):
         read_recording(path, horizontal_topic="/nope", image_dir=tmp_path / "j")
+
+
+def test_the_reader_own_image_folder_goes_when_the_read_fails(tmp_path, monkeypatch):
+    path = tmp_path / "b.bag"
+    write_bag(path, ros1=True, n_scans=3)
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    rec = read_recording(path)  # no image_dir: a temporary folder the caller now owns
+    folders = list(temp.iterdir())
+    assert len(folders) == 1 and rec.cameras and all(p.is_file() for c in rec.cameras for p in c.image_paths)
+    shutil.rmtree(folders[0])
+    # a message that cannot be decoded half-way through, after images were written
+    from slamdesk.recording import rosbag
+
+    decode, calls = rosbag._scan_ranges, []
+
+    def fails_on_the_fifth(*a):
+        calls.append(1)
+        if len(calls) == 5:
+            raise ValueError("a damaged message")
+        return decode(*a)
+
+    monkeypatch.setattr(rosbag, "_scan_ranges", fails_on_the_fifth)
+    with pytest.raises(InputError, match="b.bag.*cannot be read as a ROS bag: ValueError: a damaged message"):
+        read_recording(path)
+    assert not any(temp.iterdir())
 
 
 def test_bad_bag_is_an_input_error(tmp_path):

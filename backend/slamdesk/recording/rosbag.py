@@ -9,6 +9,7 @@ nav_msgs/Odometry, and /tf_static for the mounting transforms.
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -145,17 +146,27 @@ def read_rosbag(path: str | Path, horizontal_topic: str | None = None, vertical_
         reader.open()
     except (AnyReaderError, Exception) as e:  # rosbags raises several error types
         raise InputError(path, f"cannot be opened as a ROS bag: {e}") from None
+    # without image_dir, the images go to a temporary folder of the reader's own: the caller
+    # owns it once the recording is read, and it is removed if the read fails
+    own = image_dir is None
+    image_dir = Path(tempfile.mkdtemp(prefix="slamdesk-bag-images-")) if own else Path(image_dir)
     try:
-        return _read(reader, path, horizontal_topic, vertical_topic, image_dir)
-    except InputError:
-        raise
-    except Exception as e:  # a damaged bag: rosbags and the message decoders raise many kinds
+        rec = _read(reader, path, horizontal_topic, vertical_topic, image_dir)
+    except BaseException as e:
+        if own:
+            shutil.rmtree(image_dir, ignore_errors=True)
+        if isinstance(e, InputError) or not isinstance(e, Exception):
+            raise
+        # a damaged bag: rosbags and the message decoders raise many kinds
         raise InputError(path, f"cannot be read as a ROS bag: {type(e).__name__}: {e}") from None
     finally:
         reader.close()
+    if own and not any(image_dir.iterdir()):
+        image_dir.rmdir()
+    return rec
 
 
-def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recording:
+def _read(reader, path, horizontal_topic, vertical_topic, image_dir: Path) -> Recording:
     conns = reader.connections
     scan_topics = sorted({c.topic for c in conns if c.msgtype in SCAN_TYPES})
     if not scan_topics:
@@ -165,8 +176,6 @@ def _read(reader, path, horizontal_topic, vertical_topic, image_dir) -> Recordin
     if v_topic:
         scans[v_topic] = _Scans(v_topic)
     image_topics = sorted({c.topic for c in conns if c.msgtype in IMAGE_TYPES})
-    if image_topics:
-        image_dir = Path(image_dir) if image_dir else Path(tempfile.mkdtemp(prefix="slamdesk-bag-images-"))
     images: dict[str, list] = {t: [] for t in image_topics}
     infos: dict[str, Any] = {}  # a camera's CameraInfo message, by its namespace
     odo_t, odo_p, odo_child = [], [], ""
