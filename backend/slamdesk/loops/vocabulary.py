@@ -179,13 +179,15 @@ def l1_score(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray])
 
 
 class ImageDatabase:
-    """Images as BoW vectors with an inverted index, queried by the L1 score."""
+    """Images as BoW vectors with an inverted index, queried by the L1 score. Each word's posting
+    (the images that have it, and its weight in each) is an array grown by doubling: a query reads
+    slices of it, never a list turned into an array again."""
 
     def __init__(self, num_words: int):
-        self.postings_img: list[list[int]] = [[] for _ in range(num_words)]
-        self.postings_w: list[list[float]] = [[] for _ in range(num_words)]
+        self._img = [np.empty(0, np.int64) for _ in range(num_words)]
+        self._w = [np.empty(0) for _ in range(num_words)]
+        self._count = np.zeros(num_words, np.int64)
         self.vectors: list[tuple[np.ndarray, np.ndarray]] = []
-        self._frozen: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def __len__(self) -> int:
         return len(self.vectors)
@@ -193,18 +195,20 @@ class ImageDatabase:
     def add(self, vector: tuple[np.ndarray, np.ndarray]) -> int:
         i = len(self.vectors)
         self.vectors.append(vector)
-        for w, v in zip(*vector):
-            self.postings_img[w].append(i)
-            self.postings_w[w].append(v)
-            self._frozen.pop(int(w), None)
+        for w, v in zip(vector[0].tolist(), vector[1].tolist()):
+            n = self._count[w]
+            if n == len(self._img[w]):
+                grow = max(4, 2 * n)
+                self._img[w] = np.resize(self._img[w], grow)
+                self._w[w] = np.resize(self._w[w], grow)
+            self._img[w][n] = i
+            self._w[w][n] = v
+            self._count[w] = n + 1
         return i
 
     def _posting(self, w: int) -> tuple[np.ndarray, np.ndarray]:
-        p = self._frozen.get(w)
-        if p is None:
-            p = (np.asarray(self.postings_img[w], np.int64), np.asarray(self.postings_w[w]))
-            self._frozen[w] = p
-        return p
+        n = self._count[w]
+        return self._img[w][:n], self._w[w][:n]
 
     def query(self, vector: tuple[np.ndarray, np.ndarray], max_image: int | None = None) -> np.ndarray:
         """L1 scores [len(self)] of the query against every image (0 where no word is shared);
