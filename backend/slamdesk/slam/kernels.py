@@ -585,6 +585,52 @@ def integrate_particles(TAB, t0, C, REF, FREE, nfree, block, shift, res, half, s
 
 
 @njit(cache=True)
+def scan_tile_box(px, py, th, ranges, angles, max_free, step, res, half, n):
+    """The cells and tiles a scan from sensor pose (px, py, th) reaches, its rays sampled every
+    `step` metres up to min(range, max_free): (i_min, j_min, i_max, j_max, tiles touched)."""
+    inv = 1.0 / res
+    i_min = j_min = 1 << 62
+    i_max = j_max = -(1 << 62)
+    K = int(math.ceil(max_free / step)) + 1
+    B = ranges.shape[0]
+    ci = np.empty(B * K, np.int64)
+    cj = np.empty(B * K, np.int64)
+    m = 0
+    for b in range(B):
+        r = ranges[b]
+        if not math.isfinite(r):
+            continue
+        r = min(r, max_free)
+        c = math.cos(angles[b] + th)
+        s = math.sin(angles[b] + th)
+        for k in range(K):
+            d = min(k * step, r)
+            ci[m] = int(math.floor((px + d * c) * inv)) + half
+            cj[m] = int(math.floor((py + d * s) * inv)) + half
+            m += 1
+    if m == 0:
+        ci[0] = int(math.floor(px * inv)) + half
+        cj[0] = int(math.floor(py * inv)) + half
+        m = 1
+    for q in range(m):
+        i_min = min(i_min, ci[q])
+        i_max = max(i_max, ci[q])
+        j_min = min(j_min, cj[q])
+        j_max = max(j_max, cj[q])
+    t0i = i_min // n
+    t0j = j_min // n
+    seen = np.zeros((i_max // n - t0i + 1, j_max // n - t0j + 1), np.bool_)
+    tiles = 0
+    for q in range(m):
+        a = ci[q] // n - t0i
+        b = cj[q] // n - t0j
+        if not seen[a, b]:
+            seen[a, b] = True
+            tiles += 1
+    return i_min, j_min, i_max, j_max, tiles
+
+
+@njit(cache=True)
 def recount(TAB, REF, slots):
     """Reference counts from the tables, and the free list of every slot nobody points at."""
     REF[:] = 0

@@ -189,21 +189,11 @@ class ParticleFilter:
         # The tiles this scan touches (at particle 0's pose), to reserve slots for the parallel
         # writers: the rays sampled every half tile, not every half cell (that costs more than the
         # ray casting itself); a tile clipped between two samples is covered by the factor 2.
-        ok = np.isfinite(ranges)
-        r = np.minimum(ranges[ok].astype(np.float64), self.max_free)
-        a = self.angles[ok] + sensor[0, 2]
-        step = maps.n * self.res / 2
-        k = np.arange(int(np.ceil(self.max_free / step)) + 1) * step
-        d = np.minimum(k[None, :], r[:, None])
-        cells = self.spec.cell_of(np.stack([sensor[0, 0] + d * np.cos(a)[:, None],
-                                            sensor[0, 1] + d * np.sin(a)[:, None]], -1).reshape(-1, 2))
-        if cells.size == 0:
-            cells = self.spec.cell_of(sensor[:1, :2])
-        ci, cj = cells[:, 0], cells[:, 1]
+        i_min, j_min, i_max, j_max, tiles = kernels.scan_tile_box(
+            sensor[0, 0], sensor[0, 1], sensor[0, 2], ranges, self.angles, self.max_free, maps.n * self.res / 2,
+            self.res, maps.half, maps.n)
         spread = int(np.ceil(np.abs(sensor[:, :2] - sensor[0, :2]).max() / self.res)) + 2
-        maps.ensure_covers(int(ci.min()) - spread, int(cj.min()) - spread, int(ci.max()) + spread,
-                           int(cj.max()) + spread)
-        tiles = np.unique((ci // maps.n) * (1 << 20) + cj // maps.n).size
+        maps.ensure_covers(i_min - spread, j_min - spread, i_max + spread, j_max + spread)
         block = 2 * tiles + 16  # every touched tile may be copied, and poses differ a little
         maps.ensure_free(self.P * block)
         maps.FREE, maps.nfree, exhausted = kernels.integrate_particles(
