@@ -1,11 +1,12 @@
 """Where a stage's time goes: one stage's algorithm on a recording under cProfile, its functions by
 own time (a numba kernel counts as one function: its time is its own).
 
-    .venv/bin/python bench/profile_stage.py RECORDING [--stage slam|loops|optimise] [--top 15]
+    .venv/bin/python bench/profile_stage.py RECORDING [--stage slam|loops|optimise|cloud] [--top 15]
 
-RECORDING: a log or a `slamdesk simulate` folder. The slam stage runs first for the others (not
-profiled; the optimise stage then has the odometry edges only, no loops: the graph is the small
-part of it). With a cold numba cache the first kernels' compilation counts: run it twice."""
+RECORDING: a log or a `slamdesk simulate` folder. The slam stage runs first for the others, not
+profiled: the cloud is built along its trajectory, the optimise stage has its odometry edges only
+(no loops: the graph is the small part of it). With a cold numba cache the kernels' compilation
+counts: run it twice."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import cProfile
 import pstats
 import time
 
+from slamdesk.cloud.build import build_cloud
 from slamdesk.config import PipelineConfig
 from slamdesk.loops.find import find_loops
 from slamdesk.graph.reoptimise import reoptimise
@@ -24,7 +26,7 @@ from slamdesk.slam.mapper import run_slam
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("recording")
-    ap.add_argument("--stage", choices=["slam", "loops", "optimise"], default="slam")
+    ap.add_argument("--stage", choices=["slam", "loops", "optimise", "cloud"], default="slam")
     ap.add_argument("--top", type=int, default=15)
     args = ap.parse_args()
     rec = read_recording(args.recording)
@@ -42,6 +44,8 @@ def main() -> None:
         prof.enable()
         if args.stage == "loops":
             find_loops(rec, res.nodes, weak, cfg)
+        elif args.stage == "cloud":
+            build_cloud(rec, res.timestamps, res.poses, cfg.cloud)
         else:
             reoptimise(rec.horizontal, res.nodes, res.edges, [], [], res.poses, cfg)
         prof.disable()

@@ -149,20 +149,20 @@ def read_rosbag(path: str | Path, horizontal_topic: str | None = None, vertical_
     # without image_dir, the images go to a temporary folder of the reader's own: the caller
     # owns it once the recording is read, and it is removed if the read fails
     own = image_dir is None
-    image_dir = Path(tempfile.mkdtemp(prefix="slamdesk-bag-images-")) if own else Path(image_dir)
+    images = Path(tempfile.mkdtemp(prefix="slamdesk-bag-images-")) if image_dir is None else Path(image_dir)
     try:
-        rec = _read(reader, path, horizontal_topic, vertical_topic, image_dir)
+        rec = _read(reader, path, horizontal_topic, vertical_topic, images)
     except BaseException as e:
         if own:
-            shutil.rmtree(image_dir, ignore_errors=True)
+            shutil.rmtree(images, ignore_errors=True)
         if isinstance(e, InputError) or not isinstance(e, Exception):
             raise
         # a damaged bag: rosbags and the message decoders raise many kinds
         raise InputError(path, f"cannot be read as a ROS bag: {type(e).__name__}: {e}") from None
     finally:
         reader.close()
-    if own and not any(image_dir.iterdir()):
-        image_dir.rmdir()
+    if own and not any(images.iterdir()):
+        images.rmdir()
     return rec
 
 
