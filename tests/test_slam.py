@@ -567,3 +567,46 @@ def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     walked = x[-1] - x[0]
     est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
     assert abs(est - walked) < 0.02 * walked, (est, walked)
+
+
+def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
+    """LiDAR odometry's climb scores each round's moves on every core: it must end where the
+    serial climb ends, bit for bit, from starts all round a room's true pose. The tiles a scan
+    reaches (scan_tile_box, a bitmap) against numpy's count of the same samples."""
+    angles = np.radians(np.linspace(-135, 135, 1081))
+
+    def room(sensor, half=(6.0, 4.0)):  # a box room seen from inside
+        d = np.stack([np.cos(angles + sensor[2]), np.sin(angles + sensor[2])], 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(d[:, 0] > 0, (half[0] - sensor[0]) / d[:, 0], (-half[0] - sensor[0]) / d[:, 0])
+            ty = np.where(d[:, 1] > 0, (half[1] - sensor[1]) / d[:, 1], (-half[1] - sensor[1]) / d[:, 1])
+        return np.minimum(tx, ty)
+
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    rng = np.random.default_rng(1)
+    for _ in range(8):
+        p = np.array([rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(-3, 3)])
+        sm.add_scan(p, room(p) + rng.normal(0, 0.01, len(angles)))
+    pf = sm._pf
+    tm = pf.tile_map(pf.maps.TAB[0])
+    truth = np.array([0.5, -0.3, 0.4])
+    beams = pf.beam_set(pf.matchable(room(truth)[pf.match_idx] + rng.normal(0, 0.01, len(pf.match_idx))))
+    lik = pf.likelihood()
+    for _ in range(12):
+        x, y, th = truth + rng.normal(0, [0.05, 0.05, 0.03])
+        serial = kernels.hill_climb(tm, x, y, th, beams, lik, 0.05, 0.05, 5)
+        parallel = kernels.hill_climb_parallel(tm, x, y, th, beams, lik, 0.05, 0.05, 5)
+        assert serial == parallel
+        assert math.hypot(serial[0] - truth[0], serial[1] - truth[1]) < 0.02
+    n, res, half, step, max_free = 32, 0.05, 1 << 15, 0.8, 20.0
+    r = room(truth)
+    r[::7] = np.nan
+    i_min, j_min, i_max, j_max, tiles = kernels.scan_tile_box(truth[0], truth[1], truth[2], r, angles, max_free,
+                                                              step, res, half, n)
+    ok = np.isfinite(r)
+    d = np.minimum(np.arange(int(np.ceil(max_free / step)) + 1)[None] * step, np.minimum(r[ok], max_free)[:, None])
+    a = angles[ok, None] + truth[2]
+    ci = np.floor((truth[0] + d * np.cos(a)) / res).astype(np.int64) + half
+    cj = np.floor((truth[1] + d * np.sin(a)) / res).astype(np.int64) + half
+    assert (i_min, j_min, i_max, j_max) == (ci.min(), cj.min(), ci.max(), cj.max())
+    assert tiles == np.unique((ci // n) * (1 << 20) + cj // n).size
