@@ -18,6 +18,7 @@ import time
 from slamdesk.cloud.build import build_cloud
 from slamdesk.config import PipelineConfig
 from slamdesk.loops.find import find_loops
+from slamdesk.graph import GraphEdge
 from slamdesk.graph.reoptimise import reoptimise
 from slamdesk.recording import read_recording
 from slamdesk.slam.mapper import run_slam
@@ -47,7 +48,8 @@ def main() -> None:
         elif args.stage == "cloud":
             build_cloud(rec, res.timestamps, res.poses, cfg.cloud)
         else:
-            reoptimise(rec.horizontal, res.nodes, res.edges, [], [], res.poses, cfg)
+            edges = [GraphEdge(e.node_from, e.node_to, e.delta, e.information) for e in res.edges]
+            reoptimise(rec.horizontal, res.nodes, edges, [], [], res.poses, cfg)
         prof.disable()
     wall = time.perf_counter() - t0
     stats = pstats.Stats(prof)
