@@ -231,41 +231,47 @@ def _move(bx, by, bth, mv, ld, ad):
     return bx, by, bth - ad
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _score_move(tm, bx, by, bth, mv, back, ld, ad, beams, lik):
+    """The score of hill-climb move mv; -1 for the move back to where the last move came from
+    (not tried: it scores what that pose scored, less than now)."""
+    if mv == back:
+        return -1.0
+    tx, ty, tth = _move(bx, by, bth, mv, ld, ad)
+    sc, _, _ = score_pose(tm, tx, ty, tth, beams, lik)
+    return sc
+
+
+@njit(cache=True, inline="always")
+def _after_round(bx, by, bth, best, scores, back, ld, ad, refinement):
+    """A round's outcome: the best move that beats `best` (the first in move order on a tie)
+    taken, or the steps halved. Returns (bx, by, bth, best, back, ld, ad, refinement)."""
+    taken = -1
+    cbest = best
+    for mv in range(6):
+        if mv != back and scores[mv] > cbest:
+            cbest = scores[mv]
+            taken = mv
+    if taken >= 0:
+        bx, by, bth = _move(bx, by, bth, taken, ld, ad)
+        return bx, by, bth, cbest, taken ^ 1, ld, ad, refinement
+    return bx, by, bth, best, -1, ld * 0.5, ad * 0.5, refinement + 1
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
     """GMapping's optimiser: try +-lstep in x and y and +-astep in theta, keep the best move,
-    halve the steps when no move helps, stop after `iterations` halvings. The move back to
-    where the last move came from is not tried: it scores what that pose scored, less than now."""
+    halve the steps when no move helps, stop after `iterations` halvings (or 400 scores)."""
     bx, by, bth = x0, y0, th0
     best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
-    ld = lstep
-    ad = astep
-    refinement = 0
-    evals = 1
-    back = -1
+    ld, ad, refinement, evals, back = lstep, astep, 0, 1, -1
+    scores = np.empty(6)
     while refinement <= iterations and evals < 400:
-        cx, cy, cth = bx, by, bth
-        cbest = best
-        taken = -1
         for mv in range(6):
-            evals += 1  # the move not tried counts: a climb stops where it stopped before
-            if mv == back:
-                continue
-            tx, ty, tth = _move(bx, by, bth, mv, ld, ad)
-            sc, _, _ = score_pose(tm, tx, ty, tth, beams, lik)
-            if sc > cbest:
-                cbest = sc
-                cx, cy, cth = tx, ty, tth
-                taken = mv
-        if cbest > best:
-            best = cbest
-            bx, by, bth = cx, cy, cth
-            back = taken ^ 1
-        else:
-            ld *= 0.5
-            ad *= 0.5
-            refinement += 1
-            back = -1
+            scores[mv] = _score_move(tm, bx, by, bth, mv, back, ld, ad, beams, lik)
+        evals += 6  # the move not tried counts too: the cap stays where it was
+        bx, by, bth, best, back, ld, ad, refinement = _after_round(bx, by, bth, best, scores, back, ld, ad,
+                                                                   refinement)
     return bx, by, bth, best
 
 
@@ -275,36 +281,14 @@ def hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
     (LiDAR odometry) where the cores are otherwise idle. Not for use inside a prange."""
     bx, by, bth = x0, y0, th0
     best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
-    ld = lstep
-    ad = astep
-    refinement = 0
-    evals = 1
-    back = -1
+    ld, ad, refinement, evals, back = lstep, astep, 0, 1, -1
     scores = np.empty(6)
     while refinement <= iterations and evals < 400:
         for mv in prange(6):
-            if mv == back:
-                scores[mv] = -1.0
-            else:
-                tx, ty, tth = _move(bx, by, bth, mv, ld, ad)
-                scores[mv], _, _ = score_pose(tm, tx, ty, tth, beams, lik)
-        taken = -1
-        cbest = best
-        for mv in range(6):  # in order, as hill_climb takes them
-            evals += 1
-            if mv != back:
-                if scores[mv] > cbest:
-                    cbest = scores[mv]
-                    taken = mv
-        if taken >= 0:
-            best = cbest
-            bx, by, bth = _move(bx, by, bth, taken, ld, ad)
-            back = taken ^ 1
-        else:
-            ld *= 0.5
-            ad *= 0.5
-            refinement += 1
-            back = -1
+            scores[mv] = _score_move(tm, bx, by, bth, mv, back, ld, ad, beams, lik)
+        evals += 6
+        bx, by, bth, best, back, ld, ad, refinement = _after_round(bx, by, bth, best, scores, back, ld, ad,
+                                                                   refinement)
     return bx, by, bth, best
 
 
