@@ -42,6 +42,29 @@ def test_projects_round_trip(client):
     assert client.get(f"/api/projects/{pid}").status_code == 404
 
 
+def test_a_write_is_answered_only_once_it_is_committed(tmp_path, monkeypatch):
+    """The commit runs before the answer is sent: a commit that fails (SQLite's "database is
+    locked" after its timeout) is an error with nothing written, never a 201 for a lost write."""
+    from sqlalchemy.exc import OperationalError
+    from sqlalchemy.orm import Session
+
+    store = Store(tmp_path / "data")
+    commit = Session.commit
+
+    def locked(self):
+        if self.new or self.dirty:
+            raise OperationalError("COMMIT", {}, Exception("database is locked"))
+        return commit(self)
+
+    with api_client(store, worker=False, raise_server_exceptions=False) as c:
+        monkeypatch.setattr(Session, "commit", locked)
+        r = c.post("/api/projects", json={"name": "Building 7"})
+        monkeypatch.setattr(Session, "commit", commit)
+        assert r.status_code == 503  # the store's answer to a locked database: try again
+        assert c.get("/api/projects").json() == []
+        assert c.post("/api/projects", json={"name": "Building 7"}).status_code == 201
+
+
 def test_import_path_inside_data_folder_runs_the_pipeline(client, intel_head):
     pid = client.post("/api/projects", json={"name": "p"}).json()["id"]
     inside = client.store.data_dir / "incoming" / "intel-head.clf"

@@ -34,7 +34,7 @@ def _recent_failures(name: str) -> list[float]:
 
 
 @router.post("/auth/login", response_model=Me)
-def login(body: LoginRequest, request: Request, response: Response, s: Session = Depends(get_session)):
+def login(body: LoginRequest, request: Request, response: Response, s: Session = Depends(get_session, scope="function")):
     """Check the name and password; the answer sets the session cookie (HttpOnly, SameSite=Strict,
     Secure over HTTPS) for 12 hours."""
     if len(_recent_failures(body.name)) >= FAIL_LIMIT:
@@ -53,7 +53,7 @@ def login(body: LoginRequest, request: Request, response: Response, s: Session =
 
 
 @router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT)
-def logout(request: Request, response: Response, s: Session = Depends(get_session)):
+def logout(request: Request, response: Response, s: Session = Depends(get_session, scope="function")):
     token = request.cookies.get(SESSION_COOKIE)
     if token:
         users.end_session(s, token)
@@ -67,12 +67,12 @@ def me(p: Principal = Depends(principal)):
 
 
 @router.get("/users", response_model=list[UserOut])
-def list_users(s: Session = Depends(get_session), _: str = Depends(as_admin)):
+def list_users(s: Session = Depends(get_session, scope="function"), _: str = Depends(as_admin)):
     return users.list_users(s)
 
 
 @router.post("/users", response_model=UserCreated, status_code=status.HTTP_201_CREATED)
-def create_user(body: UserCreate, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
+def create_user(body: UserCreate, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_admin)):
     """A new user; the answer holds their first API token, shown only this once."""
     user, token = users.create_user(s, body.name, body.role, body.password)
     repo.log_event(s, actor, "create", "user", user.id, name=user.name, role=user.role)
@@ -80,7 +80,7 @@ def create_user(body: UserCreate, s: Session = Depends(get_session), actor: str 
 
 
 @router.delete("/users/{name}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_user(name: str, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
+def delete_user(name: str, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_admin)):
     user = users.get_user(s, name)
     repo.log_event(s, actor, "delete", "user", user.id, name=user.name)
     users.delete_user(s, user)

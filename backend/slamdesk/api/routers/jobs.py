@@ -27,7 +27,7 @@ _streams = threading.BoundedSemaphore(MAX_STREAMS)
 
 
 @router.get("", response_model=list[JobOut])
-def list_jobs(project_id: int | None = None, s: Session = Depends(get_session)):
+def list_jobs(project_id: int | None = None, s: Session = Depends(get_session, scope="function")):
     return repo.jobs(s, project_id)
 
 
@@ -42,7 +42,7 @@ def create(body: JobCreate, request: Request, store: Store = Depends(get_store),
 
 
 @router.get("/{job_id}", response_model=JobOut)
-def get_job(job_id: int, s: Session = Depends(get_session)):
+def get_job(job_id: int, s: Session = Depends(get_session, scope="function")):
     return repo.get_or_404(s, m.Job, job_id)
 
 

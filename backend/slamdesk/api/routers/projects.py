@@ -14,12 +14,12 @@ router = APIRouter(prefix="/api/projects", tags=["projects"], dependencies=[Depe
 
 
 @router.get("", response_model=list[ProjectOut])
-def list_projects(s: Session = Depends(get_session)):
+def list_projects(s: Session = Depends(get_session, scope="function")):
     return repo.projects(s)
 
 
 @router.post("", response_model=ProjectOut, status_code=status.HTTP_201_CREATED)
-def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
+def create_project(body: ProjectCreate, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_admin)):
     if repo.project_named(s, body.name) is not None:
         raise Conflict(f"a project named {body.name!r} already exists")
     p = m.Project(name=body.name, description=body.description)
@@ -30,12 +30,12 @@ def create_project(body: ProjectCreate, s: Session = Depends(get_session), actor
 
 
 @router.get("/{project_id}", response_model=ProjectOut)
-def get_project(project_id: int, s: Session = Depends(get_session)):
+def get_project(project_id: int, s: Session = Depends(get_session, scope="function")):
     return repo.get_or_404(s, m.Project, project_id)
 
 
 @router.delete("/{project_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_project(project_id: int, s: Session = Depends(get_session), actor: str = Depends(as_admin)):
+def delete_project(project_id: int, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_admin)):
     p = repo.get_or_404(s, m.Project, project_id)
     if repo.jobs(s, project_id, active_only=True):
         raise Conflict(f"project {project_id} has a job queued or running; cancel it first")

@@ -43,7 +43,7 @@ def _queue_import(store: Store, project_id: int, path: Path, options: dict, proc
 
 
 @router.get("/api/projects/{project_id}/recordings", response_model=list[RecordingOut])
-def list_recordings(project_id: int, s: Session = Depends(get_session)):
+def list_recordings(project_id: int, s: Session = Depends(get_session, scope="function")):
     repo.get_or_404(s, m.Project, project_id)
     return repo.recordings_of(s, project_id)
 
@@ -119,7 +119,7 @@ def _unzip(zpath: Path, out: Path) -> Path:
 
 
 @router.get("/api/recordings/{recording_id}", response_model=RecordingOut)
-def get_recording(recording_id: int, s: Session = Depends(get_session)):
+def get_recording(recording_id: int, s: Session = Depends(get_session, scope="function")):
     return repo.get_or_404(s, m.Recording, recording_id)
 
 

@@ -35,7 +35,7 @@ router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
 
 @router.get("/api/recordings/{recording_id}/loops", response_model=list[LoopCandidateOut])
 def list_loops(recording_id: int, status_: str | None = Query(None, alias="status"), method: str | None = None,
-               s: Session = Depends(get_session)):
+               s: Session = Depends(get_session, scope="function")):
     """The recording's loop candidates, pending first (the review queue), then by id.
     Filter with ?status=pending|accepted|rejected and ?method=lidar|visual|manual."""
     repo.get_or_404(s, m.Recording, recording_id)
@@ -46,7 +46,7 @@ def list_loops(recording_id: int, status_: str | None = Query(None, alias="statu
 
 
 @router.get("/api/loops/{candidate_id}", response_model=LoopCandidateOut)
-def get_loop(candidate_id: int, s: Session = Depends(get_session)):
+def get_loop(candidate_id: int, s: Session = Depends(get_session, scope="function")):
     return repo.get_or_404(s, m.LoopCandidate, candidate_id)
 
 
@@ -107,7 +107,7 @@ def loop_overlay(candidate_id: int, store: Store = Depends(get_store)):
 
 
 @router.post("/api/loops/{candidate_id}/decision", response_model=LoopCandidateOut)
-def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def decide(candidate_id: int, body: Decision, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     """Approve or reject. The candidate must still have the status the reviewer saw
     (`expected_status`); if someone else decided it meanwhile the answer is 409 and nothing changes."""
     return edits.decide_loop(s, candidate_id, body.decision, actor, body.expected_status, body.reason)
@@ -132,7 +132,7 @@ def _stretch_out(row: m.WeakStretch, path_xy: np.ndarray | None) -> WeakStretchO
 
 
 @router.get("/api/recordings/{recording_id}/weak-stretches", response_model=list[WeakStretchOut])
-def list_weak_stretches(recording_id: int, s: Session = Depends(get_session)):
+def list_weak_stretches(recording_id: int, s: Session = Depends(get_session, scope="function")):
     """The stretches the scans did not fix (open ones first, then along the trajectory), each
     with its path in the current map and what to do about it: the review queue's second kind of item."""
     repo.get_or_404(s, m.Recording, recording_id)
@@ -149,7 +149,7 @@ def _stretch_paths(s: Session, recording_id: int) -> dict[int, np.ndarray]:
 
 
 @router.post("/api/weak-stretches/{stretch_id}/decision", response_model=WeakStretchOut)
-def decide_weak_stretch(stretch_id: int, body: StretchDecision, s: Session = Depends(get_session),
+def decide_weak_stretch(stretch_id: int, body: StretchDecision, s: Session = Depends(get_session, scope="function"),
                         actor: str = Depends(as_reviewer)):
     """Mark a stretch checked (tied down by a landmark or control point, or found harmless) or
     open again. Conditional on the status the reviewer saw: 409 if it changed meanwhile."""
@@ -164,21 +164,21 @@ def _observations(obs) -> list[edits.Observation]:
 
 
 @router.get("/api/recordings/{recording_id}/landmarks", response_model=list[LandmarkOut])
-def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session = Depends(get_session)):
+def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session = Depends(get_session, scope="function")):
     repo.get_or_404(s, m.Recording, recording_id)
     return repo.landmarks(s, recording_id, include_deleted)
 
 
 @router.post("/api/recordings/{recording_id}/landmarks", response_model=LandmarkOut,
              status_code=status.HTTP_201_CREATED)
-def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depends(get_session),
+def create_landmark(recording_id: int, body: LandmarkCreate, s: Session = Depends(get_session, scope="function"),
                     actor: str = Depends(as_reviewer)):
     """A virtual landmark: the same feature clicked in two (or more) sub-maps."""
     return edits.create_landmark(s, recording_id, _observations(body.observations), actor, body.name, body.surveyed)
 
 
 @router.patch("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
-def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends(get_session),
+def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends(get_session, scope="function"),
                     actor: str = Depends(as_reviewer)):
     """Rename, move (new observations), type in surveyed coordinates (it becomes a control point)."""
     obs = None if body.observations is None else _observations(body.observations)
@@ -186,13 +186,13 @@ def update_landmark(landmark_id: int, body: LandmarkUpdate, s: Session = Depends
 
 
 @router.delete("/api/landmarks/{landmark_id}", response_model=LandmarkOut)
-def delete_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def delete_landmark(landmark_id: int, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     """Deleting only marks the landmark (undo: POST .../restore); the next optimisation leaves it out."""
     return edits.set_landmark_deleted(s, landmark_id, True, actor)
 
 
 @router.post("/api/landmarks/{landmark_id}/restore", response_model=LandmarkOut)
-def restore_landmark(landmark_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def restore_landmark(landmark_id: int, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     return edits.set_landmark_deleted(s, landmark_id, False, actor)
 
 
@@ -203,14 +203,14 @@ def _undo_out(todo: undo.Undoable | None) -> UndoOut:
 
 
 @router.get("/api/recordings/{recording_id}/undo", response_model=UndoOut)
-def next_undo(recording_id: int, s: Session = Depends(get_session), who=Depends(as_viewer)):
+def next_undo(recording_id: int, s: Session = Depends(get_session, scope="function"), who=Depends(as_viewer)):
     """What the signed-in person's undo would take back on this recording: their newest edit
     (a decision, a landmark, a target, a span), made in the dashboard or in the viewer."""
     return _undo_out(undo.last_undoable(s, recording_id, who.name))
 
 
 @router.post("/api/recordings/{recording_id}/undo", response_model=UndoDone)
-def undo_edit(recording_id: int, body: UndoRequest, s: Session = Depends(get_session),
+def undo_edit(recording_id: int, body: UndoRequest, s: Session = Depends(get_session, scope="function"),
               actor: str = Depends(as_reviewer)):
     """Take back that edit. 409 (nothing changed) where it is not the one the button showed, or
     someone changed the same thing since."""
@@ -221,7 +221,7 @@ def undo_edit(recording_id: int, body: UndoRequest, s: Session = Depends(get_ses
 # -- sub-maps, for placing landmarks --------------------------------------------------------------
 
 @router.get("/api/recordings/{recording_id}/submaps", response_model=list[SubmapOut])
-def list_submaps(recording_id: int, s: Session = Depends(get_session)):
+def list_submaps(recording_id: int, s: Session = Depends(get_session, scope="function")):
     """Each sub-map's image geometry: pixel (col, row) of its PNG is at map x = origin_x +
     (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
     repo.get_or_404(s, m.Recording, recording_id)
@@ -253,7 +253,7 @@ def submap_image(recording_id: int, index: int, store: Store = Depends(get_store
 # -- the graph and its re-optimisation ------------------------------------------------------------
 
 @router.get("/api/recordings/{recording_id}/graph", response_model=GraphOut)
-def get_graph(recording_id: int, s: Session = Depends(get_session)):
+def get_graph(recording_id: int, s: Session = Depends(get_session, scope="function")):
     repo.get_or_404(s, m.Recording, recording_id)
     traj, _, _ = repo.latest_trajectory(s, recording_id)
     nodes, edges = repo.node_rows(s, recording_id), repo.edge_rows(s, recording_id)
@@ -273,7 +273,7 @@ def _change(s: Session, recording_id: int, before: int | None, after: int | None
 
 @router.get("/api/recordings/{recording_id}/graph/change", response_model=GraphChangeOut)
 def graph_change(recording_id: int, before: int | None = None, after: int | None = None,
-                 s: Session = Depends(get_session)):
+                 s: Session = Depends(get_session, scope="function")):
     """How far the trajectory moved between two graph versions (by default the latest and the
     one before it): mean, 95th percentile and largest displacement, and where."""
     v_before, v_after, change = _change(s, recording_id, before, after)

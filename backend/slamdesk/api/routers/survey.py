@@ -35,14 +35,14 @@ def _target_out(t: m.Target, pos) -> TargetOut:
 
 
 @router.get("/api/recordings/{recording_id}/targets", response_model=list[TargetOut])
-def list_targets(recording_id: int, s: Session = Depends(get_session)):
+def list_targets(recording_id: int, s: Session = Depends(get_session, scope="function")):
     _recording(s, recording_id)
     pos = repo.target_positions(s, recording_id)
     return [_target_out(t, pos[t.id]) for t in repo.targets(s, recording_id)]
 
 
 @router.post("/api/recordings/{recording_id}/targets", response_model=TargetOut, status_code=status.HTTP_201_CREATED)
-def create_target(recording_id: int, body: TargetCreate, s: Session = Depends(get_session),
+def create_target(recording_id: int, body: TargetCreate, s: Session = Depends(get_session, scope="function"),
                   actor: str = Depends(as_reviewer)):
     """A target clicked in the map (x, y, z in the map frame: it is anchored to the nearest node
     and follows the map), or surveyed only (located later with PATCH)."""
@@ -51,7 +51,7 @@ def create_target(recording_id: int, body: TargetCreate, s: Session = Depends(ge
 
 
 @router.post("/api/recordings/{recording_id}/targets/import", response_model=list[TargetOut])
-def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_session),
+def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_session, scope="function"),
                    actor: str = Depends(as_reviewer)):
     """Surveyed targets from CSV (id,x,y,z[,role]): new names are added (not located in the map
     until clicked), known names get the new coordinates and role. All or nothing."""
@@ -61,7 +61,7 @@ def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_
 
 
 @router.patch("/api/targets/{target_id}", response_model=TargetOut)
-def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_session),
+def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_session, scope="function"),
                   actor: str = Depends(as_reviewer)):
     """Rename, change the role, move (a new map position), or set / clear surveyed coordinates."""
     t = edits.update_target(s, target_id, actor, body.name, body.role, body.x, body.y, body.z, body.surveyed,
@@ -70,7 +70,7 @@ def update_target(target_id: int, body: TargetUpdate, s: Session = Depends(get_s
 
 
 @router.delete("/api/targets/{target_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_target(target_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def delete_target(target_id: int, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     """Delete a target and its spans (the event keeps everything that was deleted)."""
     edits.delete_target(s, target_id, actor)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -96,14 +96,14 @@ def _graph_version(s: Session, recording_id: int) -> int:
 
 
 @router.get("/api/recordings/{recording_id}/spans", response_model=list[SpanOut])
-def list_spans(recording_id: int, s: Session = Depends(get_session)):
+def list_spans(recording_id: int, s: Session = Depends(get_session, scope="function")):
     """Every span measured in the current map, with its error against the reference."""
     _recording(s, recording_id)
     return _span_outs(s, recording_id)
 
 
 @router.post("/api/recordings/{recording_id}/spans", response_model=SpanOut, status_code=status.HTTP_201_CREATED)
-def create_span(recording_id: int, body: SpanCreate, s: Session = Depends(get_session),
+def create_span(recording_id: int, body: SpanCreate, s: Session = Depends(get_session, scope="function"),
                 actor: str = Depends(as_reviewer)):
     row = edits.create_span(s, recording_id, body.a, body.b, actor, body.name, body.reference, body.reference_kind,
                             body.tolerance)
@@ -111,7 +111,7 @@ def create_span(recording_id: int, body: SpanCreate, s: Session = Depends(get_se
 
 
 @router.post("/api/recordings/{recording_id}/spans/import", response_model=list[SpanOut])
-def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_session),
+def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_session, scope="function"),
                  actor: str = Depends(as_reviewer)):
     """Reference distances from CSV (a,b,distance[,kind[,tolerance]]): a span per row (an existing
     span between the same targets gets the new reference). All or nothing."""
@@ -121,7 +121,7 @@ def import_spans(recording_id: int, body: CsvImport, s: Session = Depends(get_se
 
 
 @router.patch("/api/spans/{span_id}", response_model=SpanOut)
-def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     row = edits.update_span(s, span_id, actor, body.name, body.reference, body.clear_reference, body.reference_kind,
                             body.tolerance)
     if row.recording_id is None:
@@ -130,7 +130,7 @@ def update_span(span_id: int, body: SpanUpdate, s: Session = Depends(get_session
 
 
 @router.delete("/api/spans/{span_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_span(span_id: int, s: Session = Depends(get_session), actor: str = Depends(as_reviewer)):
+def delete_span(span_id: int, s: Session = Depends(get_session, scope="function"), actor: str = Depends(as_reviewer)):
     edits.delete_span(s, span_id, actor)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
