@@ -1,5 +1,5 @@
-"""Writing .npz archives that np.load reads: deflated at level 1, not numpy's 6 (a cloud of
-2.5 million points: 1.6 s instead of 2.7 s, 58 MB instead of 57)."""
+"""Writing .npz archives that np.load reads: deflated at level 1, not numpy's 6 (the products
+are mostly float coordinates: higher levels cost time and hardly shrink them)."""
 
 from __future__ import annotations
 

@@ -61,7 +61,7 @@ class TileMaps:
         self.shift = n.bit_length() - 1
         self.half = spec.grid_size // 2
         # hits, misses, sum x, sum y (kernels.py); a slot is cleared when it is taken from FREE, so
-        # the pool is never zeroed: on some machines zeroing fresh memory costs ~15 ms per MiB
+        # the pool is never zeroed (on some machines first touching fresh memory is slow)
         self.C = np.empty((slots, n, n, 4), np.float32)
         self.REF = np.zeros(slots, np.int32)
         self.FREE = np.arange(slots - 1, -1, -1, dtype=np.int64)
