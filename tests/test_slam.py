@@ -1,7 +1,11 @@
 """The particle filter and its parts, on real Intel scans."""
 
 import math
+import os
+import subprocess
+import sys
 
+import numba
 import numpy as np
 import pytest
 
@@ -573,6 +577,13 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
     """LiDAR odometry's climb scores each round's moves on every core: it must end where the
     serial climb ends, bit for bit, from starts all round a room's true pose. The tiles a scan
     reaches (scan_tile_box, a bitmap) against numpy's count of the same samples."""
+    if numba.get_num_threads() < 2:  # a pytest-xdist worker keeps numba to one thread (conftest.py)
+        env = {k: v for k, v in os.environ.items() if k != "PYTEST_XDIST_WORKER"} | {"NUMBA_NUM_THREADS": "2"}
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n0", "-p", "no:cacheprovider",
+                            f"{__file__}::test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact"],
+                           env=env, capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout[-3000:]
+        return
     angles = np.radians(np.linspace(-135, 135, 1081))
 
     def room(sensor, half=(6.0, 4.0)):  # a box room seen from inside
