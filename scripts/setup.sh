@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(chromium libusb-1.0-0)
+# postgresql: the server the cluster tests start a private instance of (tests/pgserver.py)
+APT_PACKAGES=(chromium libusb-1.0-0 postgresql)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

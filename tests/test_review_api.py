@@ -232,3 +232,36 @@ def test_submap_images_and_their_geometry(client):
     row = int(sm["height"] - (0.0 - sm["origin"][1]) / sm["resolution"])
     assert 0 <= col < sm["width"] and 0 <= row < sm["height"] and img[row, col] == 254
     assert client.get(f"/api/recordings/{client.rid}/submaps/99.png").status_code == 404
+
+
+def test_every_list_comes_in_pages_with_the_total_and_the_next_page(client):
+    """?limit= and ?offset= on every list endpoint; X-Total-Count and Link (rel="next") in the
+    headers; the pages followed to the end give the whole list in its order."""
+    rid = client.rid
+    pid = client.get("/api/projects").json()[0]["id"]
+    lists = [f"/api/recordings/{rid}/{name}" for name in ("loops", "landmarks", "submaps", "targets", "spans",
+                                                           "weak-stretches")]
+    lists += ["/api/projects", f"/api/projects/{pid}/recordings", f"/api/jobs?project_id={pid}"]
+    client.post(f"/api/recordings/{rid}/landmarks", json={"name": "a", "observations": [
+        {"submap_index": 0, "x": 0.5, "y": 0.2}, {"submap_index": 1, "x": 0.6, "y": 0.2}]})
+    for url in lists:
+        whole = client.get(url)
+        assert whole.status_code == 200, (url, whole.text)
+        assert whole.headers["X-Total-Count"] == str(len(whole.json())) and "Link" not in whole.headers, url
+        got, nxt = [], url + ("&" if "?" in url else "?") + "limit=2"
+        while nxt:
+            r = client.get(nxt)
+            assert len(r.json()) <= 2 and r.headers["X-Total-Count"] == str(len(whole.json()))
+            got += r.json()
+            link = r.headers.get("Link")
+            nxt = link[1:link.index(">")] if link else None
+            assert link is None or link.endswith('rel="next"')
+        assert got == whole.json(), url
+    assert len(client.get(f"/api/recordings/{rid}/submaps").json()) > 2  # more than one page above
+    r = client.get(f"/api/recordings/{rid}/loops", params={"status": "accepted", "limit": 1})
+    assert int(r.headers["X-Total-Count"]) > 1 and "status=accepted" in r.headers["Link"]  # the filter stays
+    for bad in ({"limit": 0}, {"limit": 5001}, {"offset": -1}):
+        r = client.get(f"/api/recordings/{rid}/loops", params=bad)
+        assert r.status_code == 422, (bad, r.text)
+    r = client.get(f"/api/recordings/{rid}/loops", params={"offset": 10_000})
+    assert r.status_code == 200 and r.json() == [] and int(r.headers["X-Total-Count"]) > 0

@@ -209,6 +209,22 @@ def cmd_users(args) -> int:
     return 0
 
 
+def cmd_db_copy(args) -> int:
+    """The data folder's database copied into another (empty) one, e.g. the cluster's PostgreSQL."""
+    from .store.copy import copy_database
+    from .store.db import make_engine
+
+    store = _store(args.data)
+    target = make_engine(args.to)
+    try:
+        copied = copy_database(store.engine, target, shown=target.url.render_as_string(hide_password=True))
+    finally:
+        target.dispose()
+    print(f"copied {sum(copied.values())} rows in {len(copied)} tables; point SLAMDESK_DATABASE_URL at the new "
+          f"database (the files stay in {store.data_dir})")
+    return 0
+
+
 def cmd_demo(args) -> int:
     """The built-in demo: simulate the office-loop survey (once), process it, serve it."""
     from sqlalchemy import select
@@ -469,6 +485,15 @@ def build_parser() -> argparse.ArgumentParser:
         if action == "token":
             up.add_argument("--revoke", action="store_true", help="revoke their other tokens first")
         up.set_defaults(func=cmd_users)
+
+    sp = sub.add_parser("db", help="the project database")
+    dsub = sp.add_subparsers(dest="action", required=True, metavar="ACTION")
+    dp = dsub.add_parser("copy", help="copy the data folder's database into an empty one (SQLite into "
+                         "PostgreSQL for the cluster); a failed copy leaves the target empty")
+    data_arg(dp)
+    dp.add_argument("--to", required=True, metavar="URL", help="the target's SQLAlchemy URL, e.g. "
+                    "postgresql+psycopg://slamdesk@db/slamdesk (its password in ~/.pgpass, not on the command line)")
+    dp.set_defaults(func=cmd_db_copy)
 
     sp = sub.add_parser("worker", help="run queued jobs (a worker outside the server)")
     data_arg(sp)

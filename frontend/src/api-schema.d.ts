@@ -86,7 +86,10 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List Jobs */
+        /**
+         * List Jobs
+         * @description Jobs, newest first.
+         */
         get: operations["list_jobs_api_jobs_get"];
         put?: never;
         /**
@@ -1967,6 +1970,10 @@ export interface operations {
         parameters: {
             query?: {
                 project_id?: number | null;
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
             };
             header?: never;
             path?: never;
@@ -2351,7 +2358,12 @@ export interface operations {
     };
     list_projects_api_projects_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path?: never;
             cookie?: never;
@@ -2365,6 +2377,15 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ProjectOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
         };
@@ -2464,7 +2485,12 @@ export interface operations {
     };
     list_recordings_api_projects__project_id__recordings_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path: {
                 project_id: number;
@@ -2765,6 +2791,10 @@ export interface operations {
         parameters: {
             query?: {
                 include_deleted?: boolean;
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
             };
             header?: never;
             path: {
@@ -2834,6 +2864,10 @@ export interface operations {
             query?: {
                 status?: string | null;
                 method?: string | null;
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
             };
             header?: never;
             path: {
@@ -3088,7 +3122,12 @@ export interface operations {
     };
     list_spans_api_recordings__recording_id__spans_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path: {
                 recording_id: number;
@@ -3189,7 +3228,12 @@ export interface operations {
     };
     list_submaps_api_recordings__recording_id__submaps_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path: {
                 recording_id: number;
@@ -3252,7 +3296,12 @@ export interface operations {
     };
     list_targets_api_recordings__recording_id__targets_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path: {
                 recording_id: number;
@@ -3419,7 +3468,12 @@ export interface operations {
     };
     list_weak_stretches_api_recordings__recording_id__weak_stretches_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path: {
                 recording_id: number;
@@ -3578,7 +3632,12 @@ export interface operations {
     };
     list_users_api_users_get: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description at most this many rows; the X-Total-Count header says how many there are, the Link header where the next page is */
+                limit?: number;
+                /** @description rows skipped (in the list's order) */
+                offset?: number;
+            };
             header?: never;
             path?: never;
             cookie?: never;
@@ -3592,6 +3651,15 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["UserOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
                 };
             };
         };

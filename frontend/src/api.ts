@@ -58,36 +58,51 @@ async function ok<T>(call: Promise<{ data?: T; error?: unknown; response: Respon
 
 const rec = (recording_id: number) => ({ params: { path: { recording_id } } });
 
+/** Every row of a list endpoint: a list comes in pages (at most the server's default limit each,
+ * X-Total-Count in the headers), fetched here one after the other to the end. */
+async function every<T>(page: (offset: number) => Promise<{ data?: T[]; error?: unknown; response: Response }>): Promise<T[]> {
+  const rows: T[] = [];
+  for (;;) {
+    const call = page(rows.length);
+    const got = await ok(call);
+    rows.push(...got);
+    const total = Number((await call).response.headers.get("X-Total-Count") ?? rows.length);
+    if (got.length === 0 || rows.length >= total) return rows;
+  }
+}
+const recFrom = (recording_id: number) => (offset: number) => ({ params: { path: { recording_id }, query: { offset } } });
+
 export const api = {
   me: () => ok(client.GET("/api/auth/me")),
   login: (name: string, password: string) => ok(client.POST("/api/auth/login", { body: { name, password } })),
   logout: () => ok(client.POST("/api/auth/logout")),
-  projects: () => ok(client.GET("/api/projects")),
+  projects: () => every((offset) => client.GET("/api/projects", { params: { query: { offset } } })),
   createProject: (name: string) => ok(client.POST("/api/projects", { body: { name } })),
   recordings: (project_id: number) =>
-    ok(client.GET("/api/projects/{project_id}/recordings", { params: { path: { project_id } } })),
-  jobs: (project_id: number) => ok(client.GET("/api/jobs", { params: { query: { project_id } } })),
+    every((offset) => client.GET("/api/projects/{project_id}/recordings", { params: { path: { project_id }, query: { offset } } })),
+  jobs: (project_id: number) => every((offset) => client.GET("/api/jobs", { params: { query: { project_id, offset } } })),
   cancel: (job_id: number) => ok(client.POST("/api/jobs/{job_id}/cancel", { params: { path: { job_id } } })),
   importPath: (project_id: number, path: string) =>
     ok(client.POST("/api/projects/{project_id}/recordings/import", { params: { path: { project_id } }, body: { path } })),
   loops: (recording_id: number, status?: "pending" | "accepted" | "rejected") =>
-    ok(client.GET("/api/recordings/{recording_id}/loops", { params: { path: { recording_id }, query: { status } } })),
+    every((offset) =>
+      client.GET("/api/recordings/{recording_id}/loops", { params: { path: { recording_id }, query: { status, offset } } })),
   decide: (candidate_id: number, decision: "approve" | "reject", expected_status: string, reason = "") =>
     ok(client.POST("/api/loops/{candidate_id}/decision", {
       params: { path: { candidate_id } },
       body: { decision, expected_status: expected_status as S["Decision"]["expected_status"], reason },
     })),
-  weakStretches: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/weak-stretches", rec(rid))),
+  weakStretches: (rid: number) => every((o) => client.GET("/api/recordings/{recording_id}/weak-stretches", recFrom(rid)(o))),
   decideStretch: (stretch_id: number, status: "open" | "checked", expected_status: "open" | "checked", note = "") =>
     ok(client.POST("/api/weak-stretches/{stretch_id}/decision", {
       params: { path: { stretch_id } }, body: { status, expected_status, note },
     })),
   graph: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/graph", rec(rid))),
   optimise: (rid: number) => ok(client.POST("/api/recordings/{recording_id}/optimise", rec(rid))),
-  submaps: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/submaps", rec(rid))),
+  submaps: (rid: number) => every((o) => client.GET("/api/recordings/{recording_id}/submaps", recFrom(rid)(o))),
   landmarks: (recording_id: number) =>
-    ok(client.GET("/api/recordings/{recording_id}/landmarks", {
-      params: { path: { recording_id }, query: { include_deleted: true } },
+    every((offset) => client.GET("/api/recordings/{recording_id}/landmarks", {
+      params: { path: { recording_id }, query: { include_deleted: true, offset } },
     })),
   addLandmark: (rid: number, name: string, observations: ObservationIn[]) =>
     ok(client.POST("/api/recordings/{recording_id}/landmarks", { ...rec(rid), body: { name, observations } })),
@@ -101,7 +116,7 @@ export const api = {
   viewer: () => ok(client.GET("/api/viewer")),
   viewerFocus: (body: S["ViewerFocus"]) => ok(client.POST("/api/viewer/focus", { body })),
   mapGeometry: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/map.json", rec(rid))),
-  targets: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/targets", rec(rid))),
+  targets: (rid: number) => every((o) => client.GET("/api/recordings/{recording_id}/targets", recFrom(rid)(o))),
   addTarget: (rid: number, body: S["TargetCreate"]) =>
     ok(client.POST("/api/recordings/{recording_id}/targets", { ...rec(rid), body })),
   moveTarget: (target_id: number, x: number, y: number) =>
@@ -110,7 +125,7 @@ export const api = {
     ok(client.DELETE("/api/targets/{target_id}", { params: { path: { target_id } } })),
   importTargets: (rid: number, csv: string, role: "control" | "check", name: string) =>
     ok(client.POST("/api/recordings/{recording_id}/targets/import", { ...rec(rid), body: { csv, role, name } })),
-  spans: (rid: number) => ok(client.GET("/api/recordings/{recording_id}/spans", rec(rid))),
+  spans: (rid: number) => every((o) => client.GET("/api/recordings/{recording_id}/spans", recFrom(rid)(o))),
   addSpan: (rid: number, body: S["SpanCreate"]) =>
     ok(client.POST("/api/recordings/{recording_id}/spans", { ...rec(rid), body })),
   deleteSpan: (span_id: number) => ok(client.DELETE("/api/spans/{span_id}", { params: { path: { span_id } } })),

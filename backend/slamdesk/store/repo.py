@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, TypeVar, cast
 
 import numpy as np
-from sqlalchemy import CursorResult, delete, or_, select, update
+from sqlalchemy import CursorResult, Select, case, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from ..config import PipelineConfig
@@ -353,25 +353,46 @@ def edge_rows(s: Session, recording_id: int) -> list[m.Edge]:
     return list(s.scalars(select(m.Edge).where(m.Edge.recording_id == recording_id).order_by(m.Edge.id)))
 
 
+def submaps_query(recording_id: int) -> Select:
+    return select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)
+
+
 def submap_rows(s: Session, recording_id: int) -> list[m.Submap]:
-    return list(s.scalars(select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)))
+    return list(s.scalars(submaps_query(recording_id)))
 
 
-def loop_candidates(s: Session, recording_id: int, status: str | None = None,
-                    method: str | None = None) -> list[m.LoopCandidate]:
+def paged(s: Session, q: Select, limit: int, offset: int) -> tuple[list, int]:
+    """One page of a query's rows (in its order) and how many rows it has in all."""
+    total = s.scalar(select(func.count()).select_from(q.order_by(None).subquery())) or 0
+    return list(s.scalars(q.limit(limit).offset(offset))), int(total)
+
+
+def loop_candidates_query(recording_id: int, status: str | None = None, method: str | None = None,
+                          pending_first: bool = False) -> Select:
     q = select(m.LoopCandidate).where(m.LoopCandidate.recording_id == recording_id)
     if status is not None:
         q = q.where(m.LoopCandidate.status == status)
     if method is not None:
         q = q.where(m.LoopCandidate.method == method)
-    return list(s.scalars(q.order_by(m.LoopCandidate.id)))
+    if pending_first:  # the review queue
+        q = q.order_by(case((m.LoopCandidate.status == "pending", 0), else_=1))
+    return q.order_by(m.LoopCandidate.id)
 
 
-def landmarks(s: Session, recording_id: int, include_deleted: bool = False) -> list[m.Landmark]:
+def loop_candidates(s: Session, recording_id: int, status: str | None = None,
+                    method: str | None = None) -> list[m.LoopCandidate]:
+    return list(s.scalars(loop_candidates_query(recording_id, status, method)))
+
+
+def landmarks_query(recording_id: int, include_deleted: bool = False) -> Select:
     q = select(m.Landmark).where(m.Landmark.recording_id == recording_id)
     if not include_deleted:
         q = q.where(m.Landmark.deleted.is_(False))
-    return list(s.scalars(q.order_by(m.Landmark.id)))
+    return q.order_by(m.Landmark.id)
+
+
+def landmarks(s: Session, recording_id: int, include_deleted: bool = False) -> list[m.Landmark]:
+    return list(s.scalars(landmarks_query(recording_id, include_deleted)))
 
 
 def last_landmark_id(s: Session, recording_id: int) -> int:
@@ -380,8 +401,12 @@ def last_landmark_id(s: Session, recording_id: int) -> int:
                     .order_by(m.Landmark.id.desc())) or 0
 
 
+def targets_query(recording_id: int) -> Select:
+    return select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)
+
+
 def targets(s: Session, recording_id: int) -> list[m.Target]:
-    return list(s.scalars(select(m.Target).where(m.Target.recording_id == recording_id).order_by(m.Target.id)))
+    return list(s.scalars(targets_query(recording_id)))
 
 
 def target_named(s: Session, name: str, recording_id: int | None = None, project_id: int | None = None,
@@ -409,8 +434,12 @@ def span_between(s: Session, recording_id: int, a: int, b: int) -> m.Measurement
         (m.Measurement.target_a == b) & (m.Measurement.target_b == a)))).first()
 
 
+def projects_query() -> Select:
+    return select(m.Project).order_by(m.Project.id)
+
+
 def projects(s: Session) -> list[m.Project]:
-    return list(s.scalars(select(m.Project).order_by(m.Project.id)))
+    return list(s.scalars(projects_query()))
 
 
 def project_named(s: Session, name: str) -> m.Project | None:
@@ -421,18 +450,26 @@ def recording_ids(s: Session) -> list[int]:
     return list(s.scalars(select(m.Recording.id).order_by(m.Recording.id)))
 
 
+def recordings_query(project_id: int) -> Select:
+    return select(m.Recording).where(m.Recording.project_id == project_id).order_by(m.Recording.id)
+
+
 def recordings_of(s: Session, project_id: int) -> list[m.Recording]:
-    return list(s.scalars(select(m.Recording).where(m.Recording.project_id == project_id).order_by(m.Recording.id)))
+    return list(s.scalars(recordings_query(project_id)))
 
 
-def jobs(s: Session, project_id: int | None = None, active_only: bool = False) -> list[m.Job]:
+def jobs_query(project_id: int | None = None, active_only: bool = False) -> Select:
     """Jobs, newest first; `active_only`: those queued or running."""
     q = select(m.Job).order_by(m.Job.id.desc())
     if project_id is not None:
         q = q.where(m.Job.project_id == project_id)
     if active_only:
         q = q.where(m.Job.status.in_(["queued", "running"]))
-    return list(s.scalars(q))
+    return q
+
+
+def jobs(s: Session, project_id: int | None = None, active_only: bool = False) -> list[m.Job]:
+    return list(s.scalars(jobs_query(project_id, active_only)))
 
 
 def newest_cloud(s: Session, recording_id: int) -> m.Cloud | None:

@@ -15,7 +15,7 @@ from datetime import datetime, timedelta, timezone
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import CursorResult, delete, select
+from sqlalchemy import CursorResult, Select, delete, select
 from sqlalchemy.orm import Session
 
 from ..errors import Conflict, InputError, NotFound
@@ -51,8 +51,12 @@ def any_users(s: Session) -> bool:
     return s.scalar(select(m.User.id).limit(1)) is not None
 
 
+def users_query() -> Select:
+    return select(m.User).order_by(m.User.id)
+
+
 def list_users(s: Session) -> list[m.User]:
-    return list(s.scalars(select(m.User).order_by(m.User.id)))
+    return list(s.scalars(users_query()))
 
 
 def get_user(s: Session, name: str) -> m.User:

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from ...store import repo
 from ...store import users
 from ..deps import get_session
+from ..paging import Page, page
 from ..schemas import LoginRequest, Me, UserCreate, UserCreated, UserOut
 from ..security import SESSION_COOKIE, Principal, as_admin, principal
 
@@ -67,8 +68,9 @@ def me(p: Principal = Depends(principal)):
 
 
 @router.get("/users", response_model=list[UserOut])
-def list_users(s: Session = Depends(get_session, scope="function"), _: str = Depends(as_admin)):
-    return users.list_users(s)
+def list_users(pg: Page = Depends(page), s: Session = Depends(get_session, scope="function"),
+               _: str = Depends(as_admin)):
+    return pg.of_query(s, users.users_query())
 
 
 @router.post("/users", response_model=UserCreated, status_code=status.HTTP_201_CREATED)

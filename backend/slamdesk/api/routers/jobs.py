@@ -14,6 +14,7 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ..deps import get_session, get_store
+from ..paging import Page, page
 from ..security import Principal, as_admin, as_viewer, require
 from ..schemas import JobCreate, JobOut
 
@@ -27,8 +28,10 @@ _streams = threading.BoundedSemaphore(MAX_STREAMS)
 
 
 @router.get("", response_model=list[JobOut])
-def list_jobs(project_id: int | None = None, s: Session = Depends(get_session, scope="function")):
-    return repo.jobs(s, project_id)
+def list_jobs(project_id: int | None = None, pg: Page = Depends(page),
+              s: Session = Depends(get_session, scope="function")):
+    """Jobs, newest first."""
+    return pg.of_query(s, repo.jobs_query(project_id))
 
 
 @router.post("", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)

@@ -7,6 +7,7 @@ from ...errors import Conflict
 from ...store import models as m
 from ...store import repo
 from ..deps import get_session
+from ..paging import Page, page
 from ..security import as_admin, as_viewer
 from ..schemas import ProjectCreate, ProjectOut
 
@@ -14,8 +15,8 @@ router = APIRouter(prefix="/api/projects", tags=["projects"], dependencies=[Depe
 
 
 @router.get("", response_model=list[ProjectOut])
-def list_projects(s: Session = Depends(get_session, scope="function")):
-    return repo.projects(s)
+def list_projects(pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
+    return pg.of_query(s, repo.projects_query())
 
 
 @router.post("", response_model=ProjectOut, status_code=status.HTTP_201_CREATED)

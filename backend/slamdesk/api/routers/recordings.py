@@ -21,6 +21,7 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ..deps import get_session, get_store
+from ..paging import Page, page
 from ..limits import limits
 from ..security import as_admin, as_viewer
 from ..schemas import ImportRequest, JobOut, MapGeometry, RecordingOut
@@ -43,9 +44,9 @@ def _queue_import(store: Store, project_id: int, path: Path, options: dict, proc
 
 
 @router.get("/api/projects/{project_id}/recordings", response_model=list[RecordingOut])
-def list_recordings(project_id: int, s: Session = Depends(get_session, scope="function")):
+def list_recordings(project_id: int, pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     repo.get_or_404(s, m.Project, project_id)
-    return repo.recordings_of(s, project_id)
+    return pg.of_query(s, repo.recordings_query(project_id))
 
 
 @router.post("/api/projects/{project_id}/recordings/import", response_model=JobOut, status_code=status.HTTP_202_ACCEPTED)

@@ -21,6 +21,7 @@ from ...store import Store
 from ...store import models as m
 from ...store import repo
 from ..deps import get_session, get_store
+from ..paging import Page, page
 from ..security import as_reviewer, as_viewer
 from .recordings import map_raster
 from ...slam.uncertainty import REASONS
@@ -35,14 +36,13 @@ router = APIRouter(tags=["review"], dependencies=[Depends(as_viewer)])
 
 @router.get("/api/recordings/{recording_id}/loops", response_model=list[LoopCandidateOut])
 def list_loops(recording_id: int, status_: str | None = Query(None, alias="status"), method: str | None = None,
-               s: Session = Depends(get_session, scope="function")):
+               pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     """The recording's loop candidates, pending first (the review queue), then by id.
     Filter with ?status=pending|accepted|rejected and ?method=lidar|visual|manual."""
     repo.get_or_404(s, m.Recording, recording_id)
     if status_ is not None and status_ not in edits.LOOP_STATUSES:
         raise InputError("status", f"must be one of {', '.join(edits.LOOP_STATUSES)}, got {status_!r}", field="status")
-    rows = repo.loop_candidates(s, recording_id, status_, method)
-    return sorted(rows, key=lambda c: (c.status != "pending", c.id))
+    return pg.of_query(s, repo.loop_candidates_query(recording_id, status_, method, pending_first=True))
 
 
 @router.get("/api/loops/{candidate_id}", response_model=LoopCandidateOut)
@@ -132,13 +132,13 @@ def _stretch_out(row: m.WeakStretch, path_xy: np.ndarray | None) -> WeakStretchO
 
 
 @router.get("/api/recordings/{recording_id}/weak-stretches", response_model=list[WeakStretchOut])
-def list_weak_stretches(recording_id: int, s: Session = Depends(get_session, scope="function")):
+def list_weak_stretches(recording_id: int, pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     """The stretches the scans did not fix (open ones first, then along the trajectory), each
     with its path in the current map and what to do about it: the review queue's second kind of item."""
     repo.get_or_404(s, m.Recording, recording_id)
     paths = _stretch_paths(s, recording_id)
-    return sorted((_stretch_out(r, paths.get(r.id)) for r in repo.load_weak_stretches(s, recording_id)),
-                  key=lambda w: (w.status != "open", w.first_scan))
+    return pg.of_list(sorted((_stretch_out(r, paths.get(r.id)) for r in repo.load_weak_stretches(s, recording_id)),
+                             key=lambda w: (w.status != "open", w.first_scan)))
 
 
 def _stretch_paths(s: Session, recording_id: int) -> dict[int, np.ndarray]:
@@ -164,9 +164,10 @@ def _observations(obs) -> list[edits.Observation]:
 
 
 @router.get("/api/recordings/{recording_id}/landmarks", response_model=list[LandmarkOut])
-def list_landmarks(recording_id: int, include_deleted: bool = False, s: Session = Depends(get_session, scope="function")):
+def list_landmarks(recording_id: int, include_deleted: bool = False, pg: Page = Depends(page),
+                   s: Session = Depends(get_session, scope="function")):
     repo.get_or_404(s, m.Recording, recording_id)
-    return repo.landmarks(s, recording_id, include_deleted)
+    return pg.of_query(s, repo.landmarks_query(recording_id, include_deleted))
 
 
 @router.post("/api/recordings/{recording_id}/landmarks", response_model=LandmarkOut,
@@ -221,12 +222,12 @@ def undo_edit(recording_id: int, body: UndoRequest, s: Session = Depends(get_ses
 # -- sub-maps, for placing landmarks --------------------------------------------------------------
 
 @router.get("/api/recordings/{recording_id}/submaps", response_model=list[SubmapOut])
-def list_submaps(recording_id: int, s: Session = Depends(get_session, scope="function")):
+def list_submaps(recording_id: int, pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     """Each sub-map's image geometry: pixel (col, row) of its PNG is at map x = origin_x +
     (col + 0.5) resolution, y = origin_y + (height - row - 0.5) resolution."""
     repo.get_or_404(s, m.Recording, recording_id)
     out = []
-    for row in repo.submap_rows(s, recording_id):
+    for row in pg.of_query(s, repo.submaps_query(recording_id)):
         i0, j0, i1, j1 = row.bounds
         half = row.grid_size // 2
         out.append({"index": row.index, "first_scan": row.first_scan, "last_scan": row.last_scan,

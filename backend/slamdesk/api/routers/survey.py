@@ -16,6 +16,7 @@ from ...store import models as m
 from ...store import repo
 from ...survey import read_references_csv, read_targets_csv, report_csv, report_html, report_pdf
 from ..deps import get_session, get_store
+from ..paging import Page, page
 from ..security import as_reviewer, as_viewer
 from ..schemas import CsvImport, SpanCreate, SpanOut, SpanUpdate, TargetCreate, TargetOut, TargetUpdate
 
@@ -35,10 +36,14 @@ def _target_out(t: m.Target, pos) -> TargetOut:
 
 
 @router.get("/api/recordings/{recording_id}/targets", response_model=list[TargetOut])
-def list_targets(recording_id: int, s: Session = Depends(get_session, scope="function")):
+def list_targets(recording_id: int, pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     _recording(s, recording_id)
+    return _targets_out(s, recording_id, pg.of_query(s, repo.targets_query(recording_id)))
+
+
+def _targets_out(s: Session, recording_id: int, rows: list[m.Target]) -> list[TargetOut]:
     pos = repo.target_positions(s, recording_id)
-    return [_target_out(t, pos[t.id]) for t in repo.targets(s, recording_id)]
+    return [_target_out(t, pos[t.id]) for t in rows]
 
 
 @router.post("/api/recordings/{recording_id}/targets", response_model=TargetOut, status_code=status.HTTP_201_CREATED)
@@ -57,7 +62,7 @@ def import_targets(recording_id: int, body: CsvImport, s: Session = Depends(get_
     until clicked), known names get the new coordinates and role. All or nothing."""
     _recording(s, recording_id)
     edits.import_targets(s, recording_id, read_targets_csv(body.csv, body.role, body.name), body.name, actor)
-    return list_targets(recording_id, s)
+    return _targets_out(s, recording_id, repo.targets(s, recording_id))
 
 
 @router.patch("/api/targets/{target_id}", response_model=TargetOut)
@@ -96,10 +101,10 @@ def _graph_version(s: Session, recording_id: int) -> int:
 
 
 @router.get("/api/recordings/{recording_id}/spans", response_model=list[SpanOut])
-def list_spans(recording_id: int, s: Session = Depends(get_session, scope="function")):
+def list_spans(recording_id: int, pg: Page = Depends(page), s: Session = Depends(get_session, scope="function")):
     """Every span measured in the current map, with its error against the reference."""
     _recording(s, recording_id)
-    return _span_outs(s, recording_id)
+    return pg.of_list(_span_outs(s, recording_id))
 
 
 @router.post("/api/recordings/{recording_id}/spans", response_model=SpanOut, status_code=status.HTTP_201_CREATED)
