@@ -2,6 +2,9 @@
 # process) on a data volume with SQLite. `docker compose --profile postgres up` adds PostgreSQL
 # and a separate worker; the app and the worker both take the database from
 # SLAMDESK_DATABASE_URL (in .env, see docs/security.md), so they never use different ones.
+# `docker compose --profile cluster up db cluster-api cluster-worker` runs the cluster instead
+# (docs/cluster.md): PostgreSQL, the API handing jobs to the task queue in it (procrastinate), and
+# SLAMDESK_WORKERS workers (default 3) taking them; the data volume is the folder they share.
 #
 # The app listens on all of the container's addresses, so it refuses to start without a user:
 #   docker compose run --rm app slamdesk users add admin --role admin
@@ -28,8 +31,29 @@ services:
     depends_on: [db]
     restart: unless-stopped
 
+  cluster-api:
+    profiles: ["cluster"]
+    build: .
+    command: ["slamdesk", "serve", "--host", "0.0.0.0", "--cluster", "--no-viewer"]
+    ports: ["127.0.0.1:8000:8000"]
+    volumes: ["slamdesk-data:/data"]
+    environment: *database
+    depends_on: [db]
+    restart: unless-stopped
+
+  cluster-worker:
+    profiles: ["cluster"]
+    build: .
+    command: ["slamdesk", "worker", "--cluster"]
+    deploy:
+      replicas: ${SLAMDESK_WORKERS:-3}
+    volumes: ["slamdesk-data:/data"]
+    environment: *database
+    depends_on: [db]
+    restart: unless-stopped
+
   db:
-    profiles: ["postgres"]
+    profiles: ["postgres", "cluster"]
     image: postgres:16
     environment:
       POSTGRES_USER: slamdesk

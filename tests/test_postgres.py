@@ -18,7 +18,7 @@ import httpx
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from apitools import BROWSER_HEADERS, api_client
 from pgserver import _free_port, postgres_server
@@ -174,4 +174,84 @@ def test_two_worker_processes_on_postgresql_run_each_job_once(pg, tmp_path, inte
             assert s.scalar(select(m.Node.id).where(m.Node.recording_id == j.recording_id).limit(1)) is not None
     # each ran in one of the two: the workers' own counts add up to the jobs
     assert sum(int(o.strip().splitlines()[-1].split()[1]) for o in outs) == 3
+    store.close()
+
+
+def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_path, intel_head):
+    """The cluster: `slamdesk serve --cluster` hands the jobs it queues to two `slamdesk worker
+    --cluster` processes through procrastinate on PostgreSQL. One is killed (SIGKILL) in the middle
+    of a slam stage: its job is resumed by the other after the stage it had finished, and both
+    jobs end with the same products, each stage committed once."""
+    url = pg.new_database()
+    data = tmp_path / "data"
+    store = Store(data, url=url)
+    (data / "incoming").mkdir(exist_ok=True)
+    (data / "incoming" / "head.clf").write_text(intel_head.read_text())
+    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_STALE_S": "6"}
+    port = _free_port()
+    log = open(tmp_path / "server.log", "w")
+    server = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
+                               "--no-viewer", "--cluster"], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    workers: dict[str, subprocess.Popen] = {}
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.time() + 60
+        while True:
+            try:
+                urllib.request.urlopen(base + "/api/health", timeout=1)
+                break
+            except OSError:
+                assert server.poll() is None and time.time() < deadline, (tmp_path / "server.log").read_text()
+                time.sleep(0.2)
+        for name in ("w1", "w2"):
+            workers[name] = subprocess.Popen(
+                [sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", name, "--data", str(data)],
+                stdout=open(tmp_path / f"{name}.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+        with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=30) as c:
+            pid = c.post("/api/projects", json={"name": "site"}).json()["id"]
+            jobs = [c.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/head.clf"}).json()["id"]
+                    for _ in range(2)]
+        # the first job's slam stage, running on one of the two: kill that worker
+        victim, deadline = None, time.time() + 120
+        while victim is None:
+            assert time.time() < deadline, "no job reached its slam stage"
+            with store.session() as s:
+                for j in s.scalars(select(m.Job).where(m.Job.id.in_(jobs))):
+                    if j.status == "running" and j.stage == "slam" and j.worker in workers:
+                        victim, killed_job = j.worker, j.id
+            time.sleep(0.05)
+        workers[victim].kill()
+        workers[victim].wait()
+        deadline = time.time() + 240
+        while True:
+            with store.session() as s:
+                rows = s.scalars(select(m.Job).where(m.Job.id.in_(jobs)).order_by(m.Job.id)).all()
+            if all(j.status in ("done", "failed", "cancelled") for j in rows) or time.time() > deadline:
+                break
+            time.sleep(0.5)
+    finally:
+        for w in workers.values():
+            w.terminate()
+        server.terminate()
+        for p in (*workers.values(), server):
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    logs = {n: (tmp_path / f"{n}.log").read_text()[-2000:] for n in workers}
+    assert [j.status for j in rows] == ["done", "done"], (rows[0].message, rows[1].message, logs)
+    killed = next(j for j in rows if j.id == killed_job)
+    other = next(n for n in workers if n != victim)
+    assert killed.worker == other and killed.attempts == 2, logs
+    for j in rows:
+        assert j.finished_stages == ["import", "slam", "loops", "optimise", "cloud"]
+    with store.session() as s:
+        counts = [(s.scalar(select(func.count()).select_from(m.Node).where(m.Node.recording_id == j.recording_id)),
+                   s.scalar(select(func.count()).select_from(m.Submap).where(m.Submap.recording_id == j.recording_id)),
+                   s.scalar(select(func.count()).select_from(m.Edge).where(m.Edge.recording_id == j.recording_id)))
+                  for j in rows]
+        resumed = s.scalars(select(m.Event).where(m.Event.entity == "job", m.Event.entity_id == killed_job)).all()
+    assert counts[0] == counts[1] and counts[0][0] > 10, counts  # the resumed job's products are whole, not doubled
+    assert len(rows[0].recording_id and {rows[0].recording_id, rows[1].recording_id}) == 2
+    assert [e.action for e in resumed].count("done") == 1
     store.close()

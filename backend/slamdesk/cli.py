@@ -140,6 +140,14 @@ def cmd_cancel(args) -> int:
 def cmd_worker(args) -> int:
     from .jobs import Worker
 
+    if args.cluster:
+        from .jobs.cluster import run_cluster_worker
+
+        store = _store(args.data)
+        print(f"cluster worker {args.name or ''} taking jobs from {store.engine.url.render_as_string(hide_password=True)}"
+              " (Ctrl-C stops)", flush=True)
+        run_cluster_worker(store, args.name, wait=not args.once)
+        return 0
     w = Worker(_store(args.data))
     if args.once:
         print(f"ran {w.run_pending()} job(s)")
@@ -154,7 +162,8 @@ def cmd_serve(args) -> int:
 
     serve(args.data, args.host, args.port, worker=not args.no_worker,
           viewer_port=None if getattr(args, "no_viewer", False) else getattr(args, "viewer_port", 8080),
-          viewer_points=getattr(args, "viewer_points", 200_000), allowed_hosts=getattr(args, "allowed_host", None))
+          viewer_points=getattr(args, "viewer_points", 200_000), allowed_hosts=getattr(args, "allowed_host", None),
+          cluster=getattr(args, "cluster", False))
     return 0
 
 
@@ -460,6 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--host", default="127.0.0.1")
     sp.add_argument("--port", type=int, default=8000)
     sp.add_argument("--no-worker", action="store_true", help="do not run jobs in this process")
+    sp.add_argument("--cluster", action="store_true", help="hand queued jobs to the cluster's workers (`slamdesk "
+                    "worker --cluster`) through the task queue in SLAMDESK_DATABASE_URL's PostgreSQL; no worker here")
     sp.add_argument("--viewer-port", type=int, default=8080, help="the 3D viewer's port (viser; the next free one "
                     "if taken)")
     sp.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
@@ -498,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("worker", help="run queued jobs (a worker outside the server)")
     data_arg(sp)
     sp.add_argument("--once", action="store_true", help="run what is queued, then exit")
+    sp.add_argument("--cluster", action="store_true", help="a worker of the cluster: take jobs from the task queue "
+                    "(procrastinate) in SLAMDESK_DATABASE_URL's PostgreSQL, on any machine")
+    sp.add_argument("--name", default=None, help="the worker's name in the jobs' records (default host:pid)")
     sp.set_defaults(func=cmd_worker)
 
     sp = sub.add_parser("demo", help="process the built-in demo and serve it in the browser")

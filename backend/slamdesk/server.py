@@ -17,7 +17,7 @@ from .viewer import MapViewer
 
 
 def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_port: int | None = 8080,
-          viewer_points: int = 200_000, allowed_hosts: list[str] | None = None) -> None:
+          viewer_points: int = 200_000, allowed_hosts: list[str] | None = None, cluster: bool = False) -> None:
     """The API and the dashboard (uvicorn), the job worker and the viser viewer, in one process."""
     store = Store(data)
     with store.session() as s:
@@ -40,7 +40,7 @@ def serve(data: str | None, host: str, port: int, worker: bool = True, viewer_po
           + ("" if has_users else "  (no users: one local user, loopback only)"))
     try:
         uvicorn.run(create_app(store, worker=worker, viewer_url=viewer_url, viewer=viewer, host=host,
-                               allowed_hosts=hosts), host=host, port=port, log_level="info")
+                               allowed_hosts=hosts, cluster=cluster), host=host, port=port, log_level="info")
     finally:
         if viewer is not None:
             viewer.stop()

@@ -16,6 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from .. import __version__
 from ..errors import Conflict, InputError, NotFound
 from ..jobs import Worker
+from ..jobs.cluster import Dispatcher
 from ..store import Store
 from ..hosts import is_loopback
 from .limits import limits
@@ -27,19 +28,23 @@ STATIC = Path(__file__).resolve().parent.parent / "static"
 
 
 def create_app(store: Store, worker: bool = True, viewer_url: str | None = None, viewer=None,
-               host: str = "127.0.0.1", allowed_hosts: set[str] | None = None) -> FastAPI:
+               host: str = "127.0.0.1", allowed_hosts: set[str] | None = None, cluster: bool = False) -> FastAPI:
     """The API; `viewer` (a MapViewer in the same process, or None) answers /api/viewer/focus.
     `host` is the address it is served on: on loopback, with no users, it runs as one local
     user; `allowed_hosts` the names it answers to (default: loopback, that address, this
-    machine's names and SLAMDESK_ALLOWED_HOSTS)."""
+    machine's names and SLAMDESK_ALLOWED_HOSTS). `cluster`: no worker here; a queued job is
+    handed to the cluster's workers through procrastinate (jobs/cluster.py)."""
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        w = Worker(store).start() if worker else None
+        w = Worker(store).start() if worker and not cluster else None
+        d = Dispatcher(store) if cluster else None
         app.state.worker = w
-        app.state.wake_worker = w.wake if w else (lambda: None)
+        app.state.wake_worker = w.wake if w else d.wake if d else (lambda: None)
         yield
         if w:
             w.stop()
+        if d:
+            d.close()
 
     app = FastAPI(title="slamdesk", version=__version__, lifespan=lifespan,
                   description="Mobile-mapping survey editor: recordings, jobs, maps, loop review.")
