@@ -22,13 +22,17 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 
-def _made_once(tmp_path_factory, name: str, *command: str) -> Path:
-    """`slamdesk COMMAND... --out OUT`, run once for the whole test run. Under pytest-xdist each
-    worker is its own session, so the folder lives in the run's temporary root that the workers
-    share: the first worker to ask makes it under a lock, the others wait for it and read it."""
+def _shared_root(tmp_path_factory) -> Path:
+    """The run's temporary root: under pytest-xdist each worker is its own session with its own
+    folder in it, and this root is the one they share (the controller's own folder)."""
     root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent
+    return root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+
+
+def _made_once(root: Path, name: str, *command: str) -> Path:
+    """`slamdesk COMMAND... --out ROOT/NAME`, run once for the whole test run: whoever asks first
+    (a worker, or the controller's head start below) makes it under a lock, the others wait for
+    it and read it."""
     out = root / name
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -42,16 +46,44 @@ def _made_once(tmp_path_factory, name: str, *command: str) -> Path:
     return out
 
 
+def _office(root: Path) -> Path:
+    return _made_once(root, "office", "simulate", "builtin:office-loop", "--seed", "1")
+
+
+def _office_map(root: Path) -> Path:
+    return _made_once(root, "office-map", "map", str(_office(root)))
+
+
+_head_start: subprocess.Popen | None = None
+
+
+def pytest_sessionstart(session):
+    """For the whole suite, the xdist controller starts making the office loop's map at once, in
+    the background: else one worker makes it when a test first needs it while the other waits."""
+    global _head_start
+    if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(session.config.option, "numprocesses", None) \
+            or session.config.args_source != pytest.Config.ArgsSource.TESTPATHS:
+        return
+    root = session.config._tmp_path_factory.getbasetemp()
+    _head_start = subprocess.Popen([sys.executable, __file__, str(root)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL, env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+
+
+def pytest_sessionfinish(session):
+    if _head_start is not None and _head_start.poll() is None:
+        _head_start.kill()
+
+
 @pytest.fixture(scope="session")
 def office(tmp_path_factory) -> Path:
     """The built-in office-loop world simulated (seed 1): a recording folder with ground truth."""
-    return _made_once(tmp_path_factory, "office", "simulate", "builtin:office-loop", "--seed", "1")
+    return _office(_shared_root(tmp_path_factory))
 
 
 @pytest.fixture(scope="session")
 def office_map(office, tmp_path_factory) -> Path:
     """`slamdesk map` on the simulated office loop: the products and the project database."""
-    return _made_once(tmp_path_factory, "office-map", "map", str(office))
+    return _office_map(_shared_root(tmp_path_factory))
 
 
 @pytest.fixture
@@ -68,3 +100,7 @@ def office_data(office_map, tmp_path) -> Path:
     for f in (office_map / "clouds").iterdir():
         os.link(f, data / "clouds" / f.name)
     return data
+
+
+if __name__ == "__main__":  # the controller's head start: python conftest.py ROOT
+    _office_map(Path(sys.argv[1]))
