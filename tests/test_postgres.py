@@ -220,6 +220,10 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
                     if j.status == "running" and j.stage == "slam" and j.worker in workers:
                         victim, killed_job = j.worker, j.id
             time.sleep(0.05)
+        with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=30) as c:
+            seen = {w["name"]: w for w in c.get("/api/workers").json()}
+        assert {"w1", "w2"} <= set(seen) and all(seen[n]["alive"] and seen[n]["kind"] == "cluster" for n in workers)
+        assert seen[victim]["job_id"] == killed_job and seen[victim]["stage"] == "slam"
         workers[victim].kill()
         workers[victim].wait()
         deadline = time.time() + 240
@@ -229,6 +233,10 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
             if all(j.status in ("done", "failed", "cancelled") for j in rows) or time.time() > deadline:
                 break
             time.sleep(0.5)
+        # the health page: the killed worker is listed as not heard from, the other as alive
+        with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=30) as c:
+            seen = {w["name"]: w for w in c.get("/api/workers").json()}
+        assert not seen[victim]["alive"] and seen[next(n for n in workers if n != victim)]["alive"], seen
     finally:
         for w in workers.values():
             w.terminate()

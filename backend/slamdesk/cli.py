@@ -148,7 +148,7 @@ def cmd_worker(args) -> int:
               " (Ctrl-C stops)", flush=True)
         run_cluster_worker(store, args.name, wait=not args.once)
         return 0
-    w = Worker(_store(args.data))
+    w = Worker(_store(args.data), name=args.name, kind="standalone")
     if args.once:
         print(f"ran {w.run_pending()} job(s)")
         return 0

@@ -81,6 +81,7 @@ export const api = {
   recordings: (project_id: number) =>
     every((offset) => client.GET("/api/projects/{project_id}/recordings", { params: { path: { project_id }, query: { offset } } })),
   jobs: (project_id: number) => every((offset) => client.GET("/api/jobs", { params: { query: { project_id, offset } } })),
+  workers: () => every((offset) => client.GET("/api/workers", { params: { query: { offset } } })),
   cancel: (job_id: number) => ok(client.POST("/api/jobs/{job_id}/cancel", { params: { path: { job_id } } })),
   importPath: (project_id: number, path: string) =>
     ok(client.POST("/api/projects/{project_id}/recordings/import", { params: { path: { project_id } }, body: { path } })),

@@ -52,16 +52,28 @@ export function follow(job: Job) {
     es.close();
     streams.delete(job.id);
     api.jobs(job.project_id).then((js) => js.filter((j) => j.id === job.id).forEach(jobRow)).catch(showError);
+    loadWorkers().catch(showError);
     for (const l of listeners) l(job);
   });
   es.onerror = () => { es.close(); streams.delete(job.id); setTimeout(() => loadJobs(job.project_id), 2000); };
 }
 
-/** The project's jobs, the running ones followed. */
+/** The project's jobs, the running ones followed; the workers that run them under the table. */
 export async function loadJobs(projectId: number) {
   $<HTMLTableElement>("#jobs").tBodies[0].replaceChildren();
   for (const j of await api.jobs(projectId)) {
     jobRow(j);
     follow(j);
   }
+  await loadWorkers();
+}
+
+/** One line: each worker, what it runs, and the ones not heard from (their jobs go to another). */
+export async function loadWorkers() {
+  const ws = await api.workers();
+  const p = $<HTMLParagraphElement>("#workers");
+  p.textContent = ws.length === 0 ? "Workers: none running (jobs wait in the queue)" : "Workers: " + ws.map((w) =>
+    !w.alive ? `${w.name} (${w.kind}, not heard from since ${new Date(w.seen_at).toLocaleTimeString()})`
+      : w.job_id ? `${w.name} (${w.kind}, job ${w.job_id}: ${w.stage ?? ""} ${Math.round(100 * (w.fraction ?? 0))}%)`
+        : `${w.name} (${w.kind}, idle)`).join(" · ");
 }

@@ -15,6 +15,9 @@ def test_create_project_import_and_follow_the_job(server, page, intel_head_in):
     page.click("#import-path button")
     row = page.locator("#jobs tbody tr").first
     expect(row).to_have_attribute("data-status", "done", timeout=60_000)
+    # the worker that ran it, in the server's process, listed under the jobs (the health list)
+    expect(page.locator("#workers")).to_contain_text("(embedded, idle)")
+    assert db_worker(server["data"]) == "embedded"
     expect(page.locator("#recordings tbody tr")).to_have_count(1)
     expect(page.locator("#recordings tbody tr td").nth(1)).to_have_text("intel-head")
     # the click changed the database: a recording, made by the named reviewer
@@ -40,3 +43,7 @@ def test_bad_import_shows_the_error(server, page):
     page.fill("#import-path input[name=path]", "/etc/passwd")
     page.click("#import-path button")
     expect(page.locator("#error")).to_contain_text("outside incoming/ of the data folder")
+
+
+def db_worker(data) -> str:
+    return sqlite3.connect(data / "project.sqlite").execute("select kind from worker_seen").fetchone()[0]

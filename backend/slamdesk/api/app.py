@@ -20,7 +20,7 @@ from ..jobs.cluster import Dispatcher
 from ..store import Store
 from ..hosts import is_loopback
 from .limits import limits
-from .routers import auth, jobs, projects, recordings, review, survey
+from .routers import auth, jobs, projects, recordings, review, survey, workers
 from .security import RequestGuard, as_reviewer, as_viewer, default_allowed_hosts
 from .schemas import Health, ViewerAddress, ViewerFocus, ViewerFocusOut
 
@@ -111,6 +111,7 @@ def create_app(store: Store, worker: bool = True, viewer_url: str | None = None,
     app.include_router(jobs.router)
     app.include_router(review.router)
     app.include_router(survey.router)
+    app.include_router(workers.router)
 
     if (STATIC / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")

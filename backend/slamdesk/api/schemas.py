@@ -107,6 +107,19 @@ class Health(Out):
     worker: bool
 
 
+class WorkerOut(Out):
+    """A job worker: alive while its heartbeat is fresh; the job it runs now, if any."""
+    name: str
+    kind: str
+    host: str
+    started_at: datetime
+    seen_at: datetime
+    alive: bool
+    job_id: int | None = None
+    stage: str | None = None
+    fraction: float | None = None
+
+
 class LoginRequest(Body):
     name: str = Field(min_length=1, max_length=100)
     password: str = Field(min_length=1, max_length=1000)

@@ -21,7 +21,7 @@ from sqlalchemy.engine import make_url
 from ..store import Store
 from ..store import models as m
 from .pipeline import run_job
-from .worker import STALE_S, recover_interrupted
+from .worker import STALE_S, Presence, recover_interrupted
 
 log = logging.getLogger("slamdesk.cluster")
 QUEUE = "slamdesk"
@@ -134,6 +134,7 @@ def run_cluster_worker(store: Store, name: str | None = None, wait: bool = True)
     name = name or f"{socket.gethostname()}:{os.getpid()}"
     with app.open():
         defer_queued(store, app)
-    app.run_worker(queues=[QUEUE], name=name, concurrency=1, wait=wait, listen_notify=True,
+    with Presence(store, name, "cluster"):
+        app.run_worker(queues=[QUEUE], name=name, concurrency=1, wait=wait, listen_notify=True,
                        additional_context={"name": name}, update_heartbeat_interval=HEARTBEAT_S,
                        stalled_worker_timeout=STALE_S, delete_jobs="successful")

@@ -17,6 +17,7 @@ from sqlalchemy import or_, select
 
 from ..store import Store
 from ..store import models as m
+from ..store import repo
 from ..store.models import utcnow
 from .pipeline import HEARTBEAT_S, run_job
 
@@ -65,11 +66,47 @@ def sweep_scratch(store: Store, max_age_s: float = 3600.0) -> list[str]:
     return removed
 
 
+class Presence:
+    """This worker's row among the workers seen (the health page), kept fresh by a thread every
+    HEARTBEAT_S while it runs, removed when it stops; a killed worker's row stays, not seen since."""
+
+    def __init__(self, store: Store, name: str, kind: str):
+        self.store, self.name, self.kind = store, name, kind
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_S):
+            try:
+                with self.store.session() as s:
+                    repo.worker_alive(s, self.name)
+            except Exception as e:  # a busy database: the next beat retries
+                log.warning("worker %s: heartbeat not written (%s)", self.name, e)
+
+    def __enter__(self) -> "Presence":
+        with self.store.session() as s:
+            repo.worker_started(s, self.name, self.kind, socket.gethostname(), os.getpid())
+        self._thread = threading.Thread(target=self._beat, name="slamdesk-presence", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(5)
+        try:
+            with self.store.session() as s:
+                repo.worker_stopped(s, self.name)
+        except Exception:
+            log.exception("worker %s: removing its row", self.name)
+
+
 class Worker:
-    def __init__(self, store: Store, poll_s: float = 0.5, name: str | None = None):
+    def __init__(self, store: Store, poll_s: float = 0.5, name: str | None = None, kind: str = "embedded"):
         self.store = store
         self.poll_s = poll_s
         self.name = name or f"{socket.gethostname()}:{os.getpid()}"
+        self.kind = kind
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
@@ -100,13 +137,14 @@ class Worker:
                 log.info("removed %d leftover scratch folders and uploads", len(removed))
         except Exception:
             log.exception("sweeping the scratch folders")
-        while not self._stop.is_set():
-            try:
-                self.run_pending()
-            except Exception:
-                log.exception("worker loop")
-            self._wake.wait(self.poll_s)
-            self._wake.clear()
+        with Presence(self.store, self.name, self.kind):
+            while not self._stop.is_set():
+                try:
+                    self.run_pending()
+                except Exception:
+                    log.exception("worker loop")
+                self._wake.wait(self.poll_s)
+                self._wake.clear()
 
     def start(self) -> "Worker":
         self._thread = threading.Thread(target=self.loop, name="slamdesk-worker", daemon=True)

@@ -3,6 +3,7 @@ algorithm dataclasses and the tables)."""
 
 from __future__ import annotations
 
+from datetime import timedelta
 from typing import TYPE_CHECKING, TypeVar, cast
 
 import numpy as np
@@ -482,3 +483,28 @@ def change_marks(s: Session) -> tuple[int, int]:
     event = s.scalar(select(m.Event.id).order_by(m.Event.id.desc())) or 0
     job = s.scalar(select(m.Job.id).where(m.Job.status == "done").order_by(m.Job.id.desc())) or 0
     return int(event), int(job)
+
+
+# -- workers seen (the health page) -------------------------------------------------------------
+
+def worker_started(s: Session, name: str, kind: str, host: str, pid: int, forget_after_s: float = 7 * 86400) -> None:
+    """A worker's row, written anew on its start; rows unseen for a week are dropped."""
+    now = m.utcnow()
+    s.execute(delete(m.WorkerSeen).where(or_(m.WorkerSeen.name == name,
+                                             m.WorkerSeen.seen_at < now - timedelta(seconds=forget_after_s))))
+    s.add(m.WorkerSeen(name=name, kind=kind, host=host, pid=pid, started_at=now, seen_at=now))
+
+
+def worker_alive(s: Session, name: str) -> None:
+    s.execute(update(m.WorkerSeen).where(m.WorkerSeen.name == name).values(seen_at=m.utcnow()))
+
+
+def worker_stopped(s: Session, name: str) -> None:
+    s.execute(delete(m.WorkerSeen).where(m.WorkerSeen.name == name))
+
+
+def workers_seen(s: Session) -> list[tuple[m.WorkerSeen, m.Job | None]]:
+    """Every worker seen, with the job it runs now (None: idle, or dead)."""
+    rows = list(s.scalars(select(m.WorkerSeen).order_by(m.WorkerSeen.name)))
+    running = {j.worker: j for j in s.scalars(select(m.Job).where(m.Job.status == "running"))}
+    return [(w, running.get(w.name)) for w in rows]
