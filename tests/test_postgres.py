@@ -263,3 +263,41 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
     assert len(rows[0].recording_id and {rows[0].recording_id, rows[1].recording_id}) == 2
     assert [e.action for e in resumed].count("done") == 1
     store.close()
+
+
+def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_head):
+    """A cancel asked through the API stops the stage a cluster worker (another process, as if
+    on another machine) is running, at its next progress report."""
+    url = pg.new_database()
+    data = tmp_path / "data"
+    store = Store(data, url=url)
+    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_STALE_S": "6"}
+    worker = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", "far",
+                               "--data", str(data)], stdout=open(tmp_path / "far.log", "w"),
+                              stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    try:
+        with store.session() as s:
+            project = m.Project(name="site")
+            s.add(project)
+            s.flush()
+            pid = project.id
+        job_id = create_job(store, pid, input_path=str(intel_head), stages_=["import", "slam"])
+        with api_client(store, worker=False, cluster=True) as c:  # the API's side defers the task
+            c.app.state.wake_worker()
+            deadline = time.time() + 120
+            while c.get(f"/api/jobs/{job_id}").json()["stage"] != "slam":
+                assert time.time() < deadline, (tmp_path / "far.log").read_text()[-2000:]
+                time.sleep(0.05)
+            assert c.post(f"/api/jobs/{job_id}/cancel").json()["status"] == "running"
+            while (job := c.get(f"/api/jobs/{job_id}").json())["status"] == "running":
+                assert time.time() < deadline + 60
+                time.sleep(0.1)
+    finally:
+        worker.terminate()
+        worker.wait(20)
+    assert job["status"] == "cancelled" and job["finished_stages"] == ["import"], job
+    with store.session() as s:  # the slam stage it stopped wrote nothing
+        assert s.get(m.Job, job_id).worker == "far"
+        rec = s.get(m.Job, job_id).recording_id
+        assert s.scalar(select(func.count()).select_from(m.Node).where(m.Node.recording_id == rec)) == 0
+    store.close()

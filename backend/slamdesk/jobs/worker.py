@@ -119,7 +119,7 @@ class Worker:
             return s.scalars(select(m.Job.id).where(m.Job.status == "queued").order_by(m.Job.id)).first()
 
     def run_pending(self) -> int:
-        """Run queued jobs until none is left; returns how many ran."""
+        """Run queued jobs until none is left; returns how many this worker ran."""
         n = 0
         while not self._stop.is_set():
             recover_interrupted(self.store)
@@ -127,8 +127,11 @@ class Worker:
             if job_id is None:
                 return n
             status = run_job(self.store, job_id, worker=self.name)
-            log.info("job %s %s", job_id, status)
-            n += 1
+            with self.store.session() as s:
+                ran = s.scalar(select(m.Job.worker).where(m.Job.id == job_id)) == self.name
+            if ran:  # not taken by another worker between the two
+                log.info("job %s %s", job_id, status)
+                n += 1
         return n
 
     def loop(self) -> None:
