@@ -301,3 +301,70 @@ def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_
         rec = s.get(m.Job, job_id).recording_id
         assert s.scalar(select(func.count()).select_from(m.Node).where(m.Node.recording_id == rec)) == 0
     store.close()
+
+
+def test_workers_with_their_own_data_folders_share_the_files_through_the_object_store(pg, tmp_path, office):
+    """The API and two cluster workers each keep a data folder of their own, as on three machines;
+    the files go through the object store (SLAMDESK_OBJECTS; here a folder they all reach,
+    file://, as a shared mount would be). The office loop imported through the API is mapped on a
+    worker that had none of it, and its cloud downloads from the API, which never had it either."""
+    import shutil
+
+    from plyfile import PlyData
+
+    url = pg.new_database()
+    objects = tmp_path / "objects"
+    objects.mkdir()
+    api_data, worker_data = tmp_path / "api", {n: tmp_path / n for n in ("w1", "w2")}
+    shutil.copytree(office, api_data / "incoming" / "office-loop")
+    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_OBJECTS": f"file://{objects}",
+           "SLAMDESK_STALE_S": "6"}
+    port = _free_port()
+    server = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(api_data), "--port",
+                               str(port), "--no-viewer", "--cluster"], stdout=open(tmp_path / "server.log", "w"),
+                              stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    workers = [subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", n, "--data",
+                                 str(d)], stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT,
+                                cwd=ROOT, env=env) for n, d in worker_data.items()]
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.time() + 60
+        while True:
+            try:
+                urllib.request.urlopen(base + "/api/health", timeout=1)
+                break
+            except OSError:
+                assert server.poll() is None and time.time() < deadline, (tmp_path / "server.log").read_text()
+                time.sleep(0.2)
+        with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=120) as c:
+            pid = c.post("/api/projects", json={"name": "site"}).json()["id"]
+            job_id = c.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/office-loop"}).json()["id"]
+            deadline = time.time() + 400
+            while (job := c.get(f"/api/jobs/{job_id}").json())["status"] not in ("done", "failed", "cancelled"):
+                assert time.time() < deadline, job
+                time.sleep(0.5)
+            assert job["status"] == "done", (job, {n: (tmp_path / f"{n}.log").read_text()[-2000:] for n in worker_data})
+            rid = job["recording_id"]
+            folder = c.get(f"/api/recordings/{rid}").json()
+            assert not (api_data / "recordings").exists()  # the API machine has not needed the scans yet
+            r = c.get(f"/api/recordings/{rid}/exports/cloud.ply")
+            assert r.status_code == 200, r.text
+            summary = c.get(f"/api/recordings/{rid}/cloud").json()
+    finally:
+        for p in (*workers, server):
+            p.terminate()
+        for p in (*workers, server):
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    (tmp_path / "cloud.ply").write_bytes(r.content)
+    ply = PlyData.read(str(tmp_path / "cloud.ply"))
+    assert ply["vertex"].count == summary["num_points"] > 1_000_000
+    with Store(api_data, url=url).session() as s:
+        job_row = s.get(m.Job, job_id)
+        rec = s.get(m.Recording, rid)
+    ran_on = worker_data[job_row.worker]
+    assert (ran_on / rec.folder / "recording.json").is_file()  # fetched its input, wrote the folder
+    assert (objects / rec.folder / "recording.json").is_file() and (objects / (rec.folder + ".whole")).is_file()
+    assert not (api_data / rec.folder).exists() and folder["id"] == rid

@@ -49,7 +49,7 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
         if any(p in CLOUD_PRODUCTS for p in only):
             cloud_row = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == recording_id)
                                   .order_by(m.Cloud.id.desc())).first()
-            cloud_file = store.path(cloud_row.path) if cloud_row is not None else None
+            cloud_file = store.local(cloud_row.path) if cloud_row is not None else None
     if submaps:
         grid = fuse(submaps, grid_spec(config.map))
         write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold)

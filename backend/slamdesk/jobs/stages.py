@@ -32,7 +32,7 @@ def stage_import(ctx: StageContext) -> None:
         src, options = job.input_path, dict(job.input_options or {})
     if not src:
         raise InputError("job", "has no input path to import", field="input_path")
-    src_path = Path(src) if Path(src).is_absolute() else ctx.store.path(src)
+    src_path = Path(src) if Path(src).is_absolute() else ctx.store.local(src)
     ctx.store.refuse_database(src_path, src, "input_path")
     if "image_dir" in options:
         raise InputError("job", "the import stage chooses where a bag's images go; image_dir is not an option",
@@ -47,6 +47,7 @@ def stage_import(ctx: StageContext) -> None:
         ctx.progress(0.6, f"read {rec.horizontal.num_scans} scans; writing the recording folder")
         rel = f"recordings/{uuid.uuid4().hex[:12]}-{slug(rec.name)}"
         folder = write_recording_folder(rec, ctx.store.path(rel))
+        ctx.store.publish(rel)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     source = ctx.store.relative(src_path)
@@ -183,6 +184,7 @@ def stage_cloud(ctx: StageContext) -> None:
     path = ctx.store.path(rel)
     path.parent.mkdir(parents=True, exist_ok=True)
     cloud.save(path)
+    ctx.store.publish(rel)
     lo = cloud.xyz.min(axis=0).tolist() if len(cloud) else [0.0] * 3
     hi = cloud.xyz.max(axis=0).tolist() if len(cloud) else [0.0] * 3
     summary = {**stats, "points": len(cloud), "coloured_points": int(cloud.coloured.sum()), "bounds_min": lo,

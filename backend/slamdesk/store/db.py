@@ -12,6 +12,8 @@ from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from .objects import objects_from_env
+
 MIGRATIONS = Path(__file__).parent / "migrations"
 DB_FILE = "project.sqlite"
 # where files to import by path are put (copied, mounted): the API imports from here only
@@ -92,6 +94,7 @@ class Store:
         if migrate_schema:
             migrate(self.engine)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self.objects = objects_from_env()
 
     @contextmanager
     def session(self) -> Iterator[Session]:
@@ -108,6 +111,19 @@ class Store:
 
     def path(self, rel: str) -> Path:
         return self.data_dir / rel
+
+    def local(self, rel: str) -> Path:
+        """A file or folder of the data folder to read: fetched from the object store first if
+        another machine wrote it (objects.py); the path either way."""
+        p = self.data_dir / rel
+        if self.objects is not None and not p.exists():
+            self.objects.fetch(rel, p)
+        return p
+
+    def publish(self, rel: str) -> None:
+        """Make a file or folder just written here readable on the other machines."""
+        if self.objects is not None:
+            self.objects.publish(self.data_dir / rel, rel)
 
     def relative(self, path: str | Path | None) -> str | None:
         """A path as the API shows it: relative to the data folder, or only its name if it lies

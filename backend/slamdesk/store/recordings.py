@@ -13,7 +13,7 @@ from . import repo
 def load_recording_of(store, recording_id: int):
     with store.session() as s:
         row = repo.get_or_404(s, m.Recording, recording_id)
-        folder = store.path(row.folder)
+        folder = store.local(row.folder)
     return read_recording_folder(folder)
 
 
@@ -27,7 +27,7 @@ def cached_recording(store, recording_id: int):
     folder takes seconds. Keyed by the folder and its recording.json's mtime, so a re-imported
     folder is read again. The stages read their own (`load_recording_of`)."""
     with store.session() as s:
-        folder = store.path(repo.get_or_404(s, m.Recording, recording_id).folder)
+        folder = store.local(repo.get_or_404(s, m.Recording, recording_id).folder)
     meta = folder / "recording.json"
     key = (str(folder), meta.stat().st_mtime if meta.exists() else 0.0)
     with _recordings_lock:  # requests run in a thread pool: one reads, the others wait for it

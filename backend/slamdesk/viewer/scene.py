@@ -103,7 +103,7 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
         weak = [(w.id, w.status, poses[w.first_scan:min(w.last_scan, len(poses) - 1) + 1, :2])
                 for w in repo.load_weak_stretches(s, recording_id)]
         cloud_row = repo.newest_cloud(s, recording_id)
-        cloud_path = store.path(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
+        cloud_path = store.local(cloud_row.path) if cloud_row is not None and cloud_row.num_points else None
     seg = {k: (np.array([[[a[0], a[1], 0.0], [b[0], b[1], 0.0]] for a, b in v]) if v else np.zeros((0, 2, 3)))
            for k, v in edges.items()}
     cams = np.zeros((0, 3))
