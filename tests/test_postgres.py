@@ -90,12 +90,13 @@ def test_the_office_loop_copied_into_postgresql_answers_as_before(pg_office, off
     sqlite.close()
 
 
-def _serve(data: Path, url: str, tmp_path: Path):
+def _serve(data: Path, url: str, tmp_path: Path, mode: str = "--no-worker", env: dict | None = None):
+    """`slamdesk serve` on the database at `url`, started and answering; (process, base URL)."""
     port = _free_port()
     log = open(tmp_path / "server.log", "w")
     proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
-                             "--no-viewer", "--no-worker"], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                            env={**os.environ, "SLAMDESK_DATABASE_URL": url})
+                             "--no-viewer", mode], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
+                            env={**os.environ, **(env or {}), "SLAMDESK_DATABASE_URL": url})
     base = f"http://127.0.0.1:{port}"
     deadline = time.time() + 60
     while True:
@@ -188,21 +189,9 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
     (data / "incoming").mkdir(exist_ok=True)
     (data / "incoming" / "head.clf").write_text(intel_head.read_text())
     env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_STALE_S": "6"}
-    port = _free_port()
-    log = open(tmp_path / "server.log", "w")
-    server = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
-                               "--no-viewer", "--cluster"], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    server, base = _serve(data, url, tmp_path, "--cluster", env)
     workers: dict[str, subprocess.Popen] = {}
     try:
-        base = f"http://127.0.0.1:{port}"
-        deadline = time.time() + 60
-        while True:
-            try:
-                urllib.request.urlopen(base + "/api/health", timeout=1)
-                break
-            except OSError:
-                assert server.poll() is None and time.time() < deadline, (tmp_path / "server.log").read_text()
-                time.sleep(0.2)
         for name in ("w1", "w2"):
             workers[name] = subprocess.Popen(
                 [sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", name, "--data", str(data)],
@@ -319,23 +308,11 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
     shutil.copytree(office, api_data / "incoming" / "office-loop")
     env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_OBJECTS": f"file://{objects}",
            "SLAMDESK_STALE_S": "6"}
-    port = _free_port()
-    server = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(api_data), "--port",
-                               str(port), "--no-viewer", "--cluster"], stdout=open(tmp_path / "server.log", "w"),
-                              stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    server, base = _serve(api_data, url, tmp_path, "--cluster", env)
     workers = [subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", n, "--data",
                                  str(d)], stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT,
                                 cwd=ROOT, env=env) for n, d in worker_data.items()]
     try:
-        base = f"http://127.0.0.1:{port}"
-        deadline = time.time() + 60
-        while True:
-            try:
-                urllib.request.urlopen(base + "/api/health", timeout=1)
-                break
-            except OSError:
-                assert server.poll() is None and time.time() < deadline, (tmp_path / "server.log").read_text()
-                time.sleep(0.2)
         with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=120) as c:
             pid = c.post("/api/projects", json={"name": "site"}).json()["id"]
             job_id = c.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/office-loop"}).json()["id"]
