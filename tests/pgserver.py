@@ -1,6 +1,8 @@
 """A private PostgreSQL server for the tests and benchmarks that need a real one: its own cluster
 in a temporary folder, on a loopback port with a password, stopped and removed at the end. The
-server comes from Debian's postgresql package (scripts/setup.sh installs it)."""
+server comes from Debian's postgresql package (scripts/setup.sh installs it). Also the cluster's
+slamdesk processes on it (`serve`, `worker --cluster`), as the tests and bench/cluster_load.py
+start them."""
 
 from __future__ import annotations
 
@@ -9,11 +11,16 @@ import secrets
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
+import time
+import urllib.request
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def server_bin() -> Path | None:
@@ -85,3 +92,54 @@ def postgres_server() -> Iterator[Server]:
             subprocess.run([*prefix, str(bin_dir / "pg_ctl"), "-D", str(db), "-m", "immediate", "-w", "stop"],
                            capture_output=True)
         shutil.rmtree(root, ignore_errors=True)
+
+
+def serve(data: Path, url: str, log: Path, mode: str = "--no-worker",
+          env: dict | None = None) -> tuple[subprocess.Popen, str]:
+    """`slamdesk serve` on the database at `url`, started and answering; (process, base URL)."""
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
+                             "--no-viewer", mode], stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
+                            env={**os.environ, **(env or {}), "SLAMDESK_DATABASE_URL": url})
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 60
+    while True:
+        try:
+            urllib.request.urlopen(base + "/api/health", timeout=1)
+            return proc, base
+        except OSError:
+            if proc.poll() is not None or time.time() > deadline:
+                proc.kill()
+                raise RuntimeError(log.read_text())
+            time.sleep(0.2)
+
+
+def cluster_worker(name: str, data: Path, log: Path, env: dict) -> subprocess.Popen:
+    """`slamdesk worker --cluster` named `name` with its own data folder."""
+    return subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", name,
+                             "--data", str(data)], stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
+                            env={**os.environ, **env})
+
+
+def wait_alive(base: str, names, timeout: float = 120) -> None:
+    """Until GET /api/workers lists every worker named as alive (started, heartbeat written)."""
+    import httpx
+
+    deadline = time.time() + timeout
+    while {w["name"] for w in httpx.get(base + "/api/workers", headers={"X-Requested-With": "slamdesk"},
+                                        timeout=30).json() if w["alive"]} < set(names):
+        if time.time() > deadline:
+            raise RuntimeError(f"workers {sorted(names)} not all alive after {timeout:.0f} s")
+        time.sleep(0.3)
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    """Ask each to stop, then kill what has not after 20 s."""
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-import urllib.request
 from pathlib import Path
 
 import httpx
@@ -21,7 +20,7 @@ from alembic.migration import MigrationContext
 from sqlalchemy import func, select
 
 from apitools import BROWSER_HEADERS, api_client
-from pgserver import _free_port, postgres_server
+from pgserver import cluster_worker, postgres_server, serve, stop, wait_alive
 from slamdesk.jobs import create_job
 from slamdesk.store import Store
 from slamdesk.store import models as m
@@ -91,23 +90,7 @@ def test_the_office_loop_copied_into_postgresql_answers_as_before(pg_office, off
 
 
 def _serve(data: Path, url: str, tmp_path: Path, mode: str = "--no-worker", env: dict | None = None):
-    """`slamdesk serve` on the database at `url`, started and answering; (process, base URL)."""
-    port = _free_port()
-    log = open(tmp_path / "server.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
-                             "--no-viewer", mode], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                            env={**os.environ, **(env or {}), "SLAMDESK_DATABASE_URL": url})
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 60
-    while True:
-        try:
-            urllib.request.urlopen(base + "/api/health", timeout=1)
-            return proc, base
-        except OSError:
-            if proc.poll() is not None or time.time() > deadline:
-                proc.kill()
-                raise RuntimeError((tmp_path / "server.log").read_text())
-            time.sleep(0.2)
+    return serve(data, url, tmp_path / "server.log", mode, env)
 
 
 def test_reviewers_deciding_one_candidate_at_once_on_postgresql(pg_office, office_data, tmp_path):
@@ -193,9 +176,8 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
     workers: dict[str, subprocess.Popen] = {}
     try:
         for name in ("w1", "w2"):
-            workers[name] = subprocess.Popen(
-                [sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", name, "--data", str(data)],
-                stdout=open(tmp_path / f"{name}.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+            workers[name] = cluster_worker(name, data, tmp_path / f"{name}.log", env)
+        wait_alive(base, workers)  # both can take the first job
         with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=30) as c:
             pid = c.post("/api/projects", json={"name": "site"}).json()["id"]
             jobs = [c.post(f"/api/projects/{pid}/recordings/import", json={"path": "incoming/head.clf"}).json()["id"]
@@ -227,14 +209,7 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
             seen = {w["name"]: w for w in c.get("/api/workers").json()}
         assert not seen[victim]["alive"] and seen[next(n for n in workers if n != victim)]["alive"], seen
     finally:
-        for w in workers.values():
-            w.terminate()
-        server.terminate()
-        for p in (*workers.values(), server):
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(*workers.values(), server)
     logs = {n: (tmp_path / f"{n}.log").read_text()[-2000:] for n in workers}
     assert [j.status for j in rows] == ["done", "done"], (rows[0].message, rows[1].message, logs)
     killed = next(j for j in rows if j.id == killed_job)
@@ -261,9 +236,7 @@ def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_
     data = tmp_path / "data"
     store = Store(data, url=url)
     env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_STALE_S": "6"}
-    worker = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", "far",
-                               "--data", str(data)], stdout=open(tmp_path / "far.log", "w"),
-                              stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    worker = cluster_worker("far", data, tmp_path / "far.log", env)
     try:
         with store.session() as s:
             project = m.Project(name="site")
@@ -282,8 +255,7 @@ def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_
                 assert time.time() < deadline + 60
                 time.sleep(0.1)
     finally:
-        worker.terminate()
-        worker.wait(20)
+        stop(worker)
     assert job["status"] == "cancelled" and job["finished_stages"] == ["import"], job
     with store.session() as s:  # the slam stage it stopped wrote nothing
         assert s.get(m.Job, job_id).worker == "far"
@@ -309,9 +281,7 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
     env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_OBJECTS": f"file://{objects}",
            "SLAMDESK_STALE_S": "6"}
     server, base = _serve(api_data, url, tmp_path, "--cluster", env)
-    workers = [subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--name", n, "--data",
-                                 str(d)], stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT,
-                                cwd=ROOT, env=env) for n, d in worker_data.items()]
+    workers = [cluster_worker(n, d, tmp_path / f"{n}.log", env) for n, d in worker_data.items()]
     try:
         with httpx.Client(base_url=base, headers=BROWSER_HEADERS, timeout=120) as c:
             pid = c.post("/api/projects", json={"name": "site"}).json()["id"]
@@ -328,13 +298,7 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
             assert r.status_code == 200, r.text
             summary = c.get(f"/api/recordings/{rid}/cloud").json()
     finally:
-        for p in (*workers, server):
-            p.terminate()
-        for p in (*workers, server):
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(*workers, server)
     (tmp_path / "cloud.ply").write_bytes(r.content)
     ply = PlyData.read(str(tmp_path / "cloud.ply"))
     assert ply["vertex"].count == summary["num_points"] > 1_000_000
