@@ -89,6 +89,14 @@ def test_errors_are_one_line_and_non_zero(tmp_path):
     cfg.write_text('{"map": {"resolution": -1}}')
     r = slamdesk("map", INTEL, "--out", tmp_path / "o2", "--config", cfg)
     assert r.returncode == 2 and "field map.resolution" in r.stderr
+    # a worker's machine file: a wrong value or a stray table is named, and no worker starts
+    wcfg = tmp_path / "worker.toml"
+    for text, said in (('[worker]\nstale_s = -3\n', "field worker.stale_s"),
+                       ('[worker]\nname = "a"\n[slam]\nparticles = 3\n', "one [worker] table"),
+                       ('[worker]\nobjects = "s3://b"\npassword = "x"\n', "field worker.password")):
+        wcfg.write_text(text)
+        r = slamdesk("worker", "--cluster", "--config", wcfg)
+        assert r.returncode == 2 and said in r.stderr and "worker.toml" in r.stderr, r.stderr
 
 
 def test_import_and_jobs(tmp_path, intel_head):

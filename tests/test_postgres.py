@@ -231,12 +231,17 @@ def test_a_cluster_worker_killed_mid_stage_leaves_its_job_to_another(pg, tmp_pat
 
 def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_head):
     """A cancel asked through the API stops the stage a cluster worker (another process, as if
-    on another machine) is running, at its next progress report."""
+    on another machine, started from its config file alone) is running, at its next progress report."""
     url = pg.new_database()
     data = tmp_path / "data"
     store = Store(data, url=url)
-    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_STALE_S": "6"}
-    worker = cluster_worker("far", data, tmp_path / "far.log", env)
+    # the worker as a deployment starts it: everything from its config file, nothing in its environment
+    (tmp_path / "far.toml").write_text(f'[worker]\nname = "far"\ndata = "{tmp_path / "far"}"\n'
+                                       f'database_url = "{url}"\nstale_s = 6\n')
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SLAMDESK_")}
+    worker = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "worker", "--cluster", "--config",
+                               str(tmp_path / "far.toml")], stdout=open(tmp_path / "far.log", "w"),
+                              stderr=subprocess.STDOUT, cwd=ROOT, env=env)
     try:
         with store.session() as s:
             project = m.Project(name="site")

@@ -138,6 +138,15 @@ def cmd_cancel(args) -> int:
 
 
 def cmd_worker(args) -> int:
+    import os
+
+    if args.config:
+        from .config import load_worker_config
+
+        cfg = load_worker_config(args.config)
+        for key, value in cfg.environment().items():  # before the job modules read them
+            os.environ.setdefault(key, value)
+        args.name = args.name or cfg.name
     from .jobs import Worker
 
     if args.cluster:
@@ -512,6 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--cluster", action="store_true", help="a worker of the cluster: take jobs from the task queue "
                     "(procrastinate) in SLAMDESK_DATABASE_URL's PostgreSQL, on any machine")
     sp.add_argument("--name", default=None, help="the worker's name in the jobs' records (default host:pid)")
+    sp.add_argument("--config", metavar="FILE", help="a TOML or JSON file whose [worker] table sets name, data, "
+                    "database_url, objects, stale_s (the environment and the options above win over it)")
     sp.set_defaults(func=cmd_worker)
 
     sp = sub.add_parser("demo", help="process the built-in demo and serve it in the browser")

@@ -219,11 +219,8 @@ class PipelineConfig(_Section):
     cloud: CloudConfig = CloudConfig()
 
 
-def load_config(path: str | Path | None) -> PipelineConfig:
-    """Read a JSON or TOML config file; missing keys take their defaults."""
-    if path is None:
-        return PipelineConfig()
-    path = Path(path)
+def _read_table(path: Path) -> dict:
+    """A JSON or TOML file's top-level table; an InputError naming the file and line if it is not one."""
     try:
         text = path.read_text()
     except OSError as e:
@@ -234,8 +231,50 @@ def load_config(path: str | Path | None) -> PipelineConfig:
         raise InputError(path, f"is not valid JSON: {e.msg}", line=e.lineno) from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(path, f"is not valid TOML: {e}") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "must hold a table (a JSON object) at its top")
+    return data
+
+
+def _validate(model: type[BaseModel], data: dict, path: Path, table: tuple[str, ...] = ()):
     try:
-        return PipelineConfig.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as e:
         err = e.errors()[0]
-        raise InputError(path, err["msg"], field=".".join(str(x) for x in err["loc"])) from None
+        raise InputError(path, err["msg"], field=".".join(str(x) for x in (*table, *err["loc"]))) from None
+
+
+def load_config(path: str | Path | None) -> PipelineConfig:
+    """Read a JSON or TOML config file; missing keys take their defaults."""
+    if path is None:
+        return PipelineConfig()
+    path = Path(path)
+    return _validate(PipelineConfig, _read_table(path), path)
+
+
+class WorkerConfig(_Section):
+    """A cluster worker's machine settings (`slamdesk worker --cluster --config FILE`, its
+    [worker] table). Each is the environment variable named beside it, which a set variable
+    overrides: the file is what a deployment writes once per machine."""
+
+    name: str | None = Field(None, max_length=200, description="the worker's name in the jobs' records")
+    data: Path | None = Field(None, description="this machine's data folder (SLAMDESK_DATA)")
+    database_url: str | None = Field(None, description="the cluster's PostgreSQL (SLAMDESK_DATABASE_URL); keep "
+                                     "its password in ~/.pgpass or PGPASSWORD rather than here")
+    objects: str | None = Field(None, description="the object store, an fsspec URL (SLAMDESK_OBJECTS)")
+    stale_s: float | None = Field(None, gt=0, description="a worker not heard from for this long is dead "
+                                  "(SLAMDESK_STALE_S)")
+
+    def environment(self) -> dict[str, str]:
+        values = {"SLAMDESK_DATA": self.data, "SLAMDESK_DATABASE_URL": self.database_url,
+                  "SLAMDESK_OBJECTS": self.objects, "SLAMDESK_STALE_S": self.stale_s}
+        return {k: str(v) for k, v in values.items() if v is not None}
+
+
+def load_worker_config(path: str | Path) -> WorkerConfig:
+    path = Path(path)
+    data = _read_table(path)
+    if set(data) - {"worker"}:
+        raise InputError(path, f"has {sorted(set(data) - {'worker'})[0]!r}; a worker's file holds one [worker] table",
+                         field=sorted(set(data) - {"worker"})[0])
+    return _validate(WorkerConfig, data.get("worker", {}), path, ("worker",))
