@@ -45,3 +45,13 @@ def three_nodes(tmp_path):
         s.add(m.LoopCandidate(recording_id=r.id, node_a=0, node_b=2, dx=2.0, dy=0.0, dtheta=0.0,
                               information=[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], method="lidar"))
     return store
+
+
+@pytest.fixture(scope="module")
+def s3():
+    """An S3-compatible server on loopback (tests/s3server.py: SeaweedFS where built, else moto)."""
+    from s3server import s3_server
+
+    with s3_server() as server:
+        print(f"S3 server: {server.kind}")
+        yield server

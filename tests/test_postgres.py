@@ -269,22 +269,21 @@ def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_
     store.close()
 
 
-def test_workers_with_their_own_data_folders_share_the_files_through_the_object_store(pg, tmp_path, office):
+def test_workers_with_their_own_data_folders_share_the_files_through_the_object_store(pg, s3, tmp_path, office):
     """The API and two cluster workers each keep a data folder of their own, as on three machines;
-    the files go through the object store (SLAMDESK_OBJECTS; here a folder they all reach,
-    file://, as a shared mount would be). The office loop imported through the API is mapped on a
-    worker that had none of it, and its cloud downloads from the API, which never had it either."""
+    the files go through the object store (SLAMDESK_OBJECTS; here an S3 server on loopback). The
+    office loop imported through the API is mapped on a worker that had none of it, and its cloud
+    downloads from the API, which never had it either. (The shared-folder store, file://, goes
+    through the same calls: tests/test_store.py.)"""
     import shutil
 
     from plyfile import PlyData
 
     url = pg.new_database()
-    objects = tmp_path / "objects"
-    objects.mkdir()
+    prefix = f"cluster-{tmp_path.name}"
     api_data, worker_data = tmp_path / "api", {n: tmp_path / n for n in ("w1", "w2")}
     shutil.copytree(office, api_data / "incoming" / "office-loop")
-    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, "SLAMDESK_OBJECTS": f"file://{objects}",
-           "SLAMDESK_STALE_S": "6"}
+    env = {**os.environ, "SLAMDESK_DATABASE_URL": url, **s3.env(prefix), "SLAMDESK_STALE_S": "6"}
     server, base = _serve(api_data, url, tmp_path, "--cluster", env)
     workers = [cluster_worker(n, d, tmp_path / f"{n}.log", env) for n, d in worker_data.items()]
     try:
@@ -310,7 +309,10 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
     with Store(api_data, url=url).session() as s:
         job_row = s.get(m.Job, job_id)
         rec = s.get(m.Recording, rid)
+        cloud = s.scalars(select(m.Cloud).where(m.Cloud.recording_id == rid)).one()
     ran_on = worker_data[job_row.worker]
     assert (ran_on / rec.folder / "recording.json").is_file()  # fetched its input, wrote the folder
-    assert (objects / rec.folder / "recording.json").is_file() and (objects / (rec.folder + ".whole")).is_file()
+    fs, bucket = s3.filesystem(), f"slamdesk/{prefix}"
+    for rel in (f"{rec.folder}/recording.json", f"{rec.folder}.whole", cloud.path, f"{cloud.path}.whole"):
+        assert fs.exists(f"{bucket}/{rel}"), rel
     assert not (api_data / rec.folder).exists() and folder["id"] == rid

@@ -46,7 +46,7 @@ def stage_import(ctx: StageContext) -> None:
         rec = read_recording(src_path, **options)
         ctx.progress(0.6, f"read {rec.horizontal.num_scans} scans; writing the recording folder")
         rel = f"recordings/{uuid.uuid4().hex[:12]}-{slug(rec.name)}"
-        folder = write_recording_folder(rec, ctx.store.path(rel))
+        write_recording_folder(rec, ctx.store.path(rel))
         ctx.store.publish(rel)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -64,7 +64,7 @@ def stage_import(ctx: StageContext) -> None:
 
         ctx.finish(commit)
     except BaseException:
-        shutil.rmtree(folder, ignore_errors=True)
+        ctx.store.discard(rel)
         raise
     discard_upload(ctx.store, src_path)
 
@@ -75,7 +75,7 @@ def discard_upload(store, path: Path) -> None:
     uploads = store.path("uploads").resolve()
     p = Path(path).resolve()
     if p.is_relative_to(uploads) and p != uploads:
-        shutil.rmtree(uploads / p.relative_to(uploads).parts[0], ignore_errors=True)
+        store.discard(f"uploads/{p.relative_to(uploads).parts[0]}")
 
 
 def stage_slam(ctx: StageContext) -> None:
@@ -198,7 +198,7 @@ def stage_cloud(ctx: StageContext) -> None:
     try:
         ctx.finish(commit)
     except BaseException:
-        path.unlink(missing_ok=True)
+        ctx.store.discard(rel)
         raise
     for old in stale:
-        ctx.store.path(old).unlink(missing_ok=True)
+        ctx.store.discard(old)

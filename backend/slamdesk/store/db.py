@@ -4,6 +4,7 @@ to the latest schema by Alembic on open."""
 from __future__ import annotations
 
 import os
+import shutil
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -124,6 +125,14 @@ class Store:
         """Make a file or folder just written here readable on the other machines."""
         if self.objects is not None:
             self.objects.publish(self.data_dir / rel, rel)
+
+    def discard(self, rel: str) -> None:
+        """Remove a file or folder that is no longer wanted (a replaced cloud, an upload once
+        imported, what a failed stage wrote) here and from the object store."""
+        p = self.data_dir / rel
+        shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        if self.objects is not None:
+            self.objects.remove(rel)
 
     def relative(self, path: str | Path | None) -> str | None:
         """A path as the API shows it: relative to the data folder, or only its name if it lies

@@ -1,8 +1,10 @@
 """Where the workers on other machines find the files. With SLAMDESK_OBJECTS set to an fsspec
-URL (file:///mnt/slamdesk for a shared folder; s3://bucket/prefix once s3fs is installed) each
-machine's data folder is its own cache: a file or folder written on one (an import's input, a
-recording folder, a cloud) is published there, and fetched on another when it is first read.
-Without it, every process reads the one data folder."""
+URL (file:///mnt/slamdesk for a shared folder; s3://bucket/prefix for S3 or an S3-compatible
+server, through s3fs, with the credentials and endpoint given the AWS way: AWS_ACCESS_KEY_ID,
+AWS_SECRET_ACCESS_KEY, AWS_ENDPOINT_URL or ~/.aws) each machine's data folder is its own cache: a
+file or folder written on one (an import's input, a recording folder, a cloud) is published
+there, and fetched on another when it is first read. Without it, every process reads the one
+data folder."""
 
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ WHOLE = ".whole"
 class Objects:
     def __init__(self, url: str):
         self.url = url
-        self.fs, self.root = fsspec.core.url_to_fs(url)
+        # no cached listings: another machine publishes and removes files while this one runs
+        self.fs, self.root = fsspec.core.url_to_fs(url, use_listings_cache=False)
         self.root = self.root.rstrip("/")
 
     def _remote(self, rel: str) -> str:
@@ -65,6 +68,15 @@ class Objects:
         finally:
             shutil.rmtree(part, ignore_errors=True) if part.is_dir() else part.unlink(missing_ok=True)
         return True
+
+
+    def remove(self, rel: str) -> None:
+        """Take `rel` out of the object store: its marker first, so no machine starts fetching a
+        publication that is going."""
+        remote = self._remote(rel)
+        for path in (remote + WHOLE, remote):
+            if self.fs.exists(path):
+                self.fs.rm(path, recursive=True)
 
 
 def objects_from_env() -> Objects | None:
