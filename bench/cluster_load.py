@@ -1,9 +1,11 @@
 """The cluster under load: a real PostgreSQL (tests/pgserver.py starts a private one on loopback),
 `slamdesk serve --cluster` and `slamdesk worker --cluster` processes, each worker with a data folder
-of its own (as on separate machines; the files go through a shared folder as the object store).
+of its own (as on separate machines; the files go through the object store: an S3 server on
+loopback, tests/s3server.py: SeaweedFS where scripts/seaweedfs.sh built it, moto otherwise; or
+with --objects folder a shared folder).
 
     .venv/bin/python bench/cluster_load.py [--workers 3] [--jobs 12] [--readers 50] [--scans 330]
-                                           [--scaling-jobs 12] [--json]
+                                           [--scaling-jobs 12] [--objects s3|folder] [--json]
 
 The load: --jobs recordings (each the first --scans scans of the Intel log, ../shared/data) are
 queued through the API and run through every stage; one worker is killed with SIGKILL in the
@@ -21,10 +23,12 @@ from __future__ import annotations
 
 import argparse
 import bz2
+import contextlib
 import json
 import os
 import platform
 import random
+import re
 import signal
 import statistics
 import sys
@@ -39,6 +43,7 @@ from sqlalchemy import func, select
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 from pgserver import cluster_worker, postgres_server, serve, stop, wait_alive  # noqa: E402
+from s3server import s3_server  # noqa: E402
 
 from slamdesk.store import Store  # noqa: E402
 from slamdesk.store import models as m  # noqa: E402
@@ -64,13 +69,14 @@ def intel_cut(scans: int) -> str:
 class Cluster:
     """The API and its workers on one new database of the server, each with its own folder."""
 
-    def __init__(self, pg, tmp: Path, name: str, workers: int):
+    def __init__(self, pg, s3, tmp: Path, name: str, workers: int):
         self.tmp = tmp / name
         self.url = pg.new_database()
         objects = self.tmp / "objects"
         objects.mkdir(parents=True)
-        self.env = {"SLAMDESK_DATABASE_URL": self.url, "SLAMDESK_OBJECTS": f"file://{objects}",
-                    "SLAMDESK_STALE_S": str(STALE_S), "NUMBA_NUM_THREADS": "1"}
+        where = s3.env(f"{tmp.name}-{name}") if s3 else {"SLAMDESK_OBJECTS": f"file://{objects}"}
+        self.env = {"SLAMDESK_DATABASE_URL": self.url, **where, "SLAMDESK_STALE_S": str(STALE_S),
+                    "NUMBA_NUM_THREADS": "1"}
         self.api_data = self.tmp / "api"
         (self.api_data / "incoming").mkdir(parents=True)
         self.server, self.base = serve(self.api_data, self.url, self.tmp / "api.log", "--cluster", self.env)
@@ -137,9 +143,9 @@ def duplicates(store: Store, project: int, rows: list[m.Job]) -> int:
     return dup
 
 
-def throughput(pg, tmp: Path, text: str, workers: int, n: int) -> float:
+def throughput(pg, s3, tmp: Path, text: str, workers: int, n: int) -> float:
     """Jobs per minute of `workers` workers on n queued jobs, from the queueing to the last done."""
-    c = Cluster(pg, tmp, f"scaling-{workers}", workers)
+    c = Cluster(pg, s3, tmp, f"scaling-{workers}", workers)
     try:
         t0 = time.perf_counter()
         jobs = c.queue(text, n)
@@ -158,6 +164,7 @@ class Readers:
     def __init__(self, base: str, project: int, n: int):
         self.base, self.project, self.n = base, project, n
         self.latencies: list[float] = []
+        self.by_path: dict[str, list[float]] = {}
         self.errors: list[str] = []
         self.recordings: list[int] = []  # what the recordings list showed: the dashboard opens those
         self.done: list[int] = []  # the recordings of finished jobs: their report can be asked for
@@ -188,6 +195,7 @@ class Readers:
                 dt = time.perf_counter() - t0
                 with self._lock:
                     self.latencies.append(dt)
+                    self.by_path.setdefault(re.sub(r"/\d+", "/N", path.split("?")[0]), []).append(dt)
                     if not ok:
                         self.errors.append(f"{path}: {getattr(r, 'status_code', r)}")
                 if ok and path.endswith("/recordings"):
@@ -205,8 +213,8 @@ class Readers:
             t.join(35)
 
 
-def load(pg, tmp: Path, text: str, workers: int, n: int, readers: int) -> dict:
-    c = Cluster(pg, tmp, "load", workers)
+def load(pg, s3, tmp: Path, text: str, workers: int, n: int, readers: int) -> dict:
+    c = Cluster(pg, s3, tmp, "load", workers)
     reads = Readers(c.base, c.project, readers)
     try:
         reads.start()
@@ -244,6 +252,8 @@ def load(pg, tmp: Path, text: str, workers: int, n: int, readers: int) -> dict:
         "read_p50_ms": round(1000 * lat[len(lat) // 2], 1) if lat else None,
         "read_p95_ms": round(1000 * lat[int(0.95 * (len(lat) - 1))], 1) if lat else None,
         "read_max_ms": round(1000 * lat[-1], 1) if lat else None,
+        "read_p95_ms_by_path": {p: round(1000 * sorted(v)[int(0.95 * (len(v) - 1))], 1)
+                                for p, v in sorted(reads.by_path.items())},
         "jobs_per_min_under_load": round(60 * n / wall, 2), "load_wall_s": round(wall, 1),
         "failures": [(j.id, j.status, j.message) for j in rows if j.status != "done"],
         "read_error_samples": reads.errors[:5],
@@ -257,6 +267,7 @@ def main() -> None:
     ap.add_argument("--readers", type=int, default=50)
     ap.add_argument("--scans", type=int, default=330)
     ap.add_argument("--scaling-jobs", type=int, default=12, help="0: no throughput runs")
+    ap.add_argument("--objects", choices=("s3", "folder"), default="s3")
     ap.add_argument("--json", action="store_true", help="(the last line is the JSON object in any case)")
     args = ap.parse_args()
     if args.workers < 2:
@@ -267,17 +278,21 @@ def main() -> None:
     t_all = time.perf_counter()
     text = intel_cut(args.scans)
     result: dict = {"engine": "procrastinate (PostgreSQL)", "workers": args.workers, "cores": cores}
-    with tempfile.TemporaryDirectory(prefix="slamdesk-load-") as tmp, postgres_server() as pg:
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="slamdesk-load-"))
+        pg = stack.enter_context(postgres_server())
+        s3 = stack.enter_context(s3_server()) if args.objects == "s3" else None
+        result["objects"] = s3.kind if s3 else "shared folder"
         if args.scaling_jobs:
             per_min = {}
             for w in (1, args.workers):
-                per_min[str(w)] = round(throughput(pg, Path(tmp), text, w, args.scaling_jobs), 2)
+                per_min[str(w)] = round(throughput(pg, s3, Path(tmp), text, w, args.scaling_jobs), 2)
                 print(f"{w} worker(s): {per_min[str(w)]} jobs/min on {args.scaling_jobs} jobs", flush=True)
             result["jobs_per_min"] = per_min
             result["speedup"] = round(per_min[str(args.workers)] / per_min["1"], 2)
             # a worker is one core's work: what the machine gives per core it has busy
             result["jobs_per_min_per_core"] = round(per_min[str(args.workers)] / min(cores, args.workers), 2)
-        result.update(load(pg, Path(tmp), text, args.workers, args.jobs, args.readers))
+        result.update(load(pg, s3, Path(tmp), text, args.workers, args.jobs, args.readers))
     result["wall_s"] = round(time.perf_counter() - t_all, 1)
     print(json.dumps(result))
 
