@@ -1,6 +1,7 @@
 """Loop review in the dashboard, in a real browser, on the processed office loop: approve one
 candidate, reject another (with a reason), re-optimise; each effect checked in the database."""
 
+import re
 import sqlite3
 import time
 from pathlib import Path
@@ -16,14 +17,24 @@ SHOTS = Path(__file__).resolve().parents[2] / "out" / "screenshots"
 def test_review_loops_and_reoptimise(office_server, page):
     SHOTS.mkdir(parents=True, exist_ok=True)
     db = sqlite3.connect(office_server["data"] / "project.sqlite")
+    # the candidates come in pages of three here: the dashboard follows them to the last
+    pages: list[str] = []
+
+    def small_pages(route):
+        pages.append(route.request.url)
+        route.continue_(url=route.request.url + ("&" if "?" in route.request.url else "?") + "limit=3")
+
+    page.route(re.compile(r".*/api/recordings/\d+/loops(\?.*)?$"), small_pages)
     page.goto(office_server["url"])
     page.fill("#user", "ana")
     page.dispatch_event("#user", "change")
     page.click("#recordings button.review-loops")
     rows = page.locator("#loops tbody tr")
     expect(rows.first).to_be_visible()
-    n = rows.count()
-    assert n == db.execute("select count(*) from loop_candidate").fetchone()[0] and n >= 2
+    n = db.execute("select count(*) from loop_candidate").fetchone()[0]
+    assert n > 3
+    expect(rows).to_have_count(n)
+    assert any(f"offset={3 * ((n - 1) // 3)}" in u for u in pages), pages  # it asked for the last page
     expect(page.locator("#graph-version")).to_have_attribute("data-version", "1")
     # both camera images of the selected candidate are shown
     wait_js(page, "document.querySelector('#loop-images .side-b').naturalWidth > 100")
