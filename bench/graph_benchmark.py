@@ -68,10 +68,17 @@ def main(n: int = 10_000, loops: int = 500, wrong: float = 0.1, seed: int = 0) -
     kept = [e for k, e in enumerate(edges) if k not in drop]
     t0 = time.perf_counter()
     # a re-optimisation starts at the last optimum: no graduation (as the optimise stage does)
-    res2 = optimise(res.poses, kept, opts=GraphOptions(robust_kernel="cauchy"))
+    cfg = PipelineConfig().graph
+    res2 = optimise(res.poses, kept, opts=GraphOptions(robust_kernel="cauchy",
+                                                       relative_tolerance=cfg.reoptimise_tolerance))
     wall2 = time.perf_counter() - t0
+    strict = optimise(res.poses, kept, opts=GraphOptions(robust_kernel="cauchy",
+                                                         relative_tolerance=cfg.relative_tolerance))
+    moved = max(float(np.hypot(*(res2.poses[i][:2] - strict.poses[i][:2]))) for i in range(n))
     print(f"re-optimisation after a review (5 loops rejected), from the current estimate: {wall2:.3f} s "
-          f"({res2.iterations} LM iterations)")
+          f"({res2.iterations} LM iterations, relative tolerance {cfg.reoptimise_tolerance:g}); with the first "
+          f"optimisation's {cfg.relative_tolerance:g}: {strict.seconds:.3f} s ({strict.iterations} iterations), "
+          f"the poses at most {1000 * moved:.2f} mm apart")
 
 
 if __name__ == "__main__":

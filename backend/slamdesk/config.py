@@ -194,6 +194,10 @@ class GraphConfig(_Section):
     click_sigma: float = Field(0.05, gt=0, description="m: a landmark click in a sub-map")
     control_sigma: float = Field(0.005, gt=0, description="m: a control point's surveyed position")
     max_iterations: int = Field(100, gt=0)
+    relative_tolerance: float = Field(1e-6, gt=0, description="the first optimisation stops when an iteration "
+                                      "lowers the error by less than this fraction")
+    reoptimise_tolerance: float = Field(1e-5, gt=0, description="... a re-optimisation, which starts at the last "
+                                        "optimum (GTSAM's default)")
 
 
 class CloudConfig(_Section):

@@ -140,18 +140,21 @@ def _optimise(node_poses, edges, observations, controls, opts: GraphOptions) -> 
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
-    for i, p in node_poses.items():
-        values.insert(X(i), gtsam.Pose2(float(p[0]), float(p[1]), float(p[2])))
+    # plain Python numbers in bulk: per-element numpy access cost as much as GTSAM's own solve
+    for i, (x, y, th) in zip(node_poses, np.asarray(list(node_poses.values()), float).tolist()):
+        values.insert(X(i), gtsam.Pose2(x, y, th))
+    if edges:
+        deltas = np.stack([np.asarray(e.delta, float) for e in edges]).tolist()
+        infos = np.stack([np.asarray(e.information, float) for e in edges])
+        infos = 0.5 * (infos + infos.transpose(0, 2, 1))
     for k, e in enumerate(edges):
         if e.node_from not in node_poses or e.node_to not in node_poses:
             raise ValueError(f"edge {k} ({e.kind}) joins node {e.node_from} and {e.node_to}, "
                              f"and not both are in the graph")
-        noise = _information_model(e.information)
+        noise = gtsam.noiseModel.Gaussian.Information(infos[k])
         if e.kind == "loop" and e.robust:
             noise = _robust(noise, opts)
-        d = e.delta
-        graph.add(gtsam.BetweenFactorPose2(X(e.node_from), X(e.node_to),
-                                           gtsam.Pose2(float(d[0]), float(d[1]), float(d[2])), noise))
+        graph.add(gtsam.BetweenFactorPose2(X(e.node_from), X(e.node_to), gtsam.Pose2(*deltas[k]), noise))
     n_edge_factors = graph.size()
 
     # landmarks: initial position from the first observation, at the current node pose

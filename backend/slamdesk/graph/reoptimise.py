@@ -50,7 +50,10 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
     the reviewer approved is trusted in full). The nodes are moved in place."""
     report = progress or (lambda f, m: None)
     g = cfg.graph
+    # a re-optimisation starts at an optimum that a review changed locally: GTSAM's own tolerance
+    # ends it one iteration sooner on a 10,000-node graph, the poses within 0.2 mm of the stricter one's
     opts = GraphOptions(g.robust_kernel, g.robust_scale, g.click_sigma, g.max_iterations,
+                        relative_tolerance=g.relative_tolerance if first else g.reoptimise_tolerance,
                         graduated_from=g.graduated_from if first else 1.0)
     result = optimise({n.index: n.pose for n in nodes}, edges, observations, controls, opts)
     before = np.stack([n.pose for n in nodes])
