@@ -152,3 +152,39 @@ def test_job_killed_mid_stage_resumes_from_last_finished_stage(tmp_path, intel_l
         assert s.scalar(select(func.count(m.Recording.id))) == 1 and job.recording_id == rec_id
         assert s.scalars(select(m.Trajectory.id)).one() == traj_id  # slam did not run again
         assert s.scalar(select(func.count(m.Submap.id))) > 0
+
+
+def test_a_running_slam_stage_shows_the_map_so_far(tmp_path, intel_head, monkeypatch):
+    """While the slam stage runs, the job's preview (the best particle's map and its path) is
+    renewed every few seconds, each holding more scans; it goes when the job ends."""
+    import cv2
+
+    from apitools import api_client
+    from slamdesk.jobs import preview
+
+    monkeypatch.setattr(preview, "PREVIEW_EVERY_S", 0.3)
+    store = Store(tmp_path / "data")
+    pid = _project(store)
+    job_id = create_job(store, pid, input_path=str(intel_head), stages_=["import", "slam"])
+    seen: dict[int, bytes] = {}
+
+    def look(stage, fraction, message):
+        with store.session() as s:
+            row = s.get(m.JobPreview, job_id)
+            if row is not None:
+                assert s.get(m.Job, job_id).preview_at == row.at and row.total > 300
+                seen[row.scans] = row.png
+
+    assert run_job(store, job_id, on_progress=look) == "done"
+    assert len(seen) >= 3, sorted(seen)
+    first, last = (cv2.imdecode(np.frombuffer(seen[k], np.uint8), cv2.IMREAD_COLOR) for k in (min(seen), max(seen)))
+    for img in (first, last):
+        red = (img[:, :, 2] > 150) & (img[:, :, 0] < 100)  # the path
+        walls = img.max(axis=2) < 60
+        assert red.sum() > 20 and walls.sum() > 50
+    assert last.shape[0] * last.shape[1] > first.shape[0] * first.shape[1]  # the map grew
+    with store.session() as s:
+        assert s.get(m.JobPreview, job_id) is None and s.get(m.Job, job_id).preview_at is None
+    with api_client(store, worker=False) as c:
+        r = c.get(f"/api/jobs/{job_id}/preview.png")
+        assert r.status_code == 404 and "it is done" in r.json()["detail"]

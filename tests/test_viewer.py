@@ -260,3 +260,44 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
     finally:
         worker.stop()
         v.stop()
+
+
+def test_the_viewer_shows_the_map_a_running_job_has_made_so_far(tmp_path):
+    """A job mapping (its preview in the store, as the slam stage writes it) appears in the
+    viewer's Processing folder, is renewed when a newer one is drawn, and is hidden when the job
+    ends."""
+    import cv2
+    from slamdesk.store import models as m
+
+    store = Store(tmp_path / "data")
+    img = np.full((60, 80, 3), 205, np.uint8)
+    img[10:50, 10] = 0
+    png = cv2.imencode(".png", img)[1].tobytes()
+    with store.session() as s:
+        p = m.Project(name="p", description="")
+        s.add(p)
+        s.flush()
+        job = m.Job(project_id=p.id, stages=["import", "slam"], status="running", stage="slam")
+        s.add(job)
+        s.flush()
+        s.add(m.JobPreview(job_id=job.id, png=png, scans=120, total=900))
+        job_id = job.id
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    v = MapViewer(store, port=port, follow_s=None)
+    try:
+        assert v.follow_preview() == f"job {job_id}: the map so far shown"
+        folder, text, image = v._preview
+        assert folder.visible and "scan 120 of 900" in text.content and image.image.shape == (60, 80, 3)
+        assert v.follow_preview() is None  # nothing newer
+        img2 = np.full((90, 120, 3), 205, np.uint8)
+        with store.session() as s:
+            row = s.get(m.JobPreview, job_id)
+            row.png, row.scans, row.at = cv2.imencode(".png", img2)[1].tobytes(), 400, m.utcnow()
+        assert v.follow_preview() is not None and image.image.shape == (90, 120, 3) and "scan 400" in text.content
+        with store.session() as s:
+            s.get(m.Job, job_id).status = "done"
+        assert v.follow_preview() == "no job is mapping: preview hidden" and not folder.visible
+    finally:
+        v.stop()

@@ -160,6 +160,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/jobs/{job_id}/preview.png": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Preview
+         * @description The map a running slam stage has made so far (its best particle's map, the path in red),
+         *     renewed every few seconds; X-Scans says how many of the recording's scans it holds.
+         */
+        get: operations["preview_api_jobs__job_id__preview_png_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/landmarks/{landmark_id}": {
         parameters: {
             query?: never;
@@ -1238,6 +1259,11 @@ export interface components {
             input_path: string | null;
             /** Message */
             message: string;
+            /**
+             * Preview At
+             * @description when the map so far (GET /api/jobs/{id}/preview.png) was last drawn; none when the job runs no slam stage now
+             */
+            preview_at: string | null;
             /** Project Id */
             project_id: number;
             /** Recording Id */
@@ -2161,6 +2187,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    preview_api_jobs__job_id__preview_png_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description the map so far */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "image/png": unknown;
                 };
             };
             /** @description Validation Error */

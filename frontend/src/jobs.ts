@@ -22,6 +22,8 @@ export function jobRow(job: Job): HTMLTableRowElement {
     const after = rows.find((r) => Number(r.dataset.jobId) < job.id);
     body.insertBefore(row, after ?? null);
   }
+  // the map so far: the same image kept while no newer one is drawn (it is not cached)
+  const kept = row.querySelector<HTMLImageElement>("img.preview");
   row.replaceChildren();
   row.dataset.status = job.status;
   cell(row, String(job.id));
@@ -31,7 +33,18 @@ export function jobRow(job: Job): HTMLTableRowElement {
   bar.max = 1;
   bar.value = job.status === "done" ? 1 : job.fraction;
   cell(row, bar);
-  cell(row, job.error || job.message);
+  const message = cell(row, job.error || job.message);
+  if (job.preview_at && !TERMINAL.has(job.status)) {
+    let img = kept;
+    if (!img || img.dataset.at !== job.preview_at) {
+      img = document.createElement("img");
+      img.className = "preview";
+      img.alt = `job ${job.id}: the map so far`;
+      img.dataset.at = job.preview_at;
+      img.src = `/api/jobs/${job.id}/preview.png?at=${encodeURIComponent(job.preview_at)}`;
+    }
+    message.append(img);
+  }
   const actions = document.createElement("span");
   if (!TERMINAL.has(job.status)) {
     const b = document.createElement("button");
@@ -47,7 +60,12 @@ export function follow(job: Job) {
   if (TERMINAL.has(job.status) || streams.has(job.id)) return;
   const es = new EventSource(`/api/jobs/${job.id}/events`);
   streams.set(job.id, es);
-  es.addEventListener("progress", (ev) => jobRow(JSON.parse((ev as MessageEvent).data)));
+  let stage: string | null | undefined;
+  es.addEventListener("progress", (ev) => {
+    const j: Job = JSON.parse((ev as MessageEvent).data);
+    jobRow(j);
+    if (j.stage !== stage) { stage = j.stage; loadWorkers().catch(showError); } // who runs it, at which stage
+  });
   es.addEventListener("end", () => {
     es.close();
     streams.delete(job.id);

@@ -35,8 +35,10 @@ def _serve(tmp_path, data: Path, viewer: bool = False):
     port = _free_port()
     log = open(tmp_path / "server.log", "w")
     extra = ["--viewer-port", str(_free_port()), "--viewer-points", "50000"] if viewer else ["--no-viewer"]
+    # the map so far drawn often, so that a short test recording shows it while its slam stage runs
     proc = subprocess.Popen([sys.executable, "-m", "slamdesk.cli", "serve", "--data", str(data), "--port", str(port),
-                             *extra], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+                             *extra], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
+                            env={**os.environ, "SLAMDESK_PREVIEW_S": "0.3"})
     url = f"http://127.0.0.1:{port}"
     deadline = time.time() + 30
     while time.time() < deadline:

@@ -14,7 +14,12 @@ def test_create_project_import_and_follow_the_job(server, page, intel_head_in):
     page.fill("#import-path input[name=path]", "incoming/intel-head.clf")
     page.click("#import-path button")
     row = page.locator("#jobs tbody tr").first
+    # while the slam stage runs, the map so far is drawn under the job, and renewed
+    wait_js(page, "(window.previews = new Set([...(window.previews || []), ...[...document.querySelectorAll("
+                  "'#jobs img.preview')].filter(i => i.naturalWidth > 50).map(i => i.dataset.at)])).size >= 2",
+            timeout=60_000)
     expect(row).to_have_attribute("data-status", "done", timeout=60_000)
+    expect(page.locator("#jobs img.preview")).to_have_count(0)  # gone with the job: the products replace it
     # the worker that ran it, in the server's process, listed under the jobs (the health list)
     expect(page.locator("#workers")).to_contain_text("(embedded, idle)")
     assert db_worker(server["data"]) == "embedded"

@@ -92,6 +92,8 @@ class JobOut(ORM):
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+    preview_at: datetime | None = Field(None, description="when the map so far (GET /api/jobs/{id}/preview.png) "
+                                        "was last drawn; none when the job runs no slam stage now")
 
     @field_validator("input_path")
     @classmethod

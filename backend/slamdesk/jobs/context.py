@@ -86,6 +86,17 @@ class StageContext:
                 raise JobCancelled()
             job.fraction, job.message = float(fraction), message
 
+    def preview(self, png: bytes, scans: int, total: int) -> None:
+        """Show the map made so far (an image) while the stage runs; replaced by the next one."""
+        with self.store.session() as s:
+            fence(s, self.job_id, self.worker, self.attempt)
+            row = s.get(m.JobPreview, self.job_id)
+            if row is None:
+                row = m.JobPreview(job_id=self.job_id, png=png, scans=scans, total=total)
+                s.add(row)
+            row.png, row.scans, row.total, row.at = png, scans, total, utcnow()
+            get_or_404(s, m.Job, self.job_id).preview_at = row.at
+
     def finish(self, commit: Callable) -> None:
         """Write the stage's outputs and mark it finished, in one transaction, fenced to this
         worker's attempt."""

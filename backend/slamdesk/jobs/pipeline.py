@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Callable, cast
 
-from sqlalchemy import CursorResult, select, update
+from sqlalchemy import CursorResult, delete, select, update
 
 from ..config import PipelineConfig
 from ..errors import Conflict, InputError, NotFound
@@ -188,6 +188,9 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
             fence(s, job_id, worker, attempt)
             job = repo.get_or_404(s, m.Job, job_id)
             job.status, job.error, job.finished_at = status, error, utcnow()
+            # the preview was the map so far: the stages' products replace it
+            s.execute(delete(m.JobPreview).where(m.JobPreview.job_id == job_id))
+            job.preview_at = None
             job.message = {"done": "finished", "cancelled": "cancelled", "failed": error or "failed"}[status]
             repo.log_event(s, actor, status, "job", job_id, job.project_id, error=error)
             input_path = job.input_path

@@ -22,6 +22,7 @@ from ..slam.submaps import build_submaps
 from ..store import models as m
 from ..store import repo
 from .context import StageContext
+from .preview import MapPreview
 
 
 
@@ -81,7 +82,8 @@ def discard_upload(store, path: Path) -> None:
 def stage_slam(ctx: StageContext) -> None:
     """2D SLAM (the particle filter): a pose for every scan, nodes, odometry edges, sub-maps."""
     rec = ctx.recording()
-    res = run_slam(rec, ctx.config, ctx.seed, progress=lambda f, msg: ctx.progress(0.95 * f, msg))
+    res = run_slam(rec, ctx.config, ctx.seed, progress=lambda f, msg: ctx.progress(0.95 * f, msg),
+                   live=MapPreview(ctx, ctx.config.map))
     ctx.progress(0.96, f"{len(res.nodes)} nodes, {len(res.submaps)} sub-maps; saving")
 
     def commit(s):

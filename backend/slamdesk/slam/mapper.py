@@ -19,8 +19,10 @@ from .uncertainty import scan_weakness, weak_axes_of_edges, weak_stretches
 Progress = Callable[[float, str], None]
 
 
-def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progress | None = None) -> SlamResult:
-    """Poses for every scan, keyframe nodes, odometry edges and sub-maps.
+def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progress | None = None,
+             live: Callable | None = None) -> SlamResult:
+    """Poses for every scan, keyframe nodes, odometry edges and sub-maps. `live`: handed the
+    filter as it goes (rbpf.run_filter), for a look at the map so far.
 
     The motion source: wheel odometry checked against LiDAR odometry when the recording has
     both (`slam.motion = "auto"`: wherever the two differ, each particle's map picks the one
@@ -55,7 +57,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
             motion, check = "odometry+lidar-odometry", lo
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
                            lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams,
-                           wheels=motion != "lidar-odometry")
+                           wheels=motion != "lidar-odometry", live=live)
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     report(0.85, "finding where the scans leave the map unsure")
     weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)

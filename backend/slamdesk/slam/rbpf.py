@@ -442,7 +442,8 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
                cfg: SlamConfig, map_cfg: MapConfig, seed: int = 0,
                progress: Callable[[float, str], None] | None = None,
                check: np.ndarray | None = None, beams: np.ndarray | None = None,
-               wheels: bool = False) -> tuple[np.ndarray, ParticleFilter]:
+               wheels: bool = False,
+               live: Callable[["ParticleFilter", int, int], None] | None = None) -> tuple[np.ndarray, ParticleFilter]:
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
     odometry) tried wherever the two differ (ParticleFilter.update). `wheels`: odo is wheel
@@ -466,8 +467,11 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
                         weak = w.direction
                 pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]), weak)
                 last = k
-        if progress and k % step == 0:
-            progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
+        if k % step == 0:
+            if progress:
+                progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
+            if live:
+                live(pf, k, N)
     idx, poses, from_check = pf.trajectory()
     if check is not None:
         odo = fused_motion(odo, check, idx, from_check)

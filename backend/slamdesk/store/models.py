@@ -75,6 +75,20 @@ class Job(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    preview_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))  # the map so far, written then
+
+
+class JobPreview(Base):
+    """The map a running slam stage has made so far (its best particle's map and path), as an
+    image, replaced every few seconds and removed when the job ends: the operator sees a
+    problem before the job finishes, on whichever machine it runs."""
+
+    __tablename__ = "job_preview"
+    job_id: Mapped[int] = mapped_column(ForeignKey("job.id", ondelete="CASCADE"), primary_key=True)
+    png: Mapped[bytes] = mapped_column(LargeBinary)
+    scans: Mapped[int] = mapped_column(Integer)  # of the recording's, mapped so far
+    total: Mapped[int] = mapped_column(Integer)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
 class Trajectory(Base):

@@ -485,6 +485,12 @@ def change_marks(s: Session) -> tuple[int, int]:
     return int(event), int(job)
 
 
+def running_preview(s: Session) -> m.JobPreview | None:
+    """The newest map preview of a job still running (the map its slam stage has made so far)."""
+    return s.scalars(select(m.JobPreview).join(m.Job, m.Job.id == m.JobPreview.job_id)
+                     .where(m.Job.status == "running").order_by(m.JobPreview.at.desc())).first()
+
+
 # -- workers seen (the health page) -------------------------------------------------------------
 
 def worker_started(s: Session, name: str, kind: str, host: str, pid: int, forget_after_s: float = 7 * 86400) -> None:

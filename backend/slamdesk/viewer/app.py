@@ -59,6 +59,8 @@ class MapViewer(ReviewPanel, LandmarkPanel, ReoptimisePanel, MeasurePanel, Store
         self._undo_shown: Undoable | None = None  # what the Undo button says it will undo
         self._focus: tuple[float, float] | None = None
         self._marks = (0, 0)  # repo.change_marks when the viewer last read the store
+        self._preview = None
+        self._preview_at = None
         self._stopped = threading.Event()
         self._build_gui()
         self.server.scene.on_click()(self._on_click)

@@ -32,6 +32,8 @@ class ViewerParts:
     _placing: str | None
     _lm_clicks: dict[str, np.ndarray | None]
     _click_marks: dict[str, Any]
+    _preview: tuple[Any, Any, Any] | None  # the running job's map so far: folder, caption, image
+    _preview_at: tuple[int, Any] | None
 
     def _shown(self) -> SceneData:
         """The recording on screen; an action that needs one says so if there is none."""

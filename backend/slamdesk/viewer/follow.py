@@ -3,6 +3,9 @@ the dashboard) brought into the scene."""
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
+
 from ..store import repo
 from ..store import models as m
 from .base import ViewerParts
@@ -25,8 +28,42 @@ class StoreFollower(ViewerParts):
         while not self._stopped.wait(period_s):
             try:
                 self.sync()
+                self.follow_preview()
             except Exception as e:  # the next look may succeed; the operator sees why this one did not
                 self.status.content = f"could not follow the store: {e}"
+
+    def follow_preview(self) -> str | None:
+        """The map a running slam stage has made so far, in a "Processing" folder, renewed as the
+        job draws it (every few seconds); hidden when no job is mapping. Returns what it did."""
+        with self.store.session() as s:
+            row = repo.running_preview(s)
+            got = None if row is None else (row.job_id, row.at, row.png, row.scans, row.total)
+        if got is None:
+            if self._preview is not None and self._preview[0].visible:
+                self._preview[0].visible = False
+                return "no job is mapping: preview hidden"
+            return None
+        job_id, at, png, scans, total = got
+        if self._preview_at == (job_id, at):
+            return None
+        self._preview_at = (job_id, at)
+        bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            return None
+        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+        caption = f"Job {job_id} is mapping: scan {scans} of {total}, the path so far in red"
+        if self._preview is None:
+            folder = self.server.gui.add_folder("Processing")
+            with folder:
+                text = self.server.gui.add_markdown(caption)
+                image = self.server.gui.add_image(rgb, format="png")
+            self._preview = (folder, text, image)
+        else:
+            folder, text, image = self._preview
+            folder.visible = True
+            text.content = caption
+            image.image = rgb
+        return f"job {job_id}: the map so far shown"
 
     def sync(self) -> str | None:
         """Catch up with what changed in the store since the viewer last read it: a job that

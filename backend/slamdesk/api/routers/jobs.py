@@ -6,9 +6,10 @@ import threading
 import time
 
 from fastapi import APIRouter, Depends, HTTPException, Request, status
-from fastapi.responses import StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from sqlalchemy.orm import Session
 
+from ...errors import NotFound
 from ...jobs import create_job, request_cancel
 from ...store import Store
 from ...store import models as m
@@ -49,6 +50,21 @@ def get_job(job_id: int, s: Session = Depends(get_session, scope="function")):
     return repo.get_or_404(s, m.Job, job_id)
 
 
+@router.get("/{job_id}/preview.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}, "description": "the map so far"}})
+def preview(job_id: int, s: Session = Depends(get_session, scope="function")):
+    """The map a running slam stage has made so far (its best particle's map, the path in red),
+    renewed every few seconds; X-Scans says how many of the recording's scans it holds."""
+    job = repo.get_or_404(s, m.Job, job_id)
+    row = s.get(m.JobPreview, job_id)
+    if row is None:
+        raise NotFound(f"job {job_id} has no map preview: it is {job.status}"
+                       + (f", in its {job.stage} stage" if job.status == "running" and job.stage else "")
+                       + "; a preview is shown while a slam stage runs")
+    return Response(row.png, media_type="image/png",
+                    headers={"Cache-Control": "no-store", "X-Scans": f"{row.scans}/{row.total}"})
+
+
 @router.post("/{job_id}/cancel", response_model=JobOut)
 def cancel(job_id: int, store: Store = Depends(get_store), p: Principal = Depends(require("reviewer"))):
     """Cancel a job: an admin any, a reviewer the ones they queued (a re-optimisation)."""
@@ -87,7 +103,7 @@ async def events(job_id: int, request: Request, store: Store = Depends(get_store
         until = time.monotonic() + STREAM_S
         while not await request.is_disconnected() and time.monotonic() < until:
             snap = await asyncio.to_thread(snapshot)
-            key = (snap["status"], snap["stage"], snap["fraction"], snap["message"])
+            key = (snap["status"], snap["stage"], snap["fraction"], snap["message"], snap["preview_at"])
             if key != last:
                 last = key
                 yield f"event: progress\ndata: {json.dumps(snap)}\n\n"
