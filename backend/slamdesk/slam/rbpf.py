@@ -17,6 +17,8 @@ updates around them.
 from __future__ import annotations
 
 import math
+import mmap
+import sys
 from collections import deque
 from dataclasses import dataclass
 from typing import Callable
@@ -49,8 +51,27 @@ def _spread(xy: np.ndarray, w: np.ndarray) -> float:
     return float(math.sqrt(max(np.linalg.eigvalsh((w[:, None] * d).T @ d)[-1], 0.0)))
 
 
+def _reserve_pool(slots: int, n: int) -> np.ndarray | None:
+    """Address space for `slots` tiles (n x n cells, 4 float32 channels), mapped without
+    reserving memory: a page counts only once a tile on it is written, so the pool grows by taking
+    a longer view of it, not by copying it into a new array (which held both at once: the slam
+    stage's peak memory). None where the system refuses (strict overcommit): the pool is then
+    copied when it grows."""
+    if sys.platform != "linux":
+        return None
+    noreserve = getattr(mmap, "MAP_NORESERVE", 0x4000)  # Linux's value; Python 3.11 does not name it
+    try:
+        mm = mmap.mmap(-1, slots * n * n * 16, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | noreserve)
+    except (OSError, ValueError, OverflowError, AttributeError):
+        return None
+    return np.frombuffer(mm, np.float32).reshape(slots, n, n, 4)
+
+
 class TileMaps:
     """The particles' maps: a pool of tiles and one table per particle (see kernels.py)."""
+
+    # tiles the address space is reserved for (16 GiB for 32 x 32 tiles; virtual, see _reserve_pool)
+    RESERVE_SLOTS = 1 << 20
 
     def __init__(self, particles: int, spec: GridSpec, table_tiles: int = 64, slots: int = 4096):
         self.spec = spec
@@ -62,7 +83,8 @@ class TileMaps:
         self.half = spec.grid_size // 2
         # hits, misses, sum x, sum y (kernels.py); a slot is cleared when it is taken from FREE, so
         # the pool is never zeroed (on some machines first touching fresh memory is slow)
-        self.C = np.empty((slots, n, n, 4), np.float32)
+        self._reserved = _reserve_pool(self.RESERVE_SLOTS, n) if slots <= self.RESERVE_SLOTS else None
+        self.C = self._reserved[:slots] if self._reserved is not None else np.empty((slots, n, n, 4), np.float32)
         self.REF = np.zeros(slots, np.int32)
         self.FREE = np.arange(slots - 1, -1, -1, dtype=np.int64)
         self.nfree = slots
@@ -78,9 +100,13 @@ class TileMaps:
             return
         old = self.slots
         new = max(2 * old, old + need - self.nfree)
-        C = np.empty((new,) + self.C.shape[1:], self.C.dtype)
-        C[:old] = self.C
-        self.C = C
+        if self._reserved is not None and new <= self._reserved.shape[0]:
+            self.C = self._reserved[:new]  # the same memory, a longer view: nothing copied
+        else:
+            self._reserved = None
+            C = np.empty((new,) + self.C.shape[1:], self.C.dtype)
+            C[:old] = self.C
+            self.C = C
         ref = np.zeros(new, np.int32)
         ref[:old] = self.REF
         self.REF = ref
