@@ -155,8 +155,8 @@ def test_job_killed_mid_stage_resumes_from_last_finished_stage(tmp_path, intel_l
 
 
 def test_a_running_slam_stage_shows_the_map_so_far(tmp_path, intel_head, monkeypatch):
-    """While the slam stage runs, the job's preview (the best particle's map and its path) is
-    renewed every few seconds, each holding more scans; it goes when the job ends."""
+    """While the slam stage runs, the job's preview (LiDAR odometry's local map and path, then the
+    best particle's map and path) is renewed every few seconds; it goes when the job ends."""
     import cv2
 
     from apitools import api_client
@@ -167,6 +167,7 @@ def test_a_running_slam_stage_shows_the_map_so_far(tmp_path, intel_head, monkeyp
     pid = _project(store)
     job_id = create_job(store, pid, input_path=str(intel_head), stages_=["import", "slam"])
     seen: dict[int, bytes] = {}
+    phases: list[str] = []
 
     def look(stage, fraction, message):
         with store.session() as s:
@@ -174,9 +175,12 @@ def test_a_running_slam_stage_shows_the_map_so_far(tmp_path, intel_head, monkeyp
             if row is not None:
                 assert s.get(m.Job, job_id).preview_at == row.at and row.total > 300
                 seen[row.scans] = row.png
+                if not phases or phases[-1] != row.phase:
+                    phases.append(row.phase)
 
     assert run_job(store, job_id, on_progress=look) == "done"
     assert len(seen) >= 3, sorted(seen)
+    assert phases == ["LiDAR odometry", "particle filter"], phases  # each phase in turn, none back
     first, last = (cv2.imdecode(np.frombuffer(seen[k], np.uint8), cv2.IMREAD_COLOR) for k in (min(seen), max(seen)))
     for img in (first, last):
         red = (img[:, :, 2] > 150) & (img[:, :, 0] < 100)  # the path

@@ -170,7 +170,8 @@ export interface paths {
         /**
          * Preview
          * @description The map a running slam stage has made so far (its best particle's map, the path in red),
-         *     renewed every few seconds; X-Scans says how many of the recording's scans it holds.
+         *     renewed every few seconds; before the filter starts, LiDAR odometry's local map. X-Scans says
+         *     how far into the recording's scans it is, X-Phase which of the two it shows.
          */
         get: operations["preview_api_jobs__job_id__preview_png_get"];
         put?: never;

@@ -11,12 +11,14 @@ from ..slam.grid import CountGrid, occupancy
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205
 
 
-def occupancy_image(grid: CountGrid, occupied_threshold: float = 0.25) -> tuple[np.ndarray, tuple[float, float]]:
+def occupancy_image(grid: CountGrid, occupied_threshold: float = 0.25,
+                    bounds: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, tuple[float, float]]:
     """Trinary image (occupied 0, free 254, never observed 205; row 0 at the top = largest y)
     and the world (x, y) of its lower-left corner. A cell is occupied when
     p = hits / (hits + misses) reaches the threshold (GMapping's 0.25: a wall cell is also
-    crossed by grazing beams and by the small pose errors of other passes)."""
-    H, M, (i0, j0, _, _) = grid.dense()
+    crossed by grazing beams and by the small pose errors of other passes). `bounds`: the
+    inclusive cells (i_min, j_min, i_max, j_max) to draw, by default those with any count."""
+    H, M, (i0, j0, _, _) = grid.dense(bounds)
     p = occupancy(H, M)
     img = np.full(p.shape, UNKNOWN, np.uint8)
     seen = np.isfinite(p)

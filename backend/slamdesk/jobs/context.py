@@ -86,15 +86,15 @@ class StageContext:
                 raise JobCancelled()
             job.fraction, job.message = float(fraction), message
 
-    def preview(self, png: bytes, scans: int, total: int) -> None:
+    def preview(self, png: bytes, scans: int, total: int, phase: str = "") -> None:
         """Show the map made so far (an image) while the stage runs; replaced by the next one."""
         with self.store.session() as s:
             fence(s, self.job_id, self.worker, self.attempt)
             row = s.get(m.JobPreview, self.job_id)
             if row is None:
-                row = m.JobPreview(job_id=self.job_id, png=png, scans=scans, total=total)
+                row = m.JobPreview(job_id=self.job_id, png=png, scans=scans, total=total, phase=phase)
                 s.add(row)
-            row.png, row.scans, row.total, row.at = png, scans, total, utcnow()
+            row.png, row.scans, row.total, row.phase, row.at = png, scans, total, phase, utcnow()
             get_or_404(s, m.Job, self.job_id).preview_at = row.at
 
     def finish(self, commit: Callable) -> None:

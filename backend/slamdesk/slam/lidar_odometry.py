@@ -224,7 +224,10 @@ class LidarOdometry:
         self.restarts.append(k)
 
     def run(self, timestamps: np.ndarray, ranges: np.ndarray,
-            progress: Callable[[float, str], None] | None = None) -> np.ndarray:
+            progress: Callable[[float, str], None] | None = None, live: Callable | None = None) -> np.ndarray:
+        """A base pose for every scan. `live(tile maps, local map, path, scan, N, phase)` (path: a function
+        giving the base poses so far), with each progress report: a look at the local map and the
+        path so far."""
         cfg = self.cfg
         N = ranges.shape[0]
         poses = np.zeros((N, 3))
@@ -283,6 +286,9 @@ class LidarOdometry:
             if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= self.min_rot):
                 self._integrate(ranges[k], base)
                 last_integrated = base
-            if progress and k % step == 0:
-                progress(k / N, f"LiDAR odometry: scan {k}/{N}")
+            if k % step == 0:
+                if progress:
+                    progress(k / N, f"LiDAR odometry: scan {k}/{N}")
+                if live:
+                    live(self.maps, self.active, lambda: poses[: k + 1], k, N, "LiDAR odometry")
         return poses

@@ -21,8 +21,8 @@ Progress = Callable[[float, str], None]
 
 def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progress | None = None,
              live: Callable | None = None) -> SlamResult:
-    """Poses for every scan, keyframe nodes, odometry edges and sub-maps. `live`: handed the
-    filter as it goes (rbpf.run_filter), for a look at the map so far.
+    """Poses for every scan, keyframe nodes, odometry edges and sub-maps. `live`: handed the map
+    and path so far as it goes (LidarOdometry.run, then rbpf.run_filter), for a look at them.
 
     The motion source: wheel odometry checked against LiDAR odometry when the recording has
     both (`slam.motion = "auto"`: wherever the two differ, each particle's map picks the one
@@ -48,7 +48,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
         # LiDAR odometry's own hold is for when it is the motion source
         lo_cfg = cfg.slam if odo is None else cfg.slam.model_copy(update={"weak_axis_from_prediction": False})
         lidar_odo = LidarOdometry(angles, mount, h.range_max, lo_cfg, cfg.map, beams)
-        lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m))
+        lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m), live=live)
         run_stats["lidar_odometry_weak_axis_held"] = lidar_odo.held
         span = (0.3, 0.85)
         if odo is None:

@@ -469,11 +469,13 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
                progress: Callable[[float, str], None] | None = None,
                check: np.ndarray | None = None, beams: np.ndarray | None = None,
                wheels: bool = False,
-               live: Callable[["ParticleFilter", int, int], None] | None = None) -> tuple[np.ndarray, ParticleFilter]:
+               live: Callable | None = None) -> tuple[np.ndarray, ParticleFilter]:
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
     odometry) tried wherever the two differ (ParticleFilter.update). `wheels`: odo is wheel
     odometry, which holds along the directions a scan leaves unfixed (weak_axis_from_odometry).
+    `live(tile maps, particle, path, scan, N, phase)` (path: a function giving the base poses so
+    far), with each progress report: a look at the best particle's map and path so far.
     Returns (pose for every scan [N, 3], the filter)."""
     pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams)
     N = ranges.shape[0]
@@ -497,7 +499,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
             if progress:
                 progress(k / N, f"scan {k}/{N}, {pf.stats.updates} updates, {pf.stats.resamples} resamples")
             if live:
-                live(pf, k, N)
+                live(pf.maps, pf.best(), lambda: pf.trajectory()[1], k, N, "particle filter")
     idx, poses, from_check = pf.trajectory()
     if check is not None:
         odo = fused_motion(odo, check, idx, from_check)

@@ -88,6 +88,7 @@ class JobPreview(Base):
     png: Mapped[bytes] = mapped_column(LargeBinary)
     scans: Mapped[int] = mapped_column(Integer)  # of the recording's, mapped so far
     total: Mapped[int] = mapped_column(Integer)
+    phase: Mapped[str] = mapped_column(String(40), default="")  # LiDAR odometry, particle filter
     at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

@@ -37,13 +37,13 @@ class StoreFollower(ViewerParts):
         job draws it (every few seconds); hidden when no job is mapping. Returns what it did."""
         with self.store.session() as s:
             row = repo.running_preview(s)
-            got = None if row is None else (row.job_id, row.at, row.png, row.scans, row.total)
+            got = None if row is None else (row.job_id, row.at, row.png, row.scans, row.total, row.phase)
         if got is None:
             if self._preview is not None and self._preview[0].visible:
                 self._preview[0].visible = False
                 return "no job is mapping: preview hidden"
             return None
-        job_id, at, png, scans, total = got
+        job_id, at, png, scans, total, phase = got
         if self._preview_at == (job_id, at):
             return None
         self._preview_at = (job_id, at)
@@ -51,7 +51,7 @@ class StoreFollower(ViewerParts):
         if bgr is None:
             return None
         rgb = np.ascontiguousarray(bgr[:, :, ::-1])
-        caption = f"Job {job_id} is mapping: scan {scans} of {total}, the path so far in red"
+        caption = f"Job {job_id} is mapping ({phase or 'slam'}): scan {scans} of {total}, the path so far in red"
         if self._preview is None:
             folder = self.server.gui.add_folder("Processing")
             with folder:

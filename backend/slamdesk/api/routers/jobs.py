@@ -54,7 +54,8 @@ def get_job(job_id: int, s: Session = Depends(get_session, scope="function")):
             responses={200: {"content": {"image/png": {}}, "description": "the map so far"}})
 def preview(job_id: int, s: Session = Depends(get_session, scope="function")):
     """The map a running slam stage has made so far (its best particle's map, the path in red),
-    renewed every few seconds; X-Scans says how many of the recording's scans it holds."""
+    renewed every few seconds; before the filter starts, LiDAR odometry's local map. X-Scans says
+    how far into the recording's scans it is, X-Phase which of the two it shows."""
     job = repo.get_or_404(s, m.Job, job_id)
     row = s.get(m.JobPreview, job_id)
     if row is None:
@@ -62,7 +63,8 @@ def preview(job_id: int, s: Session = Depends(get_session, scope="function")):
                        + (f", in its {job.stage} stage" if job.status == "running" and job.stage else "")
                        + "; a preview is shown while a slam stage runs")
     return Response(row.png, media_type="image/png",
-                    headers={"Cache-Control": "no-store", "X-Scans": f"{row.scans}/{row.total}"})
+                    headers={"Cache-Control": "no-store", "X-Scans": f"{row.scans}/{row.total}",
+                             "X-Phase": row.phase})
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut)

@@ -25,6 +25,7 @@ def upgrade() -> None:
         sa.Column('png', sa.LargeBinary(), nullable=False),
         sa.Column('scans', sa.Integer(), nullable=False),
         sa.Column('total', sa.Integer(), nullable=False),
+        sa.Column('phase', sa.String(length=40), nullable=False),
         sa.Column('at', sa.DateTime(timezone=True), nullable=False),
         sa.ForeignKeyConstraint(['job_id'], ['job.id'], ondelete='CASCADE'),
         sa.PrimaryKeyConstraint('job_id'),
