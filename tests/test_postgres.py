@@ -69,6 +69,7 @@ def test_the_office_loop_copied_into_postgresql_answers_as_before(pg_office, off
             got = {path: c.get(f"/api/recordings/{rid}/{path}").json()
                    for path in ("loops", "landmarks", "submaps", "targets", "spans", "weak-stretches", "graph")}
             got["report"] = c.get(f"/api/recordings/{rid}/report").json()
+            got["report"].pop("created_at")  # when the report was made: now, for each
             got["map"] = c.get(f"/api/recordings/{rid}/map.png").content
             answers.append(got)
     assert answers[0]["loops"] and answers[0]["submaps"] and answers[0]["graph"]["nodes"]
