@@ -278,7 +278,7 @@ class WorkerConfig(_Section):
 def load_worker_config(path: str | Path) -> WorkerConfig:
     path = Path(path)
     data = _read_table(path)
-    if set(data) - {"worker"}:
-        raise InputError(path, f"has {sorted(set(data) - {'worker'})[0]!r}; a worker's file holds one [worker] table",
-                         field=sorted(set(data) - {"worker"})[0])
+    other = sorted(set(data) - {"worker"})
+    if other:
+        raise InputError(path, f"has {other[0]!r}; a worker's file holds one [worker] table", field=other[0])
     return _validate(WorkerConfig, data.get("worker", {}), path, ("worker",))

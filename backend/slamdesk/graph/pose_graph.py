@@ -107,12 +107,6 @@ def _robust(base, opts: GraphOptions):
     return gtsam.noiseModel.Robust.Create(est, base)
 
 
-def _information_model(info: np.ndarray):
-    info = np.asarray(info, float)
-    info = 0.5 * (info + info.T)
-    return gtsam.noiseModel.Gaussian.Information(info)
-
-
 def optimise(node_poses: dict[int, np.ndarray], edges: list[GraphEdge],
              observations: Sequence[LandmarkObservation] = (), controls: Sequence[ControlPoint] = (),
              opts: GraphOptions | None = None) -> GraphResult:
@@ -146,7 +140,7 @@ def _optimise(node_poses, edges, observations, controls, opts: GraphOptions) -> 
     if edges:
         deltas = np.stack([np.asarray(e.delta, float) for e in edges]).tolist()
         infos = np.stack([np.asarray(e.information, float) for e in edges])
-        infos = 0.5 * (infos + infos.transpose(0, 2, 1))
+        infos = 0.5 * (infos + infos.transpose(0, 2, 1))  # GTSAM takes the matrix as given: make it symmetric
     for k, e in enumerate(edges):
         if e.node_from not in node_poses or e.node_to not in node_poses:
             raise ValueError(f"edge {k} ({e.kind}) joins node {e.node_from} and {e.node_to}, "

@@ -51,7 +51,7 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
     report = progress or (lambda f, m: None)
     g = cfg.graph
     # a re-optimisation starts at an optimum that a review changed locally: GTSAM's own tolerance
-    # ends it one iteration sooner on a 10,000-node graph, the poses within 0.2 mm of the stricter one's
+    # ends it one iteration sooner on a 10,000-node graph, the poses within 0.15 mm of the stricter one's
     opts = GraphOptions(g.robust_kernel, g.robust_scale, g.click_sigma, g.max_iterations,
                         relative_tolerance=g.relative_tolerance if first else g.reoptimise_tolerance,
                         graduated_from=g.graduated_from if first else 1.0)

@@ -59,8 +59,9 @@ def create_job(store: Store, project_id: int, *, input_path: str | None = None, 
         store.refuse_database(input_path, input_path, "input_path")
         # inside the data folder it is kept relative: the folder may move, answers show no server paths
         p = Path(input_path).resolve()
-        input_path = p.relative_to(store.data_dir).as_posix() if p.is_relative_to(store.data_dir) else str(p)
-        if p.is_relative_to(store.data_dir):
+        inside = p.is_relative_to(store.data_dir)
+        input_path = p.relative_to(store.data_dir).as_posix() if inside else str(p)
+        if inside:
             store.publish(input_path)  # for a worker on another machine (store/objects.py)
     with store.session() as s:
         repo.get_or_404(s, m.Project, project_id)
