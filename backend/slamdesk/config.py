@@ -52,6 +52,9 @@ class SlamConfig(_Section):
     rescue_kernel: int = Field(2, ge=1, description="cells each side of the rescue search's coarse window")
     proposal_step_xy: float = 0.01
     proposal_step_theta_deg: float = 0.3
+    proposal_spread_wheels: float = Field(
+        0.2, ge=0, description="with wheel odometry as the motion, particles are drawn with this share of the "
+        "proposal's standard deviation (docs/slam.md)")
     # LiDAR odometry (the motion source when a recording has no odometry)
     lo_local_map_scans: int = Field(60, gt=1, description="scans in a local map before it restarts")
     lo_integrate_translation: float = 0.1

@@ -165,9 +165,9 @@ def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
 
 class ParticleFilter:
     def __init__(self, cfg: SlamConfig, map_cfg: MapConfig, angles: np.ndarray, mount: np.ndarray,
-                 range_max: float, seed: int = 0, beams: np.ndarray | None = None):
+                 range_max: float, seed: int = 0, beams: np.ndarray | None = None, wheels: bool = False):
         """`beams`: the beams to match (ScanStream.match_beams); None: every beam, evenly
-        subsampled to cfg.match_max_beams."""
+        subsampled to cfg.match_max_beams. `wheels`: the motion is wheel odometry."""
         self.cfg = cfg
         self.res = map_cfg.resolution
         self.max_free = min(map_cfg.max_free_range, range_max)
@@ -196,6 +196,7 @@ class ParticleFilter:
         self._walked = 0.0
         self._recent: deque[tuple[float, np.ndarray]] = deque()
         self.stats = FilterStats()
+        self.wheels = wheels
         self.kernel = 1
         r = self.res
         self.sig2_score = (cfg.score_sigma_cells * r) ** 2
@@ -329,11 +330,12 @@ class ParticleFilter:
             cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg), self.mount)
         newX = np.empty_like(self.X)
         noise_sd = np.stack([sx, sy, sth], axis=1)
+        draw = cfg.proposal_spread_wheels if self.wheels else 1.0
         n_failed = 0
         for p in range(self.P):
             if valid > 0 and matched[p] >= cfg.min_matched_fraction * valid:
                 L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
-                newX[p] = mu[p] + L @ self.rng.standard_normal(3)
+                newX[p] = mu[p] + draw * (L @ self.rng.standard_normal(3))
                 self.logw[p] += self.gain * log_eta[p]
             else:  # the match failed: sample the motion model, weigh by the likelihood there
                 self.stats.match_failures += 1
@@ -477,7 +479,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     `live(tile maps, particle, path, scan, N, phase)` (path: a function giving the base poses so
     far), with each progress report: a look at the best particle's map and path so far.
     Returns (pose for every scan [N, 3], the filter)."""
-    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams)
+    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams, wheels)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])
