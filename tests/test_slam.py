@@ -621,3 +621,29 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
     cj = np.floor((truth[1] + d * np.sin(a)) / res).astype(np.int64) + half
     assert (i_min, j_min, i_max, j_max) == (ci.min(), cj.min(), ci.max(), cj.max())
     assert tiles == np.unique((ci // n) * (1 << 20) + cj // n).size
+
+
+def test_with_wheel_odometry_the_particles_are_drawn_narrower():
+    """Along a corridor the proposal's fitted spread is its 1 cm grid's own (~8 mm), not the
+    scan's; with wheel odometry the particles are drawn with slam.proposal_spread_wheels of it
+    (docs/slam.md), with LiDAR odometry as the motion with all of it."""
+    from slamdesk.config import PipelineConfig
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.slam.rbpf import ParticleFilter
+    from slamdesk import se2
+
+    rec = simulate(_corridor(14.0, odometry=True), seed=0)
+    h, truth = rec.horizontal, rec.ground_truth.poses
+    k = int(np.searchsorted(truth[:, 0] - truth[0, 0], 0.5))
+    cfg = PipelineConfig()
+    mount = se2.from_matrix(h.T_base_sensor)
+    spread = {}
+    for wheels in (True, False):
+        pf = ParticleFilter(cfg.slam, cfg.map, h.angles(), mount, h.range_max, seed=3,
+                            beams=h.match_beams(cfg.slam.match_max_beams), wheels=wheels)
+        pf.start(0, h.ranges[0])
+        pf.update(k, h.ranges[k], se2.between(truth[0], truth[k]))
+        spread[wheels] = float(pf.X[:, 0].std())
+    ratio = spread[True] / spread[False]
+    assert abs(ratio - cfg.slam.proposal_spread_wheels) < 0.05, spread
+    assert spread[False] > 0.004, spread  # the grid's own spread along the corridor
