@@ -30,11 +30,11 @@ class Kernels:
         return counting_climb if name == "hill_climb_parallel" else getattr(kernels, name)
 
 
-def counting_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
+def counting_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish):
     """kernels.hill_climb, step for step, counting the scores at each step size; the coarse
     window's climbs (the first half of the coarse-to-fine one) are run, not counted."""
     if lik.kernel != 1:
-        return kernels.hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations)
+        return kernels.hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish)
     bx, by, bth = x0, y0, th0
     best = kernels.score_pose(tm, bx, by, bth, beams, lik)[0]
     ld, ad, level, evals, back = lstep, astep, 0, 1, -1
@@ -57,6 +57,8 @@ def counting_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
             COUNT[("moves", level)] += 1
         else:
             ld, ad, level, back = ld * 0.5, ad * 0.5, level + 1, -1
+    if polish > 0:  # the Gauss-Newton steps that finish the climb (slam.match_gauss_newton): not counted
+        bx, by, bth, best = kernels.gauss_newton_polish(tm, bx, by, bth, best, beams, lik, 2 * ld, 2 * ad, polish)
     return bx, by, bth, best
 
 

@@ -94,7 +94,7 @@ def main() -> None:
                     rr[i] = np.nan
         tm = kernels.TileMap(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
         x, _, _, _ = kernels.hill_climb(tm, *s0, kernels.Beams(rr, ca[use], sa[use]), lik, sc.match_linear_step,
-                                        0.0 if a.no_turn else sc.match_angular_step, sc.match_iterations)
+                                        0.0 if a.no_turn else sc.match_angular_step, *sc.climb(sc.match_iterations))
         ends.append(x - s0[0])
     ends = np.array(ends)
     print(f"range noise {100 * a.noise:.0f} cm, kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "

@@ -5,6 +5,7 @@ the true pose moved START metres along the heading. Prints the mean and spread o
 end along and across the motion: an unbiased match ends near 0 whatever the start.
 
     .venv/bin/python bench/match_bias.py --recording DIR [--back 15] [--start 0.03] [--every 3]
+                                         [--gauss-newton 4]
 
 DIR is a `slamdesk simulate` output folder (tuning seeds are those below 1000)."""
 
@@ -28,6 +29,7 @@ def main() -> None:
     ap.add_argument("--back", type=float, default=15.0, help="m of earlier update scans in the map")
     ap.add_argument("--start", type=float, default=0.0, help="m along the heading the climb starts from")
     ap.add_argument("--every", type=int, default=3, help="try every this many updates")
+    ap.add_argument("--gauss-newton", type=int, help="slam.match_gauss_newton (default: the default's)")
     a = ap.parse_args()
     rec = read_recording(a.recording)
     if rec.ground_truth is None:
@@ -43,7 +45,9 @@ def main() -> None:
             updates.append(k)
     walked = np.r_[0, np.cumsum(np.linalg.norm(np.diff(gt[:, :2], axis=0), axis=1))]
     slam = cfg.slam.model_copy(update={"particles": 1})
-    ends = []
+    if a.gauss_newton is not None:
+        slam = slam.model_copy(update={"match_gauss_newton": a.gauss_newton})
+    ends, heading = [], []
     for n in range(40, len(updates), a.every):
         K = updates[n]
         pf = ParticleFilter(slam, cfg.map, h.angles(), mount, h.range_max, 0, h.match_beams(slam.match_max_beams))
@@ -56,12 +60,13 @@ def main() -> None:
         start = gt[K] + np.array([a.start * math.cos(th), a.start * math.sin(th), 0.0])
         pose, _, _ = pf._match(start[None], pf.matchable(h.ranges[K][pf.match_idx]))
         e = pose[0, :2] - gt[K, :2]
+        heading.append(math.degrees(se2.wrap(pose[0, 2] - gt[K, 2])))
         ends.append((e[0] * math.cos(th) + e[1] * math.sin(th), -e[0] * math.sin(th) + e[1] * math.cos(th)))
     e = np.array(ends)
     print(f"{a.recording}: {len(e)} updates, the climb from {100 * a.start:+.0f} cm ends along the motion "
           f"{1000 * e[:, 0].mean():+.1f} +- {1000 * e[:, 0].std():.1f} mm (the mean's standard error "
           f"{1000 * e[:, 0].std() / math.sqrt(len(e)):.1f}), across {1000 * e[:, 1].mean():+.1f} +- "
-          f"{1000 * e[:, 1].std():.1f} mm")
+          f"{1000 * e[:, 1].std():.1f} mm, heading {np.mean(heading):+.3f} +- {np.std(heading):.3f} degrees")
 
 
 if __name__ == "__main__":

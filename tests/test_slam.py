@@ -605,8 +605,8 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
     lik = pf.likelihood()
     for _ in range(12):
         x, y, th = truth + rng.normal(0, [0.05, 0.05, 0.03])
-        serial = kernels.hill_climb(tm, x, y, th, beams, lik, 0.05, 0.05, 5)
-        parallel = kernels.hill_climb_parallel(tm, x, y, th, beams, lik, 0.05, 0.05, 5)
+        serial = kernels.hill_climb(tm, x, y, th, beams, lik, 0.05, 0.05, 5, 0)
+        parallel = kernels.hill_climb_parallel(tm, x, y, th, beams, lik, 0.05, 0.05, 5, 0)
         assert serial == parallel
         assert math.hypot(serial[0] - truth[0], serial[1] - truth[1]) < 0.02
     n, res, half, step, max_free = 32, 0.05, 1 << 15, 0.8, 20.0
@@ -621,6 +621,85 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
     cj = np.floor((truth[1] + d * np.sin(a)) / res).astype(np.int64) + half
     assert (i_min, j_min, i_max, j_max) == (ci.min(), cj.min(), ci.max(), cj.max())
     assert tiles == np.unique((ci // n) * (1 << 20) + cj // n).size
+
+
+def _box_room(angles, sensor, half=(6.0, 4.0)):
+    """The ranges of a box room seen from inside, from sensor pose (x, y, theta)."""
+    d = np.stack([np.cos(angles + sensor[2]), np.sin(angles + sensor[2])], 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(d[:, 0] > 0, (half[0] - sensor[0]) / d[:, 0], (-half[0] - sensor[0]) / d[:, 0])
+        ty = np.where(d[:, 1] > 0, (half[1] - sensor[1]) / d[:, 1], (-half[1] - sensor[1]) / d[:, 1])
+    return np.minimum(tx, ty)
+
+
+def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
+    """A box room mapped from 8 scans, a ninth matched from 60 starts up to ~5 cm and 2 degrees
+    off. The climb alone (5 halvings) ends wherever its 1.6 mm steps stop (0.5 mm spread); two
+    levels of climb and the Gauss-Newton steps (the default against a finished map: refinement,
+    loops) end on the score's peak from every start, scoring at least as much, on one core and
+    on two."""
+    angles = np.radians(np.linspace(-135, 135, 1081))
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    rng = np.random.default_rng(1)
+    for _ in range(8):
+        p = np.array([rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(-3, 3)])
+        sm.add_scan(p, _box_room(angles, p) + rng.normal(0, 0.01, len(angles)))
+    pf = sm._pf
+    tm, lik = pf.tile_map(pf.maps.TAB[0]), pf.likelihood()
+    truth = np.array([0.5, -0.3, 0.4])
+    beams = pf.beam_set(pf.matchable(_box_room(angles, truth)[pf.match_idx] + rng.normal(0, 0.01, len(pf.match_idx))))
+    halvings, polish = CFG.slam.climb(CFG.slam.match_iterations, finished_map=True)
+    assert polish > 0 and halvings < CFG.slam.match_iterations
+    climbed, polished = [], []
+    for _ in range(60):
+        x, y, th = truth + rng.normal(0, [0.05, 0.05, 0.03])
+        climbed.append(kernels.hill_climb(tm, x, y, th, beams, lik, 0.05, 0.05, 5, 0))
+        polished.append(kernels.hill_climb(tm, x, y, th, beams, lik, 0.05, 0.05, halvings, polish))
+        on_two = kernels.hill_climb_parallel(tm, x, y, th, beams, lik, 0.05, 0.05, halvings, polish)
+        assert np.allclose(on_two, polished[-1], atol=1e-7)
+    climbed, polished = np.array(climbed), np.array(polished)
+    assert np.all(polished[:, 3] >= climbed[:, 3] - 1e-6)
+    assert climbed[:, :2].std(0).max() > 3e-4  # the climb's own quantisation, which the polish removes
+    assert polished[:, :2].std(0).max() < 1e-4 and polished[:, 2].std() < math.radians(0.005)
+    assert np.abs(polished[:, :2].mean(0) - truth[:2]).max() < 0.002
+
+
+def test_gauss_newton_along_a_wall_that_nothing_fixes_goes_no_further_than_its_reach():
+    """A scan of one straight wall fixes the distance to it and the heading, hardly the position
+    along it: the normal equations have almost no information along the wall (the far hits, too
+    sparse for a line, give a little). Undamped, a step along it could be anything; the steps
+    stay within the reach they are given (the climb's last step) and bring the match onto the
+    wall. Where the scan leaves a direction unfixed, the filter keeps the motion's prediction
+    along it anyway (slam.weak_axis_from_odometry, weak_axis_from_prediction)."""
+    angles = np.radians(np.linspace(-135, 135, 1081))
+
+    def wall(sensor, y=2.0):  # the wall y = 2, endless
+        dy = np.sin(angles + sensor[2])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (y - sensor[1]) / dy
+        return np.where((dy > 1e-6) & (t < 20.0), t, np.nan)
+
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    rng = np.random.default_rng(2)
+    for x in np.linspace(-3, 3, 13):
+        p = np.array([x, 0.0, math.pi / 2])
+        sm.add_scan(p, wall(p) + rng.normal(0, 0.01, len(angles)))
+    pf = sm._pf
+    tm, lik = pf.tile_map(pf.maps.TAB[0]), pf.likelihood()
+    truth = np.array([0.37, 0.0, math.pi / 2])
+    beams = pf.beam_set(pf.matchable(wall(truth)[pf.match_idx] + rng.normal(0, 0.01, len(pf.match_idx))))
+    q = np.zeros(10)
+    kernels.normal_equations(tm, *truth, beams, lik, 0, len(beams.ranges), q)
+    H = np.array([[q[0], q[1], q[2]], [q[1], q[3], q[4]], [q[2], q[4], q[5]]])
+    assert H[0, 0] < 0.02 * H[1, 1]  # along the wall
+    for along in (0.03, 0.0, -0.03):
+        start = truth + np.array([along, 0.012, 0.004])  # 1.2 cm off the wall, 0.23 degrees
+        reach = 0.025
+        score = kernels.score_pose(tm, *start, beams, lik)[0]
+        one = kernels.gauss_newton_polish(tm, *start, score, beams, lik, reach, 0.025, 1)
+        assert math.hypot(one[0] - start[0], one[1] - start[1]) <= reach + 1e-9
+        x, y, th, _ = kernels.gauss_newton_polish(tm, *start, score, beams, lik, reach, 0.025, 4)
+        assert abs(y - truth[1]) < 0.002 and abs(th - truth[2]) < math.radians(0.05)
 
 
 def test_with_wheel_odometry_the_particles_are_drawn_narrower():

@@ -39,7 +39,13 @@ class SlamConfig(_Section):
     match_max_beams: int = Field(180, gt=0, description="beams used for matching (evenly subsampled)")
     match_linear_step: float = 0.05
     match_angular_step: float = 0.05
-    match_iterations: int = 5
+    match_iterations: int = Field(5, ge=0, description="the hill climb halves its steps this many times")
+    match_gauss_newton: int = Field(0, ge=0, description="Gauss-Newton steps that finish the filter's and LiDAR "
+                                    "odometry's matches after match_gauss_newton_after halvings of the climb (0: the "
+                                    "climb alone; faster, and less accurate on the generated worlds: docs/speed.md)")
+    match_gauss_newton_after: int = Field(1, ge=0)
+    refine_gauss_newton: int = Field(4, ge=0, description="the same for the matches against a finished map: every "
+                                     "scan's refinement after the graph, a loop's match (0: the climb alone)")
     occupied_threshold: float = 0.1
     score_sigma_cells: float = 1.0
     likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
@@ -123,6 +129,16 @@ class SlamConfig(_Section):
     odom_sigma_theta_per_rad: float = 0.05
     weak_edge_sigma_per_m: float = Field(0.3, ge=0, description="an edge whose scans left an axis unfixed: its "
                                          "sigma along it per metre moved (LiDAR odometry can stall there)")
+
+
+    def climb(self, halvings: int, finished_map: bool = False) -> tuple[int, int]:
+        """(halvings, Gauss-Newton steps) of a scan match whose climb alone would halve its steps
+        `halvings` times: a match in the filter or LiDAR odometry, or (finished_map) against a map
+        that no longer changes."""
+        steps = self.refine_gauss_newton if finished_map else self.match_gauss_newton
+        if steps == 0:
+            return halvings, 0
+        return min(halvings, self.match_gauss_newton_after), steps
 
 
 class MapConfig(_Section):

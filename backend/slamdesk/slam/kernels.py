@@ -259,9 +259,10 @@ def _after_round(bx, by, bth, best, scores, back, ld, ad, refinement):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
+def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish):
     """GMapping's optimiser: try +-lstep in x and y and +-astep in theta, keep the best move,
-    halve the steps when no move helps, stop after `iterations` halvings (or 400 scores)."""
+    halve the steps when no move helps, stop after `iterations` halvings (or 400 scores); then
+    `polish` Gauss-Newton steps (gauss_newton_polish; 0: none)."""
     bx, by, bth = x0, y0, th0
     best, _, _ = score_pose(tm, bx, by, bth, beams, lik)
     ld, ad, refinement, evals, back = lstep, astep, 0, 1, -1
@@ -272,11 +273,163 @@ def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
         evals += 6  # the move not tried counts too: the cap stays where it was
         bx, by, bth, best, back, ld, ad, refinement = _after_round(bx, by, bth, best, scores, back, ld, ad,
                                                                    refinement)
+    if polish > 0:
+        bx, by, bth, best = gauss_newton_polish(tm, bx, by, bth, best, beams, lik, 2 * ld, 2 * ad, polish)
     return bx, by, bth, best
 
 
+@njit(cache=True, fastmath=FASTMATH)
+def normal_equations(tm, px, py, pth, beams, lik, k0, k1, out):
+    """Beams k0..k1-1 at sensor pose (px, py, pth): their score, and the Gauss-Newton normal
+    equations of the distances to their surfaces, each beam weighed by its score (so that the
+    step climbs the same score the hill climb does: IRLS of a Welsch loss), added to
+    out[0:10] = (H00, H01, H02, H11, H12, H22, g0, g1, g2, score). A line's residual is the
+    distance across it, a point's the two offsets."""
+    T, t0, C, shift, res, half = tm
+    ranges, cosa, sina = beams
+    occ_thr, kernel, sigma2_score, _, _ = lik
+    mask = (1 << shift) - 1
+    inv_res = 1.0 / res
+    inv_w2 = 1.0 / (2.0 * (SURFACE_SIGMA_CELLS * res) ** 2)
+    c = math.cos(pth)
+    s = math.sin(pth)
+    lti = -1
+    ltj = -1
+    lsl = -1
+    for k in range(k0, k1):
+        r = ranges[k]
+        if not (r == r):
+            continue
+        dx = r * (c * cosa[k] - s * sina[k])
+        dy = r * (s * cosa[k] + c * sina[k])
+        best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2,
+                                                                  px + dx, py + dy, occ_thr, kernel, lti, ltj, lsl)
+        if best > 1e29:
+            continue
+        w = math.exp(-best / sigma2_score)
+        out[9] += w
+        if kind == 2:  # across the line: normal n, d(endpoint)/d(theta) = (-dy, dx)
+            nn = 1.0 / math.sqrt(ux * ux + uy * uy)
+            nx = uy * nn
+            ny = -ux * nn
+            rr = ex * nx + ey * ny
+            j2 = -dy * nx + dx * ny
+            out[0] += w * nx * nx
+            out[1] += w * nx * ny
+            out[2] += w * nx * j2
+            out[3] += w * ny * ny
+            out[4] += w * ny * j2
+            out[5] += w * j2 * j2
+            out[6] += w * nx * rr
+            out[7] += w * ny * rr
+            out[8] += w * j2 * rr
+        else:  # to the point: both offsets
+            out[0] += w
+            out[2] += w * -dy
+            out[3] += w
+            out[4] += w * dx
+            out[5] += w * (dx * dx + dy * dy)
+            out[6] += w * ex
+            out[7] += w * ey
+            out[8] += w * (-dy * ex + dx * ey)
+
+
+@njit(cache=True, inline="always")
+def _gauss_newton_step(q, ld, ad):
+    """The damped step -(H + 1e-3 diag(H))^-1 g from normal_equations' sums q, shortened to
+    within (ld, ad) of where it starts (a direction the beams hardly fix has a tiny curvature:
+    undamped, the step along it would be anything). Returns (dx, dy, dth)."""
+    a = q[0] * 1.001 + 1e-9
+    b = q[1]
+    cc = q[2]
+    d = q[3] * 1.001 + 1e-9
+    e = q[4]
+    f = q[5] * 1.001 + 1e-9
+    # the 3 x 3 symmetric inverse by cofactors
+    A = d * f - e * e
+    B = -(b * f - cc * e)
+    Cc = b * e - cc * d
+    det = a * A + b * B + cc * Cc
+    if not (det > 1e-30):
+        return 0.0, 0.0, 0.0
+    D = a * f - cc * cc
+    E = -(a * e - b * cc)
+    F = a * d - b * b
+    g0, g1, g2 = q[6], q[7], q[8]
+    sx = -(A * g0 + B * g1 + Cc * g2) / det
+    sy = -(B * g0 + D * g1 + E * g2) / det
+    st = -(Cc * g0 + E * g1 + F * g2) / det
+    k = 1.0
+    ln = math.sqrt(sx * sx + sy * sy)
+    if ln > ld:
+        k = ld / ln
+    if abs(st) * k > ad:
+        k = ad / abs(st)
+    return sx * k, sy * k, st * k
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def gauss_newton_polish(tm, x, y, th, best, beams, lik, ld, ad, iterations):
+    """From a climb's end (its pose and score; ld, ad its last steps), Gauss-Newton steps on the
+    beams' surfaces, each kept only if it scores higher (else the reach is halved): the last
+    millimetres that the climb's finer halvings would spend most of its scores on."""
+    n = beams.ranges.shape[0]
+    q = np.zeros(10)
+    normal_equations(tm, x, y, th, beams, lik, 0, n, q)
+    t = np.zeros(10)
+    for _ in range(iterations):
+        sx, sy, st = _gauss_newton_step(q, ld, ad)
+        if abs(sx) + abs(sy) < 1e-4 and abs(st) < 1e-4:
+            break
+        t[:] = 0.0
+        normal_equations(tm, x + sx, y + sy, th + st, beams, lik, 0, n, t)
+        if t[9] > best:
+            x += sx
+            y += sy
+            th += st
+            best = t[9]
+            q[:] = t
+        else:
+            ld *= 0.5
+            ad *= 0.5
+    return x, y, th, best
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
+def _normal_equations_parallel(tm, x, y, th, beams, lik, out):
+    """normal_equations over all beams, the two halves on the two cores."""
+    n = beams.ranges.shape[0]
+    parts = np.zeros((2, 10))
+    for h in prange(2):
+        normal_equations(tm, x, y, th, beams, lik, h * n // 2, (h + 1) * n // 2, parts[h])
+    out[:] = parts[0] + parts[1]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def gauss_newton_polish_parallel(tm, x, y, th, best, beams, lik, ld, ad, iterations):
+    """gauss_newton_polish with each pose's beams on both cores (a single scan: LiDAR odometry)."""
+    q = np.zeros(10)
+    _normal_equations_parallel(tm, x, y, th, beams, lik, q)
+    t = np.zeros(10)
+    for _ in range(iterations):
+        sx, sy, st = _gauss_newton_step(q, ld, ad)
+        if abs(sx) + abs(sy) < 1e-4 and abs(st) < 1e-4:
+            break
+        _normal_equations_parallel(tm, x + sx, y + sy, th + st, beams, lik, t)
+        if t[9] > best:
+            x += sx
+            y += sy
+            th += st
+            best = t[9]
+            q[:] = t
+        else:
+            ld *= 0.5
+            ad *= 0.5
+    return x, y, th, best
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish):
     """hill_climb with each round's moves scored in parallel: the same climb, for a single scan
     (LiDAR odometry) where the cores are otherwise idle. Not for use inside a prange."""
     bx, by, bth = x0, y0, th0
@@ -289,6 +442,9 @@ def hill_climb_parallel(tm, x0, y0, th0, beams, lik, lstep, astep, iterations):
         evals += 6
         bx, by, bth, best, back, ld, ad, refinement = _after_round(bx, by, bth, best, scores, back, ld, ad,
                                                                    refinement)
+    if polish > 0:
+        bx, by, bth, best = gauss_newton_polish_parallel(tm, bx, by, bth, best, beams, lik, 2 * ld, 2 * ad,
+                                                         polish)
     return bx, by, bth, best
 
 
@@ -341,7 +497,7 @@ def likelihood_gaussian(tm, mx, my, mth, beams, lik, dxy, dth, prior_x, prior_y,
 
 
 @njit(cache=True, parallel=True)
-def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations):
+def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations, polish):
     """Scan-match every particle from its predicted base pose (in parallel: maps are read-only here;
     tms: a TileMap of every particle's table). Returns base poses [P, 3], scores [P] and
     matched-beam counts [P]."""
@@ -357,7 +513,7 @@ def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations):
         sx = x + c * mount[0] - s * mount[1]
         sy = y + s * mount[0] + c * mount[1]
         tm = TileMap(TAB[p], t0, C, shift, res, half)
-        bx, by, bth, sc = hill_climb(tm, sx, sy, th + mount[2], beams, lik, lstep, astep, iterations)
+        bx, by, bth, sc = hill_climb(tm, sx, sy, th + mount[2], beams, lik, lstep, astep, iterations, polish)
         _, _, mt = score_pose(tm, bx, by, bth, beams, lik)
         # back from the sensor pose to the base pose
         bth_base = bth - mount[2]
@@ -681,7 +837,7 @@ def field_search(F, ox, oy, res, x0, y0, th0, ranges, cosa, sina, window_xy, ste
 
 
 @njit(cache=True, parallel=True)
-def refine_poses(tm, sensor_poses, ranges, cosa, sina, lik, lstep, astep, iterations):
+def refine_poses(tm, sensor_poses, ranges, cosa, sina, lik, lstep, astep, iterations, polish):
     """Hill-climb many scans (ranges [N, beams]) against one map, in parallel. Returns (sensor
     poses [N, 3], matched beams [N])."""
     N = sensor_poses.shape[0]
@@ -690,7 +846,7 @@ def refine_poses(tm, sensor_poses, ranges, cosa, sina, lik, lstep, astep, iterat
     for n in prange(N):
         beams = Beams(ranges[n], cosa, sina)
         x, y, th, _ = hill_climb(tm, sensor_poses[n, 0], sensor_poses[n, 1], sensor_poses[n, 2], beams, lik,
-                                 lstep, astep, iterations)
+                                 lstep, astep, iterations, polish)
         _, _, mt = score_pose(tm, x, y, th, beams, lik)
         out[n, 0] = x
         out[n, 1] = y

@@ -162,10 +162,11 @@ class LidarOdometry:
         astep = cfg.match_angular_step if astep is None else astep
         tm = self._tiles()
         x, y, th = start
+        halvings, polish = cfg.climb(cfg.match_iterations)
         if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
             x, y, th, _ = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik_coarse, 2 * lstep, astep,
-                                             cfg.match_iterations - 1)
-        x, y, th, sc = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik, lstep, astep, cfg.match_iterations)
+                                                      max(halvings - 1, 0), 0)
+        x, y, th, sc = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik, lstep, astep, halvings, polish)
         _, _, mt = kernels.score_pose(tm, x, y, th, beams, self.lik)
         b = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         d = se2.between(prev, b)

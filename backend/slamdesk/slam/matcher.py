@@ -89,9 +89,9 @@ class ScanMatcher:
                 math.radians(window_theta_deg), math.radians(1.0))
             # from the search's grid into the fine basin: a wider scoring window first
             x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, pf.likelihood(3), step / 2, math.radians(0.5),
-                                             cfg.match_iterations)
+                                             cfg.match_iterations, 0)
         x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, cfg.match_linear_step,
-                                             cfg.match_angular_step, cfg.match_iterations)
+                                             cfg.match_angular_step, *cfg.climb(cfg.match_iterations, finished_map=True))
         _, _, matched = kernels.score_pose(tm, x, y, th, beams, lik)
         base = se2.compose(np.array([x, y, th]), se2.inverse(pf.mount))
         # the likelihood's own spread: no motion prior (zero inverse variances)
@@ -112,7 +112,7 @@ class ScanMatcher:
         m = pf.maps
         r = np.ascontiguousarray(pf.matchable(ranges[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
-        out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(), linear_step,
-                                            angular_step, iterations)
+        out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(),
+                                            linear_step, angular_step, *self.slam.climb(iterations, finished_map=True))
         valid = np.maximum(np.isfinite(r).sum(1), 1)
         return se2.compose(out, se2.inverse(pf.mount)), matched / valid

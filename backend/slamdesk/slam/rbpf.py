@@ -253,7 +253,7 @@ class ParticleFilter:
         cfg, maps = self.cfg, self.maps
         tables = maps.TAB if which is None else maps.TAB[which]
         return kernels.match_particles(self.tile_map(tables), pred, self.beam_set(r_m), self.mount, self.likelihood(),
-                                       cfg.match_linear_step, cfg.match_angular_step, cfg.match_iterations)
+                                       cfg.match_linear_step, cfg.match_angular_step, *cfg.climb(cfg.match_iterations))
 
     def tile_map(self, tables: np.ndarray) -> kernels.TileMap:
         maps = self.maps
@@ -383,7 +383,7 @@ class ParticleFilter:
                                                  cfg.rescue_window_m, k * self.res,
                                                  math.radians(cfg.rescue_window_deg), math.radians(1.0))
         x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), cfg.match_linear_step,
-                                         cfg.match_angular_step, cfg.match_iterations)
+                                         cfg.match_angular_step, *cfg.climb(cfg.match_iterations))
         found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         delta = se2.between(pred[p0], found)
         moved = se2.compose(pred[bad], delta)
