@@ -635,8 +635,8 @@ def _box_room(angles, sensor, half=(6.0, 4.0)):
 def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
     """A box room mapped from 8 scans, a ninth matched from 60 starts up to ~5 cm and 2 degrees
     off. The climb alone (5 halvings) ends wherever its 1.6 mm steps stop (0.5 mm spread); two
-    levels of climb and the Gauss-Newton steps (the default against a finished map: refinement,
-    loops) end on the score's peak from every start, scoring at least as much, on one core and
+    levels of climb and the Gauss-Newton steps (slam.refine_gauss_newton = 4) end on the score's
+    peak from every start, scoring at least as much, on one core and
     on two."""
     angles = np.radians(np.linspace(-135, 135, 1081))
     sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
@@ -648,8 +648,9 @@ def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
     tm, lik = pf.tile_map(pf.maps.TAB[0]), pf.likelihood()
     truth = np.array([0.5, -0.3, 0.4])
     beams = pf.beam_set(pf.matchable(_box_room(angles, truth)[pf.match_idx] + rng.normal(0, 0.01, len(pf.match_idx))))
-    halvings, polish = CFG.slam.climb(CFG.slam.match_iterations, finished_map=True)
-    assert polish > 0 and halvings < CFG.slam.match_iterations
+    fast = CFG.slam.model_copy(update={"refine_gauss_newton": 4})
+    halvings, polish = fast.climb(fast.match_iterations, finished_map=True)
+    assert (halvings, polish) == (1, 4) and CFG.slam.climb(5, finished_map=True) == (5, 0)
     climbed, polished = [], []
     for _ in range(60):
         x, y, th = truth + rng.normal(0, [0.05, 0.05, 0.03])

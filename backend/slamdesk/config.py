@@ -44,8 +44,9 @@ class SlamConfig(_Section):
                                     "odometry's matches after match_gauss_newton_after halvings of the climb (0: the "
                                     "climb alone; faster, and less accurate on the generated worlds: docs/speed.md)")
     match_gauss_newton_after: int = Field(1, ge=0)
-    refine_gauss_newton: int = Field(4, ge=0, description="the same for the matches against a finished map: every "
-                                     "scan's refinement after the graph, a loop's match (0: the climb alone)")
+    refine_gauss_newton: int = Field(0, ge=0, description="the same for the matches against a finished map: every "
+                                     "scan's refinement after the graph, a loop's match (0: the climb alone; "
+                                     "twice as fast, one walking-street span over 5 cm: docs/speed.md)")
     occupied_threshold: float = 0.1
     score_sigma_cells: float = 1.0
     likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
