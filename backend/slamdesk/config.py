@@ -43,7 +43,8 @@ class SlamConfig(_Section):
     match_gauss_newton: int = Field(0, ge=0, description="Gauss-Newton steps that finish the filter's and LiDAR "
                                     "odometry's matches after match_gauss_newton_after halvings of the climb (0: the "
                                     "climb alone; faster, and less accurate on the generated worlds: docs/speed.md)")
-    match_gauss_newton_after: int = Field(1, ge=0)
+    match_gauss_newton_after: int = Field(1, ge=0, description="halvings the climb makes before Gauss-Newton "
+                                          "takes over (1: the 5 and 2.5 cm steps find the basin)")
     refine_gauss_newton: int = Field(0, ge=0, description="the same for the matches against a finished map: every "
                                      "scan's refinement after the graph, a loop's match (0: the climb alone; "
                                      "twice as fast, one walking-street span over 5 cm: docs/speed.md)")
