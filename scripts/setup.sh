@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Everything slamdesk needs on a fresh Debian machine with Python 3.11+, Node 20 and apt:
-# Debian packages, the Python environment (.venv, pinned by requirements.lock), the dashboard build.
+# Debian packages, the Python environment (.venv, pinned by requirements.lock), the numba kernels
+# compiled into their cache, the dashboard build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,6 +27,9 @@ echo "setup: installing Python dependencies (requirements.lock)"
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -r requirements.lock
 .venv/bin/python -m pip install -q --no-deps -e .
+
+echo "setup: compiling the kernels (numba, into its cache; about a minute the first time)"
+.venv/bin/python scripts/compile_kernels.py
 
 echo "setup: building the dashboard"
 npm ci --no-audit --no-fund --loglevel=error

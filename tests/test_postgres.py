@@ -52,6 +52,16 @@ def pg_office(pg, office_data):
     store.close()
 
 
+@pytest.fixture(scope="module")
+def office_head(tmp_path_factory) -> Path:
+    """The office loop's first 20 s (seed 1): a survey with both LiDARs and panoramas, every stage
+    of the pipeline, in a quarter of the whole loop's time (no loop closes in it)."""
+    out = tmp_path_factory.mktemp("office-head") / "office-loop"
+    r = _cli("simulate", "builtin:office-loop", "--seed", "1", "--duration", "20", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
 def test_the_migrations_on_postgresql_give_the_models_schema(pg, tmp_path):
     store = Store(tmp_path, url=pg.new_database())
     assert store.engine.url.get_backend_name() == "postgresql"
@@ -270,7 +280,7 @@ def test_cancel_reaches_a_stage_running_on_a_cluster_worker(pg, tmp_path, intel_
     store.close()
 
 
-def test_workers_with_their_own_data_folders_share_the_files_through_the_object_store(pg, s3, tmp_path, office):
+def test_workers_with_their_own_data_folders_share_the_files_through_the_object_store(pg, s3, tmp_path, office_head):
     """The API and two cluster workers each keep a data folder of their own, as on three machines;
     the files go through the object store (SLAMDESK_OBJECTS; here an S3 server on loopback). The
     office loop imported through the API is mapped on a worker that had none of it, and its cloud
@@ -283,7 +293,7 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
     url = pg.new_database()
     prefix = f"cluster-{tmp_path.name}"
     api_data, worker_data = tmp_path / "api", {n: tmp_path / n for n in ("w1", "w2")}
-    shutil.copytree(office, api_data / "incoming" / "office-loop")
+    shutil.copytree(office_head, api_data / "incoming" / "office-loop")
     env = {**os.environ, "SLAMDESK_DATABASE_URL": url, **s3.env(prefix), "SLAMDESK_STALE_S": "6"}
     server, base = _serve(api_data, url, tmp_path, "--cluster", env)
     workers = [cluster_worker(n, d, tmp_path / f"{n}.log", env) for n, d in worker_data.items()]
@@ -306,7 +316,7 @@ def test_workers_with_their_own_data_folders_share_the_files_through_the_object_
         stop(*workers, server)
     (tmp_path / "cloud.ply").write_bytes(r.content)
     ply = PlyData.read(str(tmp_path / "cloud.ply"))
-    assert ply["vertex"].count == summary["num_points"] > 1_000_000
+    assert ply["vertex"].count == summary["num_points"] > 500_000  # 20 s of the vertical LiDAR's 1,081 beams
     with Store(api_data, url=url).session() as s:
         job_row = s.get(m.Job, job_id)
         rec = s.get(m.Recording, rid)

@@ -610,7 +610,7 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
         assert serial == parallel
         assert math.hypot(serial[0] - truth[0], serial[1] - truth[1]) < 0.02
     n, res, half, step, max_free = 32, 0.05, 1 << 15, 0.8, 20.0
-    r = room(truth)
+    r = kernels.as_ranges(room(truth))  # float32, as the readers give them
     r[::7] = np.nan
     i_min, j_min, i_max, j_max, tiles = kernels.scan_tile_box(truth[0], truth[1], truth[2], r, angles, max_free,
                                                               step, res, half, n)

@@ -146,7 +146,7 @@ def integrate_scans(spec: GridSpec, poses: np.ndarray, ranges: np.ndarray, angle
     from . import kernels
 
     grid = grid or CountGrid(spec)
-    poses = np.asarray(poses, np.float64).reshape(-1, 3)
+    poses = np.ascontiguousarray(np.asarray(poses, np.float64).reshape(-1, 3))  # one compiled layout
     if poses.shape[0] == 0:
         return grid
     ranges = np.asarray(ranges, np.float64).reshape(poses.shape[0], -1)

@@ -38,6 +38,7 @@ def scan_information(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, bea
     """The 3x3 information over (x, y, theta) of the sensor pose that the hits of `beams` give,
     in the sensor frame. `ranges`: every beam of the scan (NaN: no return), so that the
     surfaces are fitted to all of its hits; `beams`: the ones matched."""
+    ranges = kernels.as_ranges(ranges)
     normals, flatness = kernels.scan_normals(ranges, cosa, sina, NORMAL_RADIUS_M, NORMAL_MAX_STEP, NORMAL_MIN_POINTS)
     beams = np.asarray(beams)
     beams = beams[np.isfinite(flatness[beams])]

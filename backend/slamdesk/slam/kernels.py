@@ -46,6 +46,13 @@ class TileMap(NamedTuple):
     half: int
 
 
+def as_ranges(ranges: np.ndarray) -> np.ndarray:
+    """Ranges as the kernels take them: float32, as every reader stores them (the same array when
+    it is). A kernel is compiled, and cached, once per argument type: float64 ranges would compile
+    each kernel again, for about a minute."""
+    return np.asarray(ranges, np.float32)
+
+
 class Beams(NamedTuple):
     """A scan's beams to match: ranges (NaN: no return) and their directions in the sensor frame."""
     ranges: np.ndarray

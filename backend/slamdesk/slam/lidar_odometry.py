@@ -230,6 +230,7 @@ class LidarOdometry:
         giving the base poses so far), with each progress report: a look at the local map and the
         path so far."""
         cfg = self.cfg
+        ranges = kernels.as_ranges(ranges)
         N = ranges.shape[0]
         poses = np.zeros((N, 3))
         velocity = np.zeros(3)  # per scan, in the previous pose's frame

@@ -42,6 +42,7 @@ class ScanMatcher:
 
     def add_scan(self, base_pose: np.ndarray, ranges: np.ndarray) -> None:
         pf = self._pf
+        ranges = kernels.as_ranges(ranges)
         pf.X[0] = base_pose
         pf._integrate(ranges)
         s = se2.compose(base_pose, pf.mount)
@@ -77,7 +78,7 @@ class ScanMatcher:
         """The best pose of the scan near `initial`; with a window, searched in it first."""
         pf, cfg = self._pf, self.slam
         m = pf.maps
-        r = pf.matchable(ranges[pf.match_idx])
+        r = pf.matchable(kernels.as_ranges(ranges)[pf.match_idx])
         tm, beams, lik = pf.tile_map(m.TAB[0]), pf.beam_set(r), pf.likelihood()
         x, y, th = se2.compose(initial, pf.mount)
         search_score = 0.0
@@ -110,7 +111,7 @@ class ScanMatcher:
         poses [N, 3], matched fraction [N])."""
         pf = self._pf
         m = pf.maps
-        r = np.ascontiguousarray(pf.matchable(ranges[:, pf.match_idx]))
+        r = np.ascontiguousarray(pf.matchable(kernels.as_ranges(ranges)[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
         out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(),
                                             linear_step, angular_step, *self.slam.climb(iterations, finished_map=True))

@@ -234,6 +234,7 @@ class ParticleFilter:
 
     # -- the filter -------------------------------------------------------------------------
     def start(self, scan_index: int, ranges: np.ndarray) -> None:
+        ranges = kernels.as_ranges(ranges)
         self.X[:] = 0.0
         self.maps.ensure_free(1)
         # integrate once into particle 0, then share its tiles with every particle
@@ -260,7 +261,7 @@ class ParticleFilter:
         return kernels.TileMap(tables, maps.t0, maps.C, maps.shift, self.res, maps.half)
 
     def beam_set(self, r_m: np.ndarray) -> kernels.Beams:
-        return kernels.Beams(r_m, self.cos_m, self.sin_m)
+        return kernels.Beams(kernels.as_ranges(r_m), self.cos_m, self.sin_m)
 
     def likelihood(self, kernel: int | None = None) -> kernels.Likelihood:
         """The matching likelihood; with `kernel`, a coarser window of that many cells."""
@@ -290,6 +291,7 @@ class ParticleFilter:
         match keep the prediction's component along it, the scan corrects the rest."""
         cfg = self.cfg
         maps = self.maps
+        ranges = kernels.as_ranges(ranges)
         if weak is not None:
             self.stats.weak_axis_held += 1
             if u_check is not None:
