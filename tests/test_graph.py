@@ -259,3 +259,50 @@ def test_the_residuals_are_each_edges_error_and_kernel_weight():
             assert r.mahalanobis == pytest.approx(maha, rel=1e-9) and r.weight == pytest.approx(w, rel=1e-12)
             assert r.translation == pytest.approx(math.hypot(err[0], err[1]), abs=1e-9)
             assert r.rotation_deg == pytest.approx(math.degrees(abs(err[2])), abs=1e-9)
+
+
+def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_data):
+    """A reviewer rejects an accepted loop: the re-optimisation refines the scans its graph moved
+    and leaves the others where their last refinement put them; refining every scan again gives
+    the same map (the bench: bench/review_latency.py)."""
+    from slamdesk import edits
+    from slamdesk.graph.reoptimise import moved_scans, reoptimise
+    from slamdesk.jobs.context import load_recording_of
+
+    store = Store(office_data)
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
+                         .order_by(m.LoopCandidate.id)).first()
+        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
+        cfg = repo.config_of_recording(s, rid)
+        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
+        _, t, before = repo.latest_trajectory(s, rid)
+    rec = load_recording_of(store, rid)
+    store.close()
+    every = cfg.model_copy(update={"slam": cfg.slam.model_copy(update={"rerefine_min_shift": 0.0,
+                                                                       "rerefine_min_turn_deg": 0.0})})
+    runs = {}
+    for name, c in (("moved", cfg), ("every", every)):
+        nodes = [n.__class__(**n.__dict__) for n in inputs[0]]  # reoptimise moves the nodes in place
+        runs[name] = reoptimise(rec.horizontal, nodes, *inputs[1:], before, c, first=False)
+    part, full = runs["moved"], runs["every"]
+    assert full.refine.scans == part.refine.scans == len(before)
+    assert 0 < part.refine.refined < 0.1 * len(before) and full.refine.refined > 0.9 * len(before)
+    # the scans not refined again are where the graph's correction put them: within its 2 mm of before
+    kept = np.setdiff1d(np.arange(len(before)), moved_scans(before, part.poses, 0.002, math.radians(0.05)))
+    assert np.hypot(*(part.poses[kept, :2] - before[kept, :2]).T).max() <= 0.002 + 1e-9
+    # ... and the map is the one a refinement of every scan gives
+    gt = rec.ground_truth
+    from slamdesk.metrics.alignment import rigid_fit_2d
+    from slamdesk.recording.model import interpolate_poses
+
+    truth = interpolate_poses(gt.timestamps, gt.poses, t)
+    ate = {}
+    for name, r in runs.items():
+        R, tr = rigid_fit_2d(r.poses[:, :2], truth[:, :2])
+        ate[name] = np.sqrt(np.mean(np.sum((r.poses[:, :2] @ R.T + tr - truth[:, :2]) ** 2, axis=1)))
+    assert abs(ate["moved"] - ate["every"]) < 0.001, ate
+    # refined again from where it was, a scan moves by the climb's steps (0.6 mm, 1.2 mm, ...)
+    gap = np.hypot(*(part.poses[:, :2] - full.poses[:, :2]).T)
+    assert np.median(gap) < 1e-4 and np.percentile(gap, 95) < 0.005

@@ -114,6 +114,10 @@ class SlamConfig(_Section):
     refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")
     refine_max_shift: float = Field(0.15, gt=0, description="m: a refinement moving a scan further is refused")
     refine_max_turn_deg: float = Field(3.0, gt=0)
+    rerefine_min_shift: float = Field(0.002, ge=0, description="m: a re-optimisation (after a review) refines "
+                                      "again only the scans its graph moved further than this, or turned more "
+                                      "than rerefine_min_turn_deg; the others keep their refined poses (0: every scan)")
+    rerefine_min_turn_deg: float = Field(0.05, ge=0)
     # -- keyframe nodes and their edges ----------------------------------------------------------
     node_min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
     node_min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")

@@ -4,11 +4,13 @@ its nodes' shift and refined against the new map, the sub-maps rendered again.""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from .. import se2
 from ..config import PipelineConfig
 from ..recording.model import ScanStream
 from ..slam.refine import RefineStats, refine_scan_poses
@@ -42,6 +44,16 @@ class Reoptimised:
         return out
 
 
+def moved_scans(before: np.ndarray, after: np.ndarray, min_shift: float, min_turn: float) -> np.ndarray | None:
+    """The indices of the scans that moved further than min_shift (m) or turned more than min_turn
+    (rad) from `before` to `after`; None (every scan) where both limits are 0."""
+    if min_shift <= 0 and min_turn <= 0:
+        return None
+    d = after - before
+    turn = np.abs(se2.wrap(d[:, 2]))
+    return np.flatnonzero((np.hypot(d[:, 0], d[:, 1]) > min_shift) | (turn > min_turn))
+
+
 def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], observations: list[LandmarkObservation],
                controls: list[ControlPoint], scan_poses: np.ndarray, cfg: PipelineConfig, first: bool = True,
                progress: Progress | None = None) -> Reoptimised:
@@ -63,8 +75,14 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
     poses = correct_scan_poses(scan_poses, np.array([n.scan_index for n in nodes]), before, after)
     refine = None
     if cfg.slam.refine_scans:
-        report(0.3, "refining every scan against the optimised map")
-        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam, cfg.map)
+        # After a review the graph moves the scans near the decision and leaves the rest where
+        # their last refinement put them: refining those again from there gives their pose back
+        # (docs/benchmarks.md, "The pose graph"), and is most of a re-optimisation's time.
+        only = None if first else moved_scans(scan_poses, poses, cfg.slam.rerefine_min_shift,
+                                              math.radians(cfg.slam.rerefine_min_turn_deg))
+        report(0.3, "refining every scan against the optimised map" if only is None else
+               f"refining the {len(only)} scans the graph moved against the optimised map")
+        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam, cfg.map, only)
     report(0.6, "rendering the sub-maps")
     for n in nodes:
         n.submap_index = None

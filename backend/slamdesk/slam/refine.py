@@ -29,20 +29,25 @@ class RefineStats:
 
 
 def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, slam: SlamConfig,
-                      map_cfg: MapConfig) -> tuple[np.ndarray, RefineStats]:
+                      map_cfg: MapConfig, only: np.ndarray | None = None) -> tuple[np.ndarray, RefineStats]:
+    """`only`: the indices of the scans to refine (None: every scan); the others keep their poses."""
     mount = se2.from_matrix(scans.T_base_sensor)
     matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg,
                           beams=scans.match_beams(slam.match_max_beams))
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
-    refined, matched = matcher.refine(scans.ranges, poses)
-    d = se2.between(poses, refined)
+    which = np.arange(len(poses)) if only is None else np.asarray(only, np.int64)
+    out = poses.copy()
+    if len(which) == 0:
+        return out, RefineStats(len(poses), 0, 0.0, 0.0)
+    start = poses[which]
+    refined, matched = matcher.refine(scans.ranges[which], start)
+    d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])
     ok = ((matched >= slam.refine_min_matched) & (shift <= slam.refine_max_shift)
           & (turn <= math.radians(slam.refine_max_turn_deg)))
-    out = poses.copy()
-    out[ok] = refined[ok]
+    out[which[ok]] = refined[ok]
     stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
                         float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)
     return out, stats
