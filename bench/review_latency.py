@@ -4,7 +4,12 @@ the graph moved (`slam.rerefine_min_shift`, the default) and of every scan (0), 
 decision on a copy of the same processed survey each time. Prints each run's stage time and the
 trajectory's error against the ground truth, and how far apart the two runs' poses are.
 
-    .venv/bin/python bench/review_latency.py --map DIR [--repeat 3]
+    .venv/bin/python bench/review_latency.py --map DIR [--repeat 3] [--viewer]
+
+With --viewer, the same from the 3D viewer as a reviewer uses it: a decision, then Re-optimise,
+timed until the viewer's scene holds the new graph version (its map, graph and trajectory; the
+cloud follows when the job's cloud stage has built it) and until the job has ended (the job run
+by an embedded worker, as `slamdesk serve` runs it).
 
 DIR: a `slamdesk map REC --out DIR` folder of a simulated survey (with its ground truth), e.g.
 builtin:office-loop simulated with seed 1. The decisions: the first accepted loop rejected (a
@@ -75,6 +80,50 @@ def _reoptimise(map_dir: Path, decisions: list[tuple[int, str]], rerefine: bool)
     return {"runs": runs}
 
 
+def _in_the_viewer(map_dir: Path, repeat: int) -> None:
+    import socket
+
+    from slamdesk.jobs import Worker
+    from slamdesk.viewer import MapViewer
+
+    for k in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            store = Store(_copy(map_dir, Path(tmp)))
+            with store.session() as s:
+                rid = s.scalars(select(m.Recording.id)).one()
+                cid = s.scalars(select(m.LoopCandidate.id).where(m.LoopCandidate.status == "accepted")
+                                .order_by(m.LoopCandidate.id)).first()
+            with socket.socket() as so:
+                so.bind(("127.0.0.1", 0))
+                port = so.getsockname()[1]
+            v = MapViewer(store, port=port, follow_s=None)
+            worker = Worker(store, poll_s=0.2).start()
+            try:
+                v.show(rid)
+                version = v.scene.graph_version
+                t0 = time.perf_counter()
+                with store.session() as s:
+                    edits.decide_loop(s, cid, "reject", "bench", "accepted", "benchmark")
+                job_id = v.reoptimise()
+                worker.wake()
+                while v.scene.graph_version == version:
+                    time.sleep(0.01)
+                shown = time.perf_counter() - t0
+                while v.optimise_button.disabled:
+                    time.sleep(0.01)
+                ended = time.perf_counter() - t0
+                with store.session() as s:
+                    job = s.get(m.Job, job_id)
+                    report = job.report
+                print(f"viewer, run {k + 1}: decision to graph version {version + 1} in the viewer's scene "
+                      f"{shown:.2f} s (optimise stage {report['optimise']['seconds']:.2f} s); to the job's end "
+                      f"with the new cloud {ended:.2f} s (cloud stage {report['cloud']['seconds']:.2f} s)")
+            finally:
+                worker.stop()
+                v.stop()
+                store.close()
+
+
 def _ate(rec, t: np.ndarray, poses: np.ndarray) -> float:
     truth = interpolate_poses(rec.ground_truth.timestamps, rec.ground_truth.poses, t)
     R, tr = rigid_fit_2d(poses[:, :2], truth[:, :2])
@@ -85,7 +134,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--map", required=True, type=Path, help="a `slamdesk map --out` folder of a simulated survey")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--viewer", action="store_true", help="the decision and its re-optimisation in the 3D viewer")
     args = ap.parse_args()
+    if args.viewer:
+        _in_the_viewer(args.map, args.repeat)
+        return
     store = Store(args.map, url=f"sqlite:///{(args.map / 'project.sqlite').resolve().as_posix()}")
     with store.session() as s:
         rec_row = s.scalars(select(m.Recording)).one()

@@ -242,8 +242,12 @@ def test_landmarks_and_a_reoptimisation_in_the_viewer(office_data):
         job_id = v.reoptimise()
         assert v.optimise_button.disabled and v.progress.visible
         deadline = time.monotonic() + 300
+        early = None  # what the viewer said while the job still ran, once it showed graph version 2
         while v.optimise_button.disabled and time.monotonic() < deadline:
-            time.sleep(0.5)
+            if early is None and "Graph version 2 shown; the cloud is the last one" in v.job_text.content:
+                early = v.scene.graph_version
+            time.sleep(0.2)
+        assert early == 2  # the new map came up when the optimise stage had committed it, before the cloud
         with store.session() as s:
             job = s.get(m.Job, job_id)
             assert (job.status, job.created_by, job.stages) == ("done", "lee", ["optimise", "cloud"]), job.error

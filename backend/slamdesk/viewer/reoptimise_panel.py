@@ -19,6 +19,7 @@ class ReoptimisePanel(ViewerParts):
     and the other panels are the viewer's."""
 
     job_text: Any  # the job's line (markdown), made below its button
+    change_shown: str = ""  # how far the optimisation moved the trajectory, while its cloud is built
 
     def _build_reoptimise_gui(self, gui) -> None:
         with gui.add_folder("Re-optimise"):
@@ -41,20 +42,35 @@ class ReoptimisePanel(ViewerParts):
         return job_id
 
     def _follow(self, job_id: int, recording_id: int, poll_s: float = 0.5) -> None:
+        """Until the job ends: its progress; the new map, graph and trajectory as soon as the optimise
+        stage has committed them (the cloud shown is the last one until the cloud stage has built
+        the new one along them), and everything again at the end."""
+        shown_version = None
         while True:
             with self.store.session() as s:
                 job = repo.get_or_404(s, m.Job, job_id)
                 status_, stage, fraction, message = job.status, job.stage, job.fraction or 0.0, job.message
-                done, total, error = len(job.finished_stages), max(len(job.stages), 1), job.error
+                finished = list(job.finished_stages)
+                done, total, error = len(finished), max(len(job.stages), 1), job.error
             if status_ in ("done", "failed", "cancelled"):
                 break
+            if "optimise" in finished and shown_version is None:
+                self.show(recording_id)
+                shown_version = self.scene.graph_version if self.scene is not None else None
+                self.change_shown = self.change_text()
             self.progress.value = float(100 * min((done + fraction) / total, 1.0))
-            self.job_text.content = f"job {job_id}: {stage or status_} ({done + 1}/{total}) {message or ''}"
+            line = f"job {job_id}: {stage or status_} ({done + 1}/{total}) {message or ''}"
+            if shown_version is not None:
+                line = (f"{self.change_shown}\n\nGraph version {shown_version} shown; the cloud is the last "
+                        f"one until this job has built it along the new trajectory ({line}).")
+            self.job_text.content = line
             time.sleep(poll_s)
         self.progress.value = 100.0
         try:
             if status_ != "done":
                 self.job_text.content = f"**job {job_id} {status_}**: {error or message}"
+                if shown_version is not None:  # the optimise stage's map stays: its commit stands
+                    self.job_text.content += f" (graph version {shown_version} shown, with the last cloud)"
                 return
             self.show(recording_id)  # the new map, cloud and graph, the old trajectory beside them
             self.job_text.content = self.change_text()
