@@ -31,15 +31,15 @@ class RefineStats:
 def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, slam: SlamConfig,
                       map_cfg: MapConfig, only: np.ndarray | None = None) -> tuple[np.ndarray, RefineStats]:
     """`only`: the indices of the scans to refine (None: every scan); the others keep their poses."""
+    which = np.arange(len(poses)) if only is None else np.asarray(only, np.int64)
+    out = poses.copy()
+    if len(which) == 0:
+        return out, RefineStats(len(poses), 0, 0.0, 0.0)
     mount = se2.from_matrix(scans.T_base_sensor)
     matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg,
                           beams=scans.match_beams(slam.match_max_beams))
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
-    which = np.arange(len(poses)) if only is None else np.asarray(only, np.int64)
-    out = poses.copy()
-    if len(which) == 0:
-        return out, RefineStats(len(poses), 0, 0.0, 0.0)
     start = poses[which]
     refined, matched = matcher.refine(scans.ranges[which], start)
     d = se2.between(start, refined)
