@@ -67,7 +67,11 @@ def test_import_review_landmark_reoptimise_measure_export(viewer_server, office,
     # 4. re-optimise from the viewer: its progress, then graph version 2 with the trajectory's change;
     # the rejected loop out of the graph, the cloud rebuilt
     viewer.get_by_role("button", name="Re-optimise the graph").click()
-    expect(viewer.get_by_text("the trajectory moved", exact=False)).to_be_visible(timeout=300_000)
+    # the new map as soon as the optimise stage has committed it, while the cloud is built along it
+    expect(viewer.get_by_text("Graph version 2 shown; the cloud is the last one", exact=False)).to_be_visible(
+        timeout=300_000)
+    expect(viewer.get_by_text("the cloud is the last one", exact=False)).to_have_count(0, timeout=300_000)
+    expect(viewer.get_by_text("the trajectory moved", exact=False)).to_be_visible(timeout=60_000)
     expect(viewer.get_by_text("graph version 2", exact=False).first).to_be_visible(timeout=60_000)
     job = db.execute("select status, stages, created_by from job order by id desc").fetchone()
     assert job == ("done", '["optimise", "cloud"]', "qa-lee")
