@@ -289,9 +289,13 @@ def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_da
     part, full = runs["moved"], runs["every"]
     assert full.refine.scans == part.refine.scans == len(before)
     assert 0 < part.refine.refined < 0.1 * len(before) and full.refine.refined > 0.9 * len(before)
-    # the scans not refined again are where the graph's correction put them: within its 2 mm of before
-    kept = np.setdiff1d(np.arange(len(before)), moved_scans(before, part.poses, 0.002, math.radians(0.05)))
-    assert np.hypot(*(part.poses[kept, :2] - before[kept, :2]).T).max() <= 0.002 + 1e-9
+    # the scans the graph moved less than 2 mm are not refined again: they end where its correction
+    # put them, bit for bit
+    corrected = correct_scan_poses(before, np.array([n.scan_index for n in inputs[0]]),
+                                   np.stack([n.pose for n in inputs[0]]), np.stack([n.pose for n in part.nodes]))
+    kept = np.setdiff1d(np.arange(len(before)), moved_scans(before, corrected, 0.002, math.radians(0.05)))
+    assert len(kept) > 0.9 * len(before) and np.array_equal(part.poses[kept], corrected[kept])
+    assert not np.array_equal(full.poses[kept], corrected[kept])  # refining them again does move some
     # ... and the map is the one a refinement of every scan gives
     gt = rec.ground_truth
     from slamdesk.metrics.alignment import rigid_fit_2d
