@@ -318,6 +318,60 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)
 
 
+def test_where_the_scans_left_an_axis_unfixed_the_edge_takes_the_wheels_length():
+    """With wheel odometry an edge whose scans left an axis unfixed is the information-weighted
+    mean of the filter's and the wheels' motion, the wheels weighed by the filter's own motion
+    model: along that axis the wheels decide, in heading (which they lose with every turn) the
+    scans do. An edge the scans fixed stays theirs."""
+    from slamdesk.slam.keyframes import odometry_edges
+    from slamdesk.slam.result import Node
+
+    # the filter: 0.25 m and 0.02 rad a step; the wheels 4% longer, 0.03 rad more turn, in another frame
+    filt, wheels = np.zeros((5, 3)), np.zeros((5, 3))
+    for k in range(1, 5):
+        filt[k] = se2.compose(filt[k - 1], np.array([0.25, 0.0, 0.02]))
+        wheels[k] = se2.compose(wheels[k - 1], np.array([0.26, 0.0, 0.05]))
+    wheels = se2.compose(np.repeat(np.array([[3.0, -2.0, 0.7]]), 5, 0), wheels)
+    nodes = [Node(i, i, float(i), p) for i, p in enumerate(filt)]
+    axes = [None, np.array([1.0, 0.0]), None, np.array([1.0, 0.0])]
+    alone = odometry_edges(nodes, CFG.slam, weak_axes=axes)
+    fused = odometry_edges(nodes, CFG.slam, weak_axes=axes, wheels=wheels)
+    assert fused[0].delta == pytest.approx([0.25, 0.0, 0.02], abs=1e-9)
+    assert np.array_equal(fused[2].information, alone[2].information)
+    e = fused[1].delta
+    share_x, share_th = (e[0] - 0.25) / 0.01, (e[2] - 0.02) / 0.03
+    assert share_x > 0.8 and 0 < share_th < 0.05, (share_x, share_th)
+    assert np.all(np.linalg.eigvalsh(fused[1].information - alone[1].information) > 0)
+
+
+def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
+    """keyframes.wheel_disagreement: wheels with millimetres of noise a step pass; wheels 2%
+    long (a worn tyre: a metre apart they differ by only 5 mm, ten metres apart by 20 cm) and
+    wheels that slip now and then do not."""
+    from slamdesk.slam.keyframes import wheel_disagreement
+    from slamdesk.slam.result import Node
+
+    rng = np.random.default_rng(3)
+    n = 400
+    steps = np.c_[np.full(n - 1, 0.25), np.zeros(n - 1), rng.normal(0, 0.002, n - 1)]
+
+    def chain(d):
+        p = np.zeros((n, 3))
+        for k in range(1, n):
+            p[k] = se2.compose(p[k - 1], d[k - 1])
+        return p
+
+    nodes = [Node(i, i, float(i), q) for i, q in enumerate(chain(steps))]
+    good = steps + np.c_[rng.normal(0, 0.002, n - 1), rng.normal(0, 0.001, n - 1), rng.normal(0, 0.001, n - 1)]
+    long = steps * [1.02, 1.0, 1.0]
+    slips = good.copy()
+    slips[rng.random(n - 1) < 0.3, 0] *= 1.3
+    limit = CFG.slam.wheels_max_disagreement
+    assert wheel_disagreement(nodes, chain(good), CFG.slam) < 0.3 * limit
+    assert wheel_disagreement(nodes, chain(long), CFG.slam) > limit
+    assert wheel_disagreement(nodes, chain(slips), CFG.slam) > limit
+
+
 def _agreement(h, poses, scans, back=(5, 15), near=0.05):
     """The fraction of each scan's end points within `near` of the end points of the scans
     `back` before it, all placed at `poses`: a map that slid or stretched puts them apart."""

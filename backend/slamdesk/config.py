@@ -125,6 +125,15 @@ class SlamConfig(_Section):
         "auto", description="the relative poses of the edges between consecutive nodes: the filter's, the motion "
         "source's (odometry or LiDAR odometry), or their mean where they agree; auto = the mean where LiDAR "
         "odometry is the motion source, else the filter's")
+    edges_with_wheels: bool = Field(
+        True, description="with wheel odometry as the motion source: an edge between consecutive nodes whose "
+        "scans left an axis unfixed (weak_edge_sigma_per_m) is fused with the wheels' motion over it, weighed "
+        "by the filter's motion model (srr, srt, str, stt), if the wheels agree with the filter "
+        "(wheels_max_disagreement)")
+    wheels_max_disagreement: float = Field(
+        0.25, ge=0, description="the wheels are fused into the edges only if they stray from the filter's "
+        "motion by at most this share of the motion model's variance (keyframes.wheel_disagreement; 1: as "
+        "much as the model allows)")
     edge_window_m: float = Field(5.0, gt=0, description="mean edges: the stretch over which the two must agree")
     edge_max_disagreement: float = Field(0.01, ge=0, description="mean edges: more disagreement than this "
                                          "fraction of the stretch's length, and the edge is the filter's")

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..config import SlamConfig
 from .. import se2
+from .rbpf import motion_sigmas
 from .result import Node, OdometryEdge
 
 
@@ -47,14 +48,18 @@ def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.
 
 def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None = None,
                    mean_where: np.ndarray | None = None,
-                   weak_axes: list[np.ndarray | None] | None = None) -> list[OdometryEdge]:
+                   weak_axes: list[np.ndarray | None] | None = None, wheels: np.ndarray | None = None) -> list[OdometryEdge]:
     """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
     [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
     (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
     elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
     local map can slide). Covariance grows with the motion; along `weak_axes[i]` (a unit vector
     in the first node's frame: the scans did not fix the motion along it) by
-    `weak_edge_sigma_per_m` of it."""
+    `weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
+    an edge is fused with the wheels' relative motion under the filter's motion model
+    (fuse_with_wheels): along the axis the scans left unfixed, the wheels measured the motion.
+    Elsewhere the edge stays the scans' own: there the filter is as often more precise than
+    the wheels as less (docs/slam.md)."""
     edges = []
     for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
@@ -73,5 +78,47 @@ def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None
             s_weak = cfg.odom_sigma_xy_base + cfg.weak_edge_sigma_per_m * dist
             R = np.array([[v[0], -v[1]], [v[1], v[0]]])
             info[:2, :2] = R @ np.diag([1 / s_weak**2, 1 / s_xy**2]) @ R.T
+            if wheels is not None:
+                d, info = fuse_with_wheels(d, info, se2.between(wheels[a.scan_index], wheels[b.scan_index]), cfg)
         edges.append(OdometryEdge(a.index, b.index, d, info))
     return edges
+
+
+def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, cfg: SlamConfig, short: int = 4, long: int = 40) -> float:
+    """How far the wheels' motion strays from the nodes', in units of the motion model's
+    variance over the same stretch: over `short` edges at a time (about a metre) per axis
+    (along, across, heading), and over `long` edges (about 10 m) in the length moved, where a
+    wheel's scale error adds up. Each is the median of the windows' squared differences over the
+    model's variance, divided by the median of a unit chi-square (0.455), so that wheels erring
+    as the model says give 1; returns the largest. 0 with fewer than `short` edges."""
+    ks = [n.scan_index for n in nodes]
+    var = np.square(np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), cfg) for a, b in zip(ks[:-1], ks[1:])]))
+    cum = np.vstack([np.zeros(3), np.cumsum(var, axis=0)]) if len(ks) > 1 else np.zeros((1, 3))
+    out = 0.0
+    for window in (short, long):
+        z = []
+        for i in range(0, len(ks) - window, window):
+            f = se2.between(nodes[i].pose, nodes[i + window].pose)
+            w = se2.between(wheels[ks[i]], wheels[ks[i + window]])
+            v = cum[i + window] - cum[i]
+            if window == short:
+                z.append(np.square(se2.between(f, w)) / v)
+            else:
+                z.append([(math.hypot(f[0], f[1]) - math.hypot(w[0], w[1])) ** 2 / v[0]])
+        if z:
+            out = max(out, float(np.max(np.median(np.array(z), axis=0))) / 0.455)
+    return out
+
+
+def fuse_with_wheels(d: np.ndarray, info: np.ndarray, wheel_d: np.ndarray, cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
+    """An edge's relative pose `d` (information `info`) and the wheels' `wheel_d` over the same
+    stretch, as one Gaussian: the information-weighted mean in d's tangent space, the sum of the
+    informations. The wheels' covariance is the filter's motion model (GMapping's srr, srt, str,
+    stt: rbpf.motion_sigmas): they weigh most along the motion, and little in heading, which
+    they lose with every turn and metre."""
+    sx, sy, sth = motion_sigmas(wheel_d, cfg)
+    info_w = np.diag([1 / sx**2, 1 / sy**2, 1 / sth**2])
+    total = info + info_w
+    e = se2.between(d, wheel_d)  # the wheels' motion in the tangent space at d (small: one edge)
+    step = np.linalg.solve(total, info_w @ e)
+    return se2.compose(d, step), total

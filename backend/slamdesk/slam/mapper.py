@@ -8,7 +8,7 @@ from ..config import PipelineConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from .. import se2
-from .keyframes import motion_agrees, odometry_edges, select_nodes
+from .keyframes import motion_agrees, odometry_edges, select_nodes, wheel_disagreement
 from .lidar_odometry import LidarOdometry
 from .passthrough import odometry_passthrough
 from .rbpf import run_filter
@@ -77,7 +77,18 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     if source == "mean":
         agree = motion_agrees(nodes, odo, cfg.slam)
         run_stats["edges_from_the_filter"] = int((~agree).sum())
-    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes)
+    # Along an axis the scans left unfixed the filter's edge says little (weak_edge_sigma_per_m),
+    # so that a loop or a control point can stretch it; wheels that measured the motion there
+    # hold it instead (docs/slam.md, "The wheels in the graph").
+    # Only wheels that track the filter well inside their model's width are trusted with it:
+    # the generated worlds' 0.02-0.07 of its variance; FR079's (2% short) 1.17, Intel's 2.22.
+    wheels = None
+    if cfg.slam.edges_with_wheels and motion != "lidar-odometry" and source != "motion":
+        run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam), 4)
+        if run_stats["wheel_disagreement"] <= cfg.slam.wheels_max_disagreement:
+            wheels = odo
+    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes, wheels)
+    run_stats["edges_fused_with_wheels"] = 0 if wheels is None else sum(a is not None for a in weak_axes)
     run_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
     res.weak_stretches = weak_stretches(poses, mount, weakness, pf.doubts, cfg.slam)
