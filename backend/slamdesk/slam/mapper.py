@@ -81,7 +81,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # so that a loop or a control point can stretch it; wheels that measured the motion there
     # hold it instead (docs/slam.md, "The wheels in the graph").
     # Only wheels that track the filter well inside their model's width are trusted with it:
-    # the generated worlds' 0.02-0.07 of its variance; FR079's (2% short) 1.17, Intel's 2.22.
+    # the generated worlds' 0.02-0.07 of its variance; FR079's 1.17, Intel's 2.22.
     wheels = None
     if cfg.slam.edges_with_wheels and motion != "lidar-odometry" and source != "motion":
         run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam), 4)
