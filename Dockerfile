@@ -15,6 +15,10 @@ RUN pip install --no-cache-dir -r requirements.lock
 COPY backend backend
 COPY --from=dashboard /src/backend/slamdesk/static backend/slamdesk/static
 RUN pip install --no-cache-dir --no-deps .
+# the numba kernels compiled into their cache in the image, so that the first job does not spend a
+# minute compiling them (numba compiles again where the host's CPU differs from the builder's)
+COPY scripts/compile_kernels.py scripts/
+RUN python scripts/compile_kernels.py
 ENV SLAMDESK_DATA=/data
 VOLUME /data
 EXPOSE 8000
