@@ -598,6 +598,9 @@ def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
     assert abs(est - walked) < 0.01 * walked, (est, walked)
     assert res.stats["weak_axis_held"] > 10
     assert any("unconstrained" in w.reasons for w in res.weak_stretches)
+    # the simulated wheels track the filter, so the graph's edges along the corridor carry them too
+    assert res.stats["wheel_disagreement"] < CFG.slam.wheels_max_disagreement
+    assert res.stats["edges_fused_with_wheels"] > 10
 
 
 def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
