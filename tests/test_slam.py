@@ -346,7 +346,7 @@ def test_where_the_scans_left_an_axis_unfixed_the_edge_takes_the_wheels_length()
 
 def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     """keyframes.wheel_disagreement: wheels with millimetres of noise a step pass; wheels 2%
-    long (a worn tyre: a metre apart they differ by only 5 mm, ten metres apart by 20 cm) and
+    long (a worn tyre: a metre apart they differ by 2 cm, ten metres apart by 20 cm) and
     wheels that slip now and then do not."""
     from slamdesk.slam.keyframes import wheel_disagreement
     from slamdesk.slam.result import Node
