@@ -126,7 +126,8 @@ class SlamConfig(_Section):
         "source's (odometry or LiDAR odometry), or their mean where they agree; auto = the mean where LiDAR "
         "odometry is the motion source, else the filter's")
     edges_with_wheels: bool = Field(
-        True, description="with wheel odometry as the motion source: an edge between consecutive nodes whose "
+        True, description="with wheel odometry as the motion source and the filter's own edges (edge_source auto "
+        "or filter): an edge between consecutive nodes whose "
         "scans left an axis unfixed (weak_edge_sigma_per_m) is fused with the wheels' motion over it, weighed "
         "by the filter's motion model (srr, srt, str, stt), if the wheels agree with the filter "
         "(wheels_max_disagreement)")

@@ -79,11 +79,12 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
         run_stats["edges_from_the_filter"] = int((~agree).sum())
     # Along an axis the scans left unfixed the filter's edge says little (weak_edge_sigma_per_m),
     # so that a loop or a control point can stretch it; wheels that measured the motion there
-    # hold it instead (docs/slam.md, "The wheels in the graph").
+    # hold it instead (docs/slam.md, "The wheels in the graph"). Only into the filter's own edges:
+    # a motion or mean edge holds the wheels already.
     # Only wheels that track the filter well inside their model's width are trusted with it:
-    # the generated worlds' 0.02-0.07 of its variance; FR079's 1.17, Intel's 2.22.
+    # the 20 generated worlds with wheels 0.018-0.115 of its variance; FR079's 1.17, Intel's 2.22.
     wheels = None
-    if cfg.slam.edges_with_wheels and motion != "lidar-odometry" and source != "motion":
+    if cfg.slam.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
         run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam), 4)
         if run_stats["wheel_disagreement"] <= cfg.slam.wheels_max_disagreement:
             wheels = odo
