@@ -42,6 +42,30 @@ def test_beam_hits_wall_at_analytic_range():
     assert r[0].tolist() == pytest.approx([3.0, 10 - 2.15, 3.0])  # right wall, east wall, left wall
 
 
+def test_a_lidar_in_a_large_district_casts_against_the_walls_in_reach_with_the_same_ranges():
+    """scan_lidar keeps only the walls and pillars within twice the range of a chunk's poses
+    (sim._within): a row of 40 rooms 12 m apart, 60 m range, a walk along them. The ranges are
+    those of a caster that tries every wall, and the chunks did leave walls out."""
+    from slamdesk.recording.simulator import sim
+    from slamdesk.recording.simulator.world import Cylinder
+
+    walls = [Wall(points=[(12.0 * k, 0), (12.0 * k + 8, 0), (12.0 * k + 8, 6), (12.0 * k + 3, 6)])
+             for k in range(40)]
+    world = World(name="row", ceiling_height=None, walls=walls,
+                  cylinders=[Cylinder(center=(12.0 * k + 6, 8.0), radius=0.3) for k in range(40)],
+                  path=RigPath(waypoints=[(0, 8.7), (470, 8.7)], speed=2.0))
+    cw = compile_world(world)
+    model = LidarModel(beams=541, range_max=60.0, range_noise=0.0, dropout=0.0)
+    x = np.linspace(0.0, 470.0, 200)
+    T = world_from_base(np.stack([x, np.full_like(x, 8.7), np.linspace(0, 6.0, 200)], axis=1))
+    T_bs = mount((0.15, 0.0, 1.0))
+    near, _, _ = scan_lidar(cw, T, T_bs, model, np.random.default_rng(0), chunk=16)
+    every, _, _ = scan_lidar(cw, T, T_bs, model, np.random.default_rng(0), chunk=len(x))
+    assert np.array_equal(near, every, equal_nan=True)
+    assert np.isfinite(near).mean() > 0.3
+    assert len(sim._within(cw, T[:16, :3, 3], 120.0).segs) < len(cw.segs) / 3
+
+
 def test_vertical_scan_sees_floor_walls_and_ceiling():
     cw = compile_world(box_room(ceiling=2.5))
     model = LidarModel(fov_deg=270, beams=271, range_noise=0.0, dropout=0.0)

@@ -107,6 +107,32 @@ def test_particles_share_tiles_until_they_write(intel):
     assert (maps.REF[maps.TAB[1][maps.TAB[1] >= 0]] >= 3).all()
 
 
+def test_tiles_beyond_the_memory_budget_go_to_disk_and_come_back_the_same(intel):
+    """The filter's maps past filter_memory_mib: the tiles out of every particle's reach go to a
+    file and are read back where the robot returns. Intel's last 1,500 scans with the free space
+    cut at 8 m (so that the loops leave tiles behind and come back to them), a 2 MiB budget: the
+    poses and the best particle's map are the ones kept all in memory, bit for bit."""
+    a, b = 12000, 13500
+    h = intel.horizontal
+    odo = odometry_at_scans(intel)[a:b]
+    map_cfg = CFG.map.model_copy(update={"max_free_range": 8.0})
+    runs = []
+    for mib in (1e6, 2.0):
+        cfg = CFG.slam.model_copy(update={"filter_memory_mib": mib})
+        poses, pf = run_filter(h.ranges[a:b], h.angles(), np.zeros(3), h.range_max, odo, cfg, map_cfg, seed=0)
+        runs.append((poses, pf.maps.count_grid(pf.best()), pf.stats, pf.maps))
+    (p_all, g_all, s_all, _), (p_disk, g_disk, s_disk, maps) = runs
+    assert s_all.tiles_to_disk == 0 and maps.store is not None
+    assert s_disk.tiles_to_disk > 50 and s_disk.tiles_from_disk > 50, s_disk  # moved out, and came back
+    assert np.array_equal(p_all, p_disk)
+    assert g_all.tiles.keys() == g_disk.tiles.keys()
+    assert all(np.array_equal(g_all.tiles[k][c], g_disk.tiles[k][c]) for k in g_all.tiles for c in (0, 1))
+    # what is on disk now is exactly what the tables point at there
+    stored = maps.TAB[maps.TAB <= -2]
+    assert set((-2 - np.unique(stored)).tolist()) == maps.store.held
+    assert (maps.REF[maps.TAB[maps.TAB >= 0]] > 0).all()
+
+
 def test_tiles_only_where_points_fall_and_submap_bounds(intel):
     h = intel.horizontal
     poses = odometry_at_scans(intel)[:400]

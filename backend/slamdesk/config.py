@@ -28,6 +28,10 @@ class SlamConfig(_Section):
     update_min_rotation_deg: float = Field(15.0, gt=0, description="... or after this many degrees of turn")
     resample_threshold: float = Field(0.5, gt=0, le=1, description="resample when N_eff < this x particles")
     filter_tile_size: int = Field(32, gt=0, description="n of the filter's copy-on-write n x n tiles")
+    filter_memory_mib: float = Field(
+        512.0, gt=0, description="MiB of the particles' map tiles kept in memory: beyond it, the tiles out of "
+        "every particle's reach go to a temporary file and come back where the rig returns (the poses are the "
+        "same; what grows with a survey's length goes to disk: docs/speed.md)")
     # GMapping's odometry noise model (srr, srt, str, stt) and a floor
     srr: float = 0.1
     srt: float = 0.2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from pathlib import Path
@@ -34,6 +35,17 @@ STAGES: dict[str, Callable] = {
 DEFAULT_STAGES = ["import", "slam", "loops", "optimise", "cloud"]
 HEARTBEAT_S = 2.0
 log = logging.getLogger("slamdesk.jobs")
+
+
+def _peak_memory() -> dict:
+    """The peak resident memory of this process so far (MiB): after each stage, so the stage
+    where it rose is the one that needed it (in a worker that ran other jobs before, theirs too)."""
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return {}
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"process_peak_mib": round(peak / (2 ** 20 if sys.platform == "darwin" else 1024))}
 
 
 def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
@@ -166,7 +178,8 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
             with store.session() as s:
                 fence(s, job_id, worker, attempt)
                 job = repo.get_or_404(s, m.Job, job_id)
-                job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3)}}
+                job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3),
+                                                    **_peak_memory()}}
                 job.fraction = 1.0
             if on_progress:
                 on_progress(stage, 1.0, "done")

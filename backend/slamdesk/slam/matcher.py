@@ -35,7 +35,8 @@ class ScanMatcher:
     def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, slam: SlamConfig | None = None,
                  map_cfg: MapConfig | None = None, search_sigma: float = 0.1, beams: np.ndarray | None = None):
         self.slam = (slam or SlamConfig()).model_copy(update={"particles": 1})
-        self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams)
+        self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams,
+                                  all_in_memory=True)
         self.search_sigma = search_sigma
         self._points: list[np.ndarray] = []
         self._field: tuple[np.ndarray, float, float] | None = None  # (field, x0, y0), made on demand

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import mmap
 import sys
+import tempfile
 from collections import deque
 from dataclasses import dataclass
 from typing import Callable
@@ -43,6 +44,9 @@ class FilterStats:
     pool_slots: int = 0
     peak_slots_used: int = 0
     blocks_exhausted: int = 0
+    tiles_to_disk: int = 0  # tiles moved out of memory (TileMaps.spill), counted each time
+    tiles_from_disk: int = 0  # ... and read back where the rig came back to them
+    peak_tiles_on_disk: int = 0
 
 
 def _spread(xy: np.ndarray, w: np.ndarray) -> float:
@@ -67,13 +71,58 @@ def _reserve_pool(slots: int, n: int) -> np.ndarray | None:
     return np.frombuffer(mm, np.float32).reshape(slots, n, n, 4)
 
 
+class TileStore:
+    """Tiles moved out of memory: fixed-size records in an unlinked temporary file (the system
+    removes it when the process ends), and the record numbers free for reuse."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.shape = shape
+        self.nbytes = int(np.prod(shape)) * 4
+        self._file = tempfile.TemporaryFile(prefix="slamdesk-tiles-")
+        self._free: list[int] = []
+        self._end = 0
+        self.held: set[int] = set()
+
+    def put(self, tile: np.ndarray) -> int:
+        rec = self._free.pop() if self._free else self._end
+        if rec == self._end:
+            self._end += 1
+        self._file.seek(rec * self.nbytes)
+        self._file.write(np.ascontiguousarray(tile, np.float32).tobytes())
+        self.held.add(rec)
+        return rec
+
+    def get(self, rec: int) -> np.ndarray:
+        self._file.seek(rec * self.nbytes)
+        buf = self._file.read(self.nbytes)
+        if len(buf) != self.nbytes:
+            raise OSError(f"the filter's tile file {self._file.name} lost record {rec}")
+        return np.frombuffer(buf, np.float32).reshape(self.shape)
+
+    def drop(self, rec: int) -> None:
+        self.held.remove(rec)
+        self._free.append(rec)
+
+    def keep_only(self, live: set[int]) -> None:
+        """Forget every record but these."""
+        for rec in self.held - live:
+            self.drop(rec)
+
+
 class TileMaps:
-    """The particles' maps: a pool of tiles and one table per particle (see kernels.py)."""
+    """The particles' maps: a pool of tiles and one table per particle (see kernels.py).
+
+    With `memory_slots`, the pool keeps at most about that many tiles in memory: beyond it, the
+    tiles outside a box the caller keeps (every particle's reach) go to a TileStore, their table
+    entries become -2 - record, and they come back (restore) before anything reads or writes
+    there. Nothing is lost or approximated: only where a tile is kept changes. Without it (None),
+    everything stays in memory, as the maps that are read anywhere (the loop matcher's) need."""
 
     # tiles the address space is reserved for (16 GiB for 32 x 32 tiles; virtual, see _reserve_pool)
     RESERVE_SLOTS = 1 << 20
 
-    def __init__(self, particles: int, spec: GridSpec, table_tiles: int = 64, slots: int = 4096):
+    def __init__(self, particles: int, spec: GridSpec, table_tiles: int = 64, slots: int = 4096,
+                 memory_slots: int | None = None):
         self.spec = spec
         n = spec.tile_size
         if n & (n - 1):
@@ -90,10 +139,82 @@ class TileMaps:
         self.nfree = slots
         self.TAB = np.full((particles, table_tiles, table_tiles), -1, np.int32)
         self.t0 = self.half // n - table_tiles // 2
+        self.memory_slots = memory_slots
+        self.store: TileStore | None = None
+        # table positions where some particle's entry may be in the store (a superset: resampling
+        # only copies entries between particles at the same position)
+        self._stored = np.zeros((table_tiles, table_tiles), bool)
 
     @property
     def slots(self) -> int:
         return self.C.shape[0]
+
+    @property
+    def used(self) -> int:
+        return self.slots - self.nfree
+
+    def _table_box(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """Tile box (ti_min, tj_min, ti_max, tj_max), inclusive, as table rows and columns
+        [u0, u1) x [v0, v1], clipped to the tables."""
+        T = self.TAB.shape[1]
+        u0, v0 = max(box[0] - self.t0, 0), max(box[1] - self.t0, 0)
+        u1, v1 = min(box[2] - self.t0 + 1, T), min(box[3] - self.t0 + 1, T)
+        return u0, v0, max(u1, u0), max(v1, v0)
+
+    def restore(self, box: tuple[int, int, int, int]) -> int:
+        """Read back every stored tile in the tile box (global tile indices, inclusive) into the
+        pool. Returns how many."""
+        if self.store is None:
+            return 0
+        u0, v0, u1, v1 = self._table_box(box)
+        us, vs = np.nonzero(self._stored[u0:u1, v0:v1])
+        back = 0
+        for u, v in zip(us + u0, vs + v0):
+            column = self.TAB[:, u, v]
+            recs = np.unique(column[column <= -2])
+            self.ensure_free(len(recs))
+            for m in recs:
+                self.nfree -= 1
+                s = int(self.FREE[self.nfree])
+                self.C[s] = self.store.get(-2 - int(m))
+                self.store.drop(-2 - int(m))
+                hit = column == m
+                column[hit] = s
+                self.REF[s] = int(hit.sum())
+            self.TAB[:, u, v] = column
+            self._stored[u, v] = False
+            back += len(recs)
+        return back
+
+    def spill(self, keep: tuple[int, int, int, int]) -> int:
+        """Move every tile in memory outside the tile box `keep` (global tile indices, inclusive)
+        to the store, and forget the stored tiles that no table points at any more (their
+        particles died in resampling). Returns how many were moved."""
+        if self.store is None:
+            self.store = TileStore(self.C.shape[1:])
+        store, TAB = self.store, self.TAB
+        u0, v0, u1, v1 = self._table_box(keep)
+        T = TAB.shape[1]
+        moved = 0
+        live: set[int] = set()
+        for a in range(0, T, 32):  # in bands of rows: the tables of a long survey are large
+            rows = TAB[:, a: a + 32, :]
+            outside = np.ones(rows.shape[1:], bool)
+            if max(a, u0) < min(a + 32, u1):
+                outside[max(a, u0) - a: min(a + 32, u1) - a, v0:v1] = False
+            band = rows[:, outside]
+            mem = band >= 0
+            if mem.any():
+                slots, where = np.unique(band[mem], return_inverse=True)
+                markers = np.array([-2 - store.put(self.C[sl]) for sl in slots], np.int32)
+                band[mem] = markers[where]
+                rows[:, outside] = band
+                self._stored[a: a + 32][outside] |= mem.any(axis=0)
+                moved += len(slots)
+            live.update((-2 - np.unique(rows[rows <= -2])).tolist())
+        store.keep_only(live)
+        self.FREE, self.nfree = kernels.recount(TAB, self.REF, self.slots)
+        return moved
 
     def ensure_free(self, need: int) -> None:
         if self.nfree >= need:
@@ -131,7 +252,9 @@ class TileMaps:
             TAB = np.full((self.TAB.shape[0], T2, T2), -1, np.int32)
             off = self.t0 - new_t0
             TAB[:, off: off + T, off: off + T] = self.TAB
-            self.TAB, self.t0, T = TAB, new_t0, T2
+            stored = np.zeros((T2, T2), bool)
+            stored[off: off + T, off: off + T] = self._stored
+            self.TAB, self._stored, self.t0, T = TAB, stored, new_t0, T2
 
     def replicate(self, src: int) -> None:
         """Every particle takes particle src's map (start of the filter)."""
@@ -147,9 +270,10 @@ class TileMaps:
         for u in range(T):
             for v in range(T):
                 s = self.TAB[p, u, v]
-                if s >= 0:
-                    g.tiles[(self.t0 + u, self.t0 + v)] = (self.C[s, :, :, 0].astype(np.uint32),
-                                                           self.C[s, :, :, 1].astype(np.uint32))
+                if s >= 0 or s <= -2:
+                    tile = self.C[s] if s >= 0 else self.store.get(-2 - s)  # type: ignore[union-attr]
+                    g.tiles[(self.t0 + u, self.t0 + v)] = (tile[:, :, 0].astype(np.uint32),
+                                                           tile[:, :, 1].astype(np.uint32))
         return g
 
 
@@ -165,15 +289,21 @@ def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
 
 class ParticleFilter:
     def __init__(self, cfg: SlamConfig, map_cfg: MapConfig, angles: np.ndarray, mount: np.ndarray,
-                 range_max: float, seed: int = 0, beams: np.ndarray | None = None, wheels: bool = False):
+                 range_max: float, seed: int = 0, beams: np.ndarray | None = None, wheels: bool = False,
+                 all_in_memory: bool = False):
         """`beams`: the beams to match (ScanStream.match_beams); None: every beam, evenly
-        subsampled to cfg.match_max_beams. `wheels`: the motion is wheel odometry."""
+        subsampled to cfg.match_max_beams. `wheels`: the motion is wheel odometry.
+        `all_in_memory`: keep every tile in memory (maps read anywhere: ScanMatcher's), not only
+        cfg.filter_memory_mib."""
         self.cfg = cfg
         self.res = map_cfg.resolution
         self.max_free = min(map_cfg.max_free_range, range_max)
         self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.filter_tile_size)
         self.P = cfg.particles
-        self.maps = TileMaps(self.P, self.spec)
+        tile_bytes = cfg.filter_tile_size ** 2 * 16
+        budget = None if all_in_memory else max(int(cfg.filter_memory_mib * 2 ** 20 / tile_bytes), 1)
+        self.maps = TileMaps(self.P, self.spec, memory_slots=budget)
+        self._spill_at = self.maps.memory_slots
         self.rng = np.random.default_rng(seed)
         self.mount = np.asarray(mount, np.float64)
         self.angles = angles
@@ -210,8 +340,36 @@ class ParticleFilter:
         return np.where(r <= self.max_free, r, np.nan).astype(r.dtype)
 
     # -- map writing --------------------------------------------------------------------------
+    def _reach(self, *poses: np.ndarray, margin_tiles: int = 0) -> tuple[int, int, int, int]:
+        """The tile box that matches and rays from these base poses [P, 3] may read or write:
+        max_free around every sensor, the rescue window, and two tiles for a climb's steps and the
+        proposal's draw (plus margin_tiles)."""
+        xy = np.concatenate([se2.compose(X, self.mount)[:, :2] for X in poses])
+        m = self.max_free + self.cfg.rescue_window_m + (2 + margin_tiles) * self.maps.n * self.res
+        lo = (np.floor((xy.min(axis=0) - m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
+        hi = (np.floor((xy.max(axis=0) + m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+    def _bring_back(self, *poses: np.ndarray) -> None:
+        """Every tile that these poses may touch in memory (TileMaps.restore)."""
+        if self.maps.store is not None:
+            self.stats.tiles_from_disk += self.maps.restore(self._reach(*poses))
+
+    def _keep_within_memory(self) -> None:
+        """Past the memory budget, the tiles out of every particle's reach (with two tiles more,
+        so that a step back does not fetch them at once) go to disk. Where the particles' reach
+        alone is over the budget, the next try waits until the pool has grown by half again."""
+        maps = self.maps
+        if maps.memory_slots is None or self._spill_at is None or maps.used <= self._spill_at:
+            return
+        self.stats.tiles_to_disk += maps.spill(self._reach(self.X, margin_tiles=2))
+        self._spill_at = max(maps.memory_slots, int(1.5 * maps.used))
+        assert maps.store is not None
+        self.stats.peak_tiles_on_disk = max(self.stats.peak_tiles_on_disk, len(maps.store.held))
+
     def _integrate(self, ranges: np.ndarray) -> None:
         maps = self.maps
+        self._bring_back(self.X)
         sensor = se2.compose(self.X, self.mount)
         # The tiles this scan touches (at particle 0's pose), to reserve slots for the parallel
         # writers: the rays sampled every half tile, not every half cell (that costs more than the
@@ -228,9 +386,9 @@ class ParticleFilter:
             self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free)
         if exhausted:
             self.stats.blocks_exhausted += 1
-        used = maps.slots - maps.nfree
-        self.stats.peak_slots_used = max(self.stats.peak_slots_used, used)
+        self.stats.peak_slots_used = max(self.stats.peak_slots_used, maps.used)
         self.stats.pool_slots = maps.slots
+        self._keep_within_memory()
 
     # -- the filter -------------------------------------------------------------------------
     def start(self, scan_index: int, ranges: np.ndarray) -> None:
@@ -299,6 +457,7 @@ class ParticleFilter:
                 u_check = hold_weak_axis(u_check, u, np.array([math.cos(a), math.sin(a)]))
         U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
         pred = se2.compose(self.X, U)
+        self._bring_back(self.X, pred, pred if u_check is None else se2.compose(self.X, u_check))
         r_m = self.matchable(ranges[self.match_idx])
         valid = int(np.isfinite(r_m).sum())
         matched_pose, score, matched = self._match(pred, r_m)

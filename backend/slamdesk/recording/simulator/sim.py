@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -82,6 +82,24 @@ def compile_world(world: World, base_dir: Path | None = None) -> CompiledWorld:
         ceiling=float(world.ceiling_height or 0.0), floor_app=idx[world.floor_appearance],
         ceiling_app=idx[world.ceiling_appearance], textures=textures, tile=tile,
         sky=np.array(world.sky_colour, np.float64))
+
+
+def _within(cw: CompiledWorld, origins: np.ndarray, reach: float) -> CompiledWorld:
+    """The world with only the walls and pillars whose bounding box comes within `reach` of the
+    origins' bounding box: a ray that stops at `reach` cannot hit the others, so its hits are the
+    same, and a LiDAR's cost stays that of the walls around it in a district of any size (the
+    hits' indices then number the kept walls: for ranges only)."""
+    lo, hi = origins[:, :2].min(axis=0) - reach, origins[:, :2].max(axis=0) + reach
+    sg = cw.segs
+    keep = ((np.maximum(sg[:, 0], sg[:, 2]) >= lo[0]) & (np.minimum(sg[:, 0], sg[:, 2]) <= hi[0])
+            & (np.maximum(sg[:, 1], sg[:, 3]) >= lo[1]) & (np.minimum(sg[:, 1], sg[:, 3]) <= hi[1]))
+    cy = cw.cyls
+    near = ((cy[:, 0] + cy[:, 2] >= lo[0]) & (cy[:, 0] - cy[:, 2] <= hi[0])
+            & (cy[:, 1] + cy[:, 2] >= lo[1]) & (cy[:, 1] - cy[:, 2] <= hi[1]))
+    if keep.all() and near.all():
+        return cw
+    return replace(cw, segs=np.ascontiguousarray(sg[keep]), seg_u0=np.ascontiguousarray(cw.seg_u0[keep]),
+                   seg_app=cw.seg_app[keep], cyls=np.ascontiguousarray(cy[near]), cyl_app=cw.cyl_app[near])
 
 
 def cast(cw: CompiledWorld, origins: np.ndarray, dirs: np.ndarray, max_t: float = 1e4):
@@ -195,11 +213,12 @@ def scan_lidar(cw: CompiledWorld, T_wb: np.ndarray, T_bs: np.ndarray, model: Lid
     ang = a0 + da * np.arange(model.beams)
     d_s = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], 1)  # sensor frame
     out = np.empty((len(T_wb), model.beams), np.float32)
+    max_t = model.range_max * 2
     for c0 in range(0, len(T_wb), chunk):
         T = T_wb[c0:c0 + chunk] @ T_bs
         dirs = np.einsum("nij,bj->nbi", T[:, :3, :3], d_s).reshape(-1, 3)
         origins = np.repeat(T[:, :3, 3], model.beams, axis=0)
-        t, kind, *_ = cast(cw, origins, dirs, model.range_max * 2)
+        t, kind, *_ = cast(_within(cw, T[:, :3, 3], max_t), origins, dirs, max_t)
         r = t + rng.normal(0.0, model.range_noise, t.shape)
         r[(t > model.range_max) | (r < model.range_min) | (rng.random(t.shape) < model.dropout)] = np.nan
         out[c0:c0 + chunk] = r.reshape(-1, model.beams)
