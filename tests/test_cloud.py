@@ -238,3 +238,32 @@ def test_pinhole_projection_matches_opencv():
     np.testing.assert_allclose(V[inside], ref[inside, 1], atol=1e-6)
     np.testing.assert_allclose(D[inside], pts[inside, 2])
     assert np.isinf(D[~inside]).all()
+
+
+def test_the_cloud_written_a_piece_at_a_time_is_the_cloud_built_whole(office, tmp_path):
+    """build_cloud_file (pieces of 400 vertical scans, each with the scans and images around it)
+    against build_cloud on the office loop's first 30 s: the same points, colours, scans and
+    images that coloured them, the same counts; its PLY, streamed from the file, the same bytes
+    as the one written from the whole cloud."""
+    from slamdesk.cloud.build import build_cloud, build_cloud_file
+    from slamdesk.config import CloudConfig
+    from slamdesk.export.pointcloud import write_ply, write_ply_from_file
+    from slamdesk.recording import read_recording
+
+    rec = read_recording(office)
+    gt = rec.ground_truth
+    keep = gt.timestamps <= gt.timestamps[0] + 30.0
+    t, poses = gt.timestamps[keep], gt.poses[keep]
+    cfg = CloudConfig()
+    whole, counts = build_cloud(rec, t, poses, cfg)
+    summary = build_cloud_file(rec, t, poses, cfg, tmp_path / "c.npz", piece_scans=400)
+    pieces = Cloud.load(tmp_path / "c.npz")
+    assert rec.vertical.num_scans > 3 * 400 and len(whole) > 300_000  # several pieces, some outside the span
+    for name in ("xyz", "rgb", "coloured", "scan_index", "image_index"):
+        a, b = getattr(whole, name), getattr(pieces, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert summary == {**counts, "points": len(whole), "coloured_points": int(whole.coloured.sum()),
+                       "bounds_min": whole.xyz.min(axis=0).tolist(), "bounds_max": whole.xyz.max(axis=0).tolist()}
+    write_ply(whole, tmp_path / "whole.ply")
+    write_ply_from_file(tmp_path / "c.npz", tmp_path / "streamed.ply", rows=100_000)
+    assert (tmp_path / "whole.ply").read_bytes() == (tmp_path / "streamed.ply").read_bytes()

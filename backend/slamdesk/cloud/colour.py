@@ -59,9 +59,12 @@ def read_rgb(path) -> np.ndarray:
 
 def colour_cloud(cloud: Cloud, scan_times: np.ndarray, camera: Camera, traj_t: np.ndarray, traj_poses: np.ndarray,
                  options: ColourOptions | None = None, load_image: Callable[[int], np.ndarray] | None = None,
-                 progress: Callable[[float, str], None] | None = None) -> dict:
+                 progress: Callable[[float, str], None] | None = None,
+                 image_times: tuple[float, float] | None = None, seen: set[int] | None = None) -> dict:
     """Colour `cloud` in place from `camera`'s images. The cloud's points must be in scan order
-    (as `assemble` gives them); `scan_times` are the vertical scans' timestamps. Returns counts."""
+    (as `assemble` gives them); `scan_times` are the vertical scans' timestamps. Returns counts.
+    `image_times` (a, b): only the images taken from a to b; `seen`: gets the images that had
+    points to colour (for a cloud coloured a piece at a time)."""
     opt = options or ColourOptions()
     report = progress or (lambda f, m: None)
     load = load_image or (lambda k: read_rgb(camera.image_paths[k]))
@@ -69,6 +72,10 @@ def colour_cloud(cloud: Cloud, scan_times: np.ndarray, camera: Camera, traj_t: n
     cell_px = (width / 360.0 if kind == kernels.EQUIRECTANGULAR else intr[0] * math.pi / 180.0) * opt.depth_cell_deg
     cell = max(1, int(round(cell_px)))
     T_mc, which = camera_poses(camera, traj_t, traj_poses)
+    if image_times is not None:
+        tw = np.asarray(camera.timestamps, np.float64)[which]
+        inside = (tw >= image_times[0]) & (tw <= image_times[1])
+        T_mc, which = T_mc[inside], which[inside]
     point_t = np.asarray(scan_times, np.float64)[cloud.scan_index]
     order = None
     if len(point_t) > 1 and np.any(np.diff(point_t) < 0):  # a log out of time order: work in time order
@@ -111,6 +118,8 @@ def colour_cloud(cloud: Cloud, scan_times: np.ndarray, camera: Camera, traj_t: n
             kernels.colour_from_image(U, V, D, C, lo, hi, kind, img, Z, opt.tolerance_m, opt.tolerance_rel,
                                       opt.min_range, opt.max_range, int(k), best, rgb, src)
             used += 1
+            if seen is not None:
+                seen.add(int(k))
             if j % 20 == 0:
                 report(j / max(len(which), 1), f"colouring from image {j + 1}/{len(which)}")
     if order is not None:

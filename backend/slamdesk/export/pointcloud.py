@@ -31,17 +31,49 @@ def write_cloud(cloud: Cloud, path: str | Path) -> Path:
     return path
 
 
+PLY_VERTEX = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+                       ("coloured", "u1"), ("scan", "<i4")])
+PLY_COMMENT = "slamdesk cloud: map frame, metres; coloured=0: no image saw the point"
+
+
+def write_ply_from_file(cloud_file: str | Path, path: str | Path, rows: int = 1 << 20) -> Path:
+    """write_ply of a saved cloud (Cloud.save), read and written a million points at a time, so
+    that an hour's cloud does not have to fit in memory twice; the same bytes as write_ply."""
+    from ..npz import iter_npz_rows, npz_shape
+
+    path = Path(path)
+    names = ("xyz", "rgb", "coloured", "scan_index")
+    n = npz_shape(cloud_file, "coloured")[0]
+    if n == 0:
+        raise ValueError(f"{path}: the cloud has no points")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    props = "".join(f"property {t} {name}\n" for name, t in (("x", "double"), ("y", "double"), ("z", "double"),
+                                                              ("red", "uchar"), ("green", "uchar"),
+                                                              ("blue", "uchar"), ("coloured", "uchar"),
+                                                              ("scan", "int")))
+    with open(path, "wb") as f:
+        f.write(f"ply\nformat binary_little_endian 1.0\ncomment {PLY_COMMENT}\nelement vertex {n}\n{props}"
+                "end_header\n".encode("ascii"))
+        for c in iter_npz_rows(cloud_file, names, rows):
+            v = np.empty(len(c["coloured"]), PLY_VERTEX)
+            v["x"], v["y"], v["z"] = c["xyz"].T
+            v["red"], v["green"], v["blue"] = c["rgb"].T
+            v["coloured"] = c["coloured"]
+            v["scan"] = c["scan_index"]
+            f.write(v.tobytes())
+    return path
+
+
 def write_ply(cloud: Cloud, path: Path) -> None:
     from plyfile import PlyData, PlyElement
 
-    v = np.empty(len(cloud), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("red", "u1"), ("green", "u1"),
-                                    ("blue", "u1"), ("coloured", "u1"), ("scan", "i4")])
+    v = np.empty(len(cloud), dtype=PLY_VERTEX)
     v["x"], v["y"], v["z"] = cloud.xyz.T
     v["red"], v["green"], v["blue"] = cloud.rgb.T
     v["coloured"] = cloud.coloured
     v["scan"] = cloud.scan_index
     PlyData([PlyElement.describe(v, "vertex")], text=False,
-            comments=["slamdesk cloud: map frame, metres; coloured=0: no image saw the point"]).write(str(path))
+            comments=[PLY_COMMENT]).write(str(path))
 
 
 def write_las(cloud: Cloud, path: Path) -> None:

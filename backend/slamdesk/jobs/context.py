@@ -53,6 +53,7 @@ class StageContext:
         self._on_progress = on_progress
         self._last_write = 0.0
         self._recording = None
+        self._with_vertical = False
         self.finished = False
 
     @property
@@ -66,9 +67,12 @@ class StageContext:
     def recording_id(self, value: int) -> None:
         self._recording_id = value
 
-    def recording(self):
-        if self._recording is None:
-            self._recording = load_recording_of(self.store, self.recording_id)
+    def recording(self, vertical_scans: bool = True):
+        """The job's recording, read once per stage; vertical_scans=False: without the vertical
+        LiDAR's scans, which only the cloud stage uses (the 2D stages need not hold them)."""
+        if self._recording is None or (vertical_scans and not self._with_vertical):
+            self._recording = load_recording_of(self.store, self.recording_id, vertical_scans)
+            self._with_vertical = vertical_scans
         return self._recording
 
     def progress(self, fraction: float, message: str = "") -> None:

@@ -10,7 +10,7 @@ from sqlalchemy import select
 from ..cloud import Cloud
 from ..config import PipelineConfig
 from ..export.occupancy import occupancy_image
-from ..export.pointcloud import write_cloud
+from ..export.pointcloud import write_cloud, write_ply_from_file
 from ..export import write_g2o, write_pgm_yaml, write_tum
 from ..slam.submaps import fuse, grid_spec
 from ..slam.uncertainty import REASONS
@@ -55,10 +55,14 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
         write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold)
         written["map"] = "map.pgm"
         written["map_yaml"] = "map.yaml"
-    if cloud_row is not None and cloud_row.num_points > 0:
-        cloud = Cloud.load(cloud_file)
+    if cloud_row is not None and cloud_row.num_points > 0 and cloud_file is not None:
+        cloud = None
         for product in (p for p in only if p in CLOUD_PRODUCTS):
-            write_cloud(cloud, out / product)
+            if product.endswith(".ply"):  # streamed: an hour's cloud need not be held
+                write_ply_from_file(cloud_file, out / product)
+            else:  # laspy's and pye57's writers take the whole cloud
+                cloud = cloud or Cloud.load(cloud_file)
+                write_cloud(cloud, out / product)
             written[product] = product
     return written
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 from ..errors import InputError
-from ..cloud import build_cloud
+from ..cloud.build import build_cloud_file
 from ..graph import reoptimise
 from ..loops.find import find_loops
 from ..recording import read_recording
@@ -81,7 +81,7 @@ def discard_upload(store, path: Path) -> None:
 
 def stage_slam(ctx: StageContext) -> None:
     """2D SLAM (the particle filter): a pose for every scan, nodes, odometry edges, sub-maps."""
-    rec = ctx.recording()
+    rec = ctx.recording(vertical_scans=False)
     res = run_slam(rec, ctx.config, ctx.seed, progress=lambda f, msg: ctx.progress(0.95 * f, msg),
                    live=MapPreview(ctx, ctx.config.map))
     ctx.progress(0.96, f"{len(res.nodes)} nodes, {len(res.submaps)} sub-maps; saving")
@@ -97,7 +97,7 @@ def stage_slam(ctx: StageContext) -> None:
 
 def stage_loops(ctx: StageContext) -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
-    rec = ctx.recording()
+    rec = ctx.recording(vertical_scans=False)
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
         weak = [(w.first_scan, w.last_scan) for w in repo.load_weak_stretches(s, ctx.recording_id)]
@@ -120,7 +120,7 @@ def stage_loops(ctx: StageContext) -> None:
 def stage_optimise(ctx: StageContext) -> None:
     """The pose graph with the accepted loops and the landmarks, optimised; every scan's pose
     corrected and refined against the new map; the sub-maps re-rendered; a new graph version."""
-    rec = ctx.recording()
+    rec = ctx.recording(vertical_scans=False)
     cfg = ctx.config
     with ctx.store.session() as s:
         nodes, edges, observations, controls = repo.load_graph_inputs(
@@ -147,7 +147,7 @@ def stage_optimise(ctx: StageContext) -> None:
 
 def stage_render(ctx: StageContext) -> None:
     """(Re-)render the sub-maps from the node scans at the current node poses."""
-    rec = ctx.recording()
+    rec = ctx.recording(vertical_scans=False)
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
         traj, _, _ = repo.latest_trajectory(s, ctx.recording_id)
@@ -180,21 +180,17 @@ def stage_cloud(ctx: StageContext) -> None:
         traj, t, poses = repo.latest_trajectory(s, ctx.recording_id)
         version = traj.version
     ctx.progress(0.02, f"placing {rec.vertical.num_scans} vertical scans along trajectory version {version}")
-    cloud, stats = build_cloud(rec, t, poses, cfg, ctx.progress)
-    ctx.progress(0.9, f"saving {len(cloud):,} points")
     rel = f"clouds/recording-{ctx.recording_id}-v{version}-{uuid.uuid4().hex[:8]}.npz"
     path = ctx.store.path(rel)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cloud.save(path)
+    # written a piece at a time: the memory it needs does not grow with the survey
+    summary = build_cloud_file(rec, t, poses, cfg, path, ctx.progress)
     ctx.store.publish(rel)
-    lo = cloud.xyz.min(axis=0).tolist() if len(cloud) else [0.0] * 3
-    hi = cloud.xyz.max(axis=0).tolist() if len(cloud) else [0.0] * 3
-    summary = {**stats, "points": len(cloud), "coloured_points": int(cloud.coloured.sum()), "bounds_min": lo,
-               "bounds_max": hi, "graph_version": version, "camera": rec.cameras[0].name if rec.cameras else None}
+    summary.update(graph_version=version, camera=rec.cameras[0].name if rec.cameras else None)
     stale: list[str] = []
 
     def commit(s):
-        stale.extend(repo.save_cloud(s, ctx.recording_id, rel, len(cloud), version, summary))
+        stale.extend(repo.save_cloud(s, ctx.recording_id, rel, summary["points"], version, summary))
         return summary
 
     try:

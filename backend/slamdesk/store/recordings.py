@@ -10,11 +10,11 @@ from . import models as m
 from . import repo
 
 
-def load_recording_of(store, recording_id: int):
+def load_recording_of(store, recording_id: int, vertical_scans: bool = True):
     with store.session() as s:
         row = repo.get_or_404(s, m.Recording, recording_id)
         folder = store.local(row.folder)
-    return read_recording_folder(folder)
+    return read_recording_folder(folder, vertical_scans)
 
 
 _recordings: dict[tuple[str, float], object] = {}
