@@ -261,6 +261,36 @@ class TileMaps:
         parents = np.full(self.TAB.shape[0], src, np.int64)
         self.TAB, self.nfree = kernels.adopt_tables(self.TAB, parents, self.REF, self.FREE, self.nfree)
 
+    def coarse_map(self, p: int, max_px: int, occupied_threshold: float,
+                   ) -> tuple[np.ndarray, tuple[int, int], int] | None:
+        """Particle p's map, f cells to a pixel (f the least power of two that fits its larger
+        side into max_px): per pixel 2 if a cell in it is occupied, else 1 if one was seen, else 0;
+        axis 0 along x. Returns (image, the cell (i, j) of pixel (0, 0), f); None without tiles.
+        Read a tile at a time (the stored ones from the file), never the whole map at full
+        resolution: a look at an hour's map while it grows."""
+        T = self.TAB[p]
+        us, vs = np.nonzero((T >= 0) | (T <= -2))
+        if not us.size:
+            return None
+        n = self.n
+        span = (max(us.max() - us.min(), vs.max() - vs.min()) + 1) * n
+        f = 1
+        while span > f * max_px:
+            f *= 2
+        per = max(n // f, 1)  # pixels across a tile
+        group = max(f // n, 1)  # tiles across a pixel
+        u0, v0 = int(us.min()), int(vs.min())
+        img = np.zeros((((us.max() - u0) // group + 1) * per, ((vs.max() - v0) // group + 1) * per), np.uint8)
+        for u, v in zip(us, vs):
+            sl = int(T[u, v])
+            tile = self.C[sl] if sl >= 0 else self.store.get(-2 - sl)  # type: ignore[union-attr]
+            hits, total = tile[:, :, 0], tile[:, :, 0] + tile[:, :, 1]
+            code = np.where(total > 0, np.where(hits >= occupied_threshold * total, 2, 1), 0).astype(np.uint8)
+            code = code.reshape(per, n // per, per, n // per).max(axis=(1, 3))
+            a, b = (u - u0) // group * per, (v - v0) // group * per
+            np.maximum(img[a: a + per, b: b + per], code, out=img[a: a + per, b: b + per])
+        return img, ((self.t0 + u0) * n, (self.t0 + v0) * n), f
+
     def count_grid(self, p: int):
         """Particle p's map as a CountGrid (hits, misses) in the global index space."""
         from .grid import CountGrid
