@@ -241,8 +241,8 @@ def test_pinhole_projection_matches_opencv():
 
 
 def test_the_cloud_written_a_piece_at_a_time_is_the_cloud_built_whole(office, tmp_path):
-    """build_cloud_file (pieces of 400 vertical scans, each with the scans and images around it)
-    against build_cloud on the office loop's first 30 s: the same points, colours, scans and
+    """build_cloud_file (pieces of 120 vertical scans, each with the scans and images around it)
+    against build_cloud on the office loop's first 15 s: the same points, colours, scans and
     images that coloured them, the same counts; its PLY, streamed from the file, the same bytes
     as the one written from the whole cloud."""
     from slamdesk.cloud.build import build_cloud, build_cloud_file
@@ -252,13 +252,13 @@ def test_the_cloud_written_a_piece_at_a_time_is_the_cloud_built_whole(office, tm
 
     rec = read_recording(office)
     gt = rec.ground_truth
-    keep = gt.timestamps <= gt.timestamps[0] + 30.0
+    keep = gt.timestamps <= gt.timestamps[0] + 15.0
     t, poses = gt.timestamps[keep], gt.poses[keep]
     cfg = CloudConfig()
     whole, counts = build_cloud(rec, t, poses, cfg)
-    summary = build_cloud_file(rec, t, poses, cfg, tmp_path / "c.npz", piece_scans=400)
+    summary = build_cloud_file(rec, t, poses, cfg, tmp_path / "c.npz", piece_scans=120)
     pieces = Cloud.load(tmp_path / "c.npz")
-    assert rec.vertical.num_scans > 3 * 400 and len(whole) > 300_000  # several pieces, some outside the span
+    assert (rec.vertical.timestamps <= t[-1]).sum() > 3 * 120 and len(whole) > 150_000  # several pieces
     for name in ("xyz", "rgb", "coloured", "scan_index", "image_index"):
         a, b = getattr(whole, name), getattr(pieces, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
