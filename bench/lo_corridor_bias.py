@@ -74,7 +74,7 @@ def main() -> None:
             maps.ensure_covers(c[0] - reach, c[1] - reach, c[0] + reach, c[1] + reach)
             maps.ensure_free(4096)
             maps.FREE, maps.nfree, _ = kernels.integrate_particles(
-                maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift, res, maps.half, s[None],
+                maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift, res, maps.half, s[None],
                 h.ranges[k], ca, sa, 30.0)
             last = k
         r = h.ranges[K]
@@ -85,14 +85,14 @@ def main() -> None:
         rr = np.where(r[use] <= 30, r[use], np.nan)
         s0 = se2.compose(gt[K], mount)
         if a.seen_only > 0:
-            T = kernels.TileMap(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
+            T = kernels.TileMap(maps.TAB[0], *maps.t0, maps.C, maps.shift, res, maps.half)
             m = a.seen_only
             for i in np.flatnonzero(np.isfinite(rr)):
                 one = kernels.Beams(rr[i:i + 1], ca[use][i:i + 1], sa[use][i:i + 1])
                 if not all(kernels.score_pose(T, s0[0] + dx, s0[1] + dy, s0[2], one, lik)[2]
                            for dx, dy in ((0, 0), (m, 0), (-m, 0), (0, m), (0, -m))):
                     rr[i] = np.nan
-        tm = kernels.TileMap(maps.TAB[0], maps.t0, maps.C, maps.shift, res, maps.half)
+        tm = kernels.TileMap(maps.TAB[0], *maps.t0, maps.C, maps.shift, res, maps.half)
         x, _, _, _ = kernels.hill_climb(tm, *s0, kernels.Beams(rr, ca[use], sa[use]), lik, sc.match_linear_step,
                                         0.0 if a.no_turn else sc.match_angular_step, *sc.climb(sc.match_iterations))
         ends.append(x - s0[0])

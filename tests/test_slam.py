@@ -82,7 +82,7 @@ def test_filter_map_counts_follow_eq_5_by_hand():
     assert H[:, 0].tolist() == [0] * 20 + [3] and M[:, 0].tolist() == [3] * 20 + [0]
     # the mean hit point is kept inside the cell: 1.02 m, not the cell centre 1.025 m
     m = pf.maps
-    s = m.TAB[0, (half + 20) // m.n - m.t0, half // m.n - m.t0]
+    s = m.TAB[0, (half + 20) // m.n - m.t0[0], half // m.n - m.t0[1]]
     assert m.C[s, (half + 20) % m.n, half % m.n, 2] / 3 == pytest.approx(0.02, abs=1e-5)
 
 
@@ -99,7 +99,7 @@ def test_particles_share_tiles_until_they_write(intel):
     # only particle 0 writes a scan, 30 cm ahead: it copies the tiles it touches, the others keep sharing
     sensors = np.array([[0.3, 0.0, 0.0]])
     maps.FREE, maps.nfree, _ = kernels.integrate_particles(
-        maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 256, maps.shift, pf.res, maps.half, sensors,
+        maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 256, maps.shift, pf.res, maps.half, sensors,
         h.ranges[50], pf.cos_all, pf.sin_all, pf.max_free)
     changed = maps.TAB[0] != maps.TAB[1]
     assert all((maps.TAB[p] == maps.TAB[1]).all() for p in (2, 3))
@@ -131,6 +131,27 @@ def test_tiles_beyond_the_memory_budget_go_to_disk_and_come_back_the_same(intel)
     stored = maps.TAB[maps.TAB <= -2]
     assert set((-2 - np.unique(stored)).tolist()) == maps.store.held
     assert (maps.REF[maps.TAB[maps.TAB >= 0]] > 0).all()
+
+
+def test_the_tables_grow_along_each_axis_on_their_own():
+    """A survey down a 2 km street (x) 60 m wide: the particles' tables grow long, not square
+    (30 square tables of 2,048 tiles a side were 480 MiB), and keep every tile where it was."""
+    from slamdesk.slam.grid import GridSpec
+    from slamdesk.slam.rbpf import TileMaps
+
+    spec = GridSpec(0.05, 65536, 32)
+    maps = TileMaps(30, spec)
+    half, n = maps.half, maps.n
+    cell = lambda x, y: (int(np.floor(x / 0.05)) + half, int(np.floor(y / 0.05)) + half)  # noqa: E731
+    i, j = cell(-5.0, 3.0)
+    maps.TAB[7, i // n - maps.t0[0], j // n - maps.t0[1]] = 1234
+    for x in range(0, 2001, 50):  # the rig walks east, seeing 30 m around
+        lo, hi = cell(x - 30.0, -30.0), cell(x + 30.0, 60.0)
+        maps.ensure_covers(lo[0], lo[1], hi[0], hi[1])
+    U, V = maps.TAB.shape[1:]
+    assert U * n * 0.05 >= 2060 and V <= 128, (U, V)
+    assert maps.TAB.nbytes < 40 * 2 ** 20
+    assert maps.TAB[7, i // n - maps.t0[0], j // n - maps.t0[1]] == 1234 and (maps.TAB == 1234).sum() == 1
 
 
 def test_tiles_only_where_points_fall_and_submap_bounds(intel):

@@ -5,8 +5,9 @@ Maps are copy-on-write tile maps. All particles share one pool of tiles C[s, a, 
 cache): 0 hit count, 1 miss count (exact up to 2^24), 2 and 3 the sums of the hit points' x and
 y offsets from the cell corner in metres (the mean hit point gives sub-cell precision, as in
 GMapping); REF[s] counts the particle tables that point at slot s,
-and each particle p has a table TAB[p, u, v] -> slot (-1: no tile) of tile (t0 + u, t0 + v) in
-the global tile index space. Writing to a tile that another particle shares copies it first.
+and each particle p has a table TAB[p, u, v] -> slot (-1: no tile) of tile (ti0 + u, tj0 + v)
+in the global tile index space (the tables grow along each axis on its own: a survey down a long
+street needs a long table, not a square one). Writing to a tile that another particle shares copies it first.
 
 Cells are global indices i = floor(x / res) + half (half = N / 2), tiles ti = i // n.
 """
@@ -36,10 +37,11 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan': NaN marks
 
 class TileMap(NamedTuple):
     """What the matching kernels read of the tile maps: T, one particle's table [U, V] (or, for
-    the kernels over every particle, all the tables [P, U, V]), t0 the tile index of T[0, 0],
-    C the tile pool, tiles 2**shift cells wide, res metres a cell, half the cell index of 0."""
+    the kernels over every particle, all the tables [P, U, V]), ti0, tj0 the tile indices of
+    T[0, 0], C the tile pool, tiles 2**shift cells wide, res metres a cell, half the cell index of 0."""
     T: np.ndarray
-    t0: int
+    ti0: int
+    tj0: int
     C: np.ndarray
     shift: int
     res: float
@@ -72,16 +74,16 @@ class Likelihood(NamedTuple):
 
 
 @njit(cache=True, inline="always")
-def _slot2(T, t0, ti, tj):
-    u = ti - t0
-    v = tj - t0
+def _slot2(T, ti0, tj0, ti, tj):
+    u = ti - ti0
+    v = tj - tj0
     if u < 0 or v < 0 or u >= T.shape[0] or v >= T.shape[1]:
         return -1
     return T[u, v]
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl):
+def _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl):
     """The surface that the hits in the (2k+1)^2 window around the endpoint (hx, hy) make, and
     the endpoint's squared distance to it (1e30: no surface). Returns (distance^2, ex, ey, ux,
     uy, kind, lti, ltj, lsl): the endpoint's offset (ex, ey) from the surface's centre, the
@@ -111,7 +113,7 @@ def _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ
             if ti != lti or tj != ltj:
                 lti = ti
                 ltj = tj
-                lsl = _slot2(T, t0, ti, tj)
+                lsl = _slot2(T, ti0, tj0, ti, tj)
             if lsl < 0:
                 continue
             b = cj & mask
@@ -191,7 +193,7 @@ def score_pose(tm, px, py, pth, beams, lik):
     For each beam: its distance to the surface that the hits in the (2k+1)^2 window around
     its endpoint make (_surface_near). Returns (score, loglik, matched).
     """
-    T, t0, C, shift, res, half = tm
+    T, ti0, tj0, C, shift, res, half = tm
     ranges, cosa, sina = beams
     occ_thr, kernel, sigma2_score, sigma2_lik, null_lik = lik
     mask = (1 << shift) - 1
@@ -211,7 +213,7 @@ def score_pose(tm, px, py, pth, beams, lik):
             continue
         hx = px + r * (c * cosa[k] - s * sina[k])
         hy = py + r * (s * cosa[k] + c * sina[k])
-        best, _, _, _, _, _, lti, ltj, lsl = _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy,
+        best, _, _, _, _, _, lti, ltj, lsl = _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy,
                                                          occ_thr, kernel, lti, ltj, lsl)
         if best < 1e29:
             score += math.exp(-best / sigma2_score)
@@ -292,7 +294,7 @@ def normal_equations(tm, px, py, pth, beams, lik, k0, k1, out):
     step climbs the same score the hill climb does: IRLS of a Welsch loss), added to
     out[0:10] = (H00, H01, H02, H11, H12, H22, g0, g1, g2, score). A line's residual is the
     distance across it, a point's the two offsets."""
-    T, t0, C, shift, res, half = tm
+    T, ti0, tj0, C, shift, res, half = tm
     ranges, cosa, sina = beams
     occ_thr, kernel, sigma2_score, _, _ = lik
     mask = (1 << shift) - 1
@@ -309,7 +311,7 @@ def normal_equations(tm, px, py, pth, beams, lik, k0, k1, out):
             continue
         dx = r * (c * cosa[k] - s * sina[k])
         dy = r * (s * cosa[k] + c * sina[k])
-        best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(T, t0, C, shift, mask, res, inv_res, half, inv_w2,
+        best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2,
                                                                   px + dx, py + dy, occ_thr, kernel, lti, ltj, lsl)
         if best > 1e29:
             continue
@@ -508,7 +510,7 @@ def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations, poli
     """Scan-match every particle from its predicted base pose (in parallel: maps are read-only here;
     tms: a TileMap of every particle's table). Returns base poses [P, 3], scores [P] and
     matched-beam counts [P]."""
-    TAB, t0, C, shift, res, half = tms
+    TAB, ti0, tj0, C, shift, res, half = tms
     P = pred.shape[0]
     out = np.empty((P, 3))
     scores = np.empty(P)
@@ -519,7 +521,7 @@ def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations, poli
         s = math.sin(th)
         sx = x + c * mount[0] - s * mount[1]
         sy = y + s * mount[0] + c * mount[1]
-        tm = TileMap(TAB[p], t0, C, shift, res, half)
+        tm = TileMap(TAB[p], ti0, tj0, C, shift, res, half)
         bx, by, bth, sc = hill_climb(tm, sx, sy, th + mount[2], beams, lik, lstep, astep, iterations, polish)
         _, _, mt = score_pose(tm, bx, by, bth, beams, lik)
         # back from the sensor pose to the base pose
@@ -538,13 +540,13 @@ def match_particles(tms, pred, beams, mount, lik, lstep, astep, iterations, poli
 def propose_particles(tms, modes, pred, prior_ivar, beams, lik, dxy, dth, mount):
     """likelihood_gaussian for every particle, in parallel (tms: a TileMap of every particle's
     table). Returns mu [P, 3], cov [P, 3, 3], log_eta [P]."""
-    TAB, t0, C, shift, res, half = tms
+    TAB, ti0, tj0, C, shift, res, half = tms
     P = modes.shape[0]
     mu = np.empty((P, 3))
     cov = np.empty((P, 3, 3))
     log_eta = np.empty(P)
     for p in prange(P):
-        m, c, le = likelihood_gaussian(TileMap(TAB[p], t0, C, shift, res, half), modes[p, 0], modes[p, 1],
+        m, c, le = likelihood_gaussian(TileMap(TAB[p], ti0, tj0, C, shift, res, half), modes[p, 0], modes[p, 1],
                                        modes[p, 2], beams, lik, dxy, dth, pred[p, 0], pred[p, 1], pred[p, 2],
                                        prior_ivar[p, 0], prior_ivar[p, 1], prior_ivar[p, 2], mount)
         mu[p] = m
@@ -623,14 +625,14 @@ def correlative_search(tm, x0, y0, th0, beams, lik, window_xy, step_xy, window_t
 
 
 @njit(cache=True)
-def _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom):
+def _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, top, bottom):
     """The slot of tile (ti, tj) that this particle may write, for the parallel integration:
     its own if nobody shares it, else a copy (copy on write). The reference counts are read, never
     written (they are recounted afterwards), and new slots come from this particle's own block
     FREE[bottom:top]. Returns (slot, top); slot -1 if the tile is outside the table or the block
     is used up."""
-    u = ti - t0
-    v = tj - t0
+    u = ti - ti0
+    v = tj - tj0
     if u < 0 or v < 0 or u >= T.shape[0] or v >= T.shape[1]:
         return -1, top
     sl = T[u, v]
@@ -650,7 +652,7 @@ def _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _integrate_one(T, t0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, sth, ranges, cosa, sina,
+def _integrate_one(T, ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, sth, ranges, cosa, sina,
                    max_free):
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
@@ -684,7 +686,7 @@ def _integrate_one(T, t0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, s
             ti = ci >> shift
             tj = cj >> shift
             if ti != last_ti or tj != last_tj:
-                sl, top = _own_slot(T, t0, ti, tj, C, REF, FREE, top, bottom)
+                sl, top = _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, top, bottom)
                 last_ti, last_tj = ti, tj
             if sl >= 0:
                 C[sl, ci & mask, cj & mask, 1] += 1
@@ -698,7 +700,7 @@ def _integrate_one(T, t0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, s
                 err += di
                 cj += sj
         if r <= max_free:
-            sl, top = _own_slot(T, t0, hi >> shift, hj >> shift, C, REF, FREE, top, bottom)
+            sl, top = _own_slot(T, ti0, tj0, hi >> shift, hj >> shift, C, REF, FREE, top, bottom)
             if sl >= 0:
                 a = hi & mask
                 b = hj & mask
@@ -709,7 +711,7 @@ def _integrate_one(T, t0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, s
 
 
 @njit(cache=True, parallel=True)
-def integrate_particles(TAB, t0, C, REF, FREE, nfree, block, shift, res, half, sensors, ranges, cosa,
+def integrate_particles(TAB, ti0, tj0, C, REF, FREE, nfree, block, shift, res, half, sensors, ranges, cosa,
                         sina, max_free):
     """Ray-cast one scan into every particle's map, in parallel (each particle p at sensors[p]).
 
@@ -724,7 +726,7 @@ def integrate_particles(TAB, t0, C, REF, FREE, nfree, block, shift, res, half, s
     for p in prange(P):
         bottom = base + p * block
         top = bottom + block
-        top = _integrate_one(TAB[p], t0, C, REF, FREE, top, bottom, shift, res, half, sensors[p, 0],
+        top = _integrate_one(TAB[p], ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sensors[p, 0],
                              sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free)
         exhausted[p] = top == bottom
     FREE, nfree = recount(TAB, REF, C.shape[0])

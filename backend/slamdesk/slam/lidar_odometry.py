@@ -125,7 +125,7 @@ class LidarOdometry:
         live = 2 if self.started[1] else 1  # integrate into map 0, and into map 1 once it has started
         sensors = np.repeat(sensor[None], live, axis=0)
         maps.FREE, maps.nfree, _ = kernels.integrate_particles(
-            maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift,
+            maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift,
             res, maps.half, sensors, ranges, self.cos_all, self.sin_all, self.max_free)
         for m in range(live):
             self.scans_in[m] += 1
@@ -140,7 +140,7 @@ class LidarOdometry:
     def _tiles(self) -> kernels.TileMap:
         """The local map matched against."""
         maps = self.maps
-        return kernels.TileMap(maps.TAB[self.active], maps.t0, maps.C, maps.shift, self.res, maps.half)
+        return kernels.TileMap(maps.TAB[self.active], *maps.t0, maps.C, maps.shift, self.res, maps.half)
 
     def _matchable(self, ranges: np.ndarray) -> kernels.Beams:
         """The beams to match and their ranges. Beams grazing their surface are left out: a wall

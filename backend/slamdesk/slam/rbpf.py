@@ -138,7 +138,8 @@ class TileMaps:
         self.FREE = np.arange(slots - 1, -1, -1, dtype=np.int64)
         self.nfree = slots
         self.TAB = np.full((particles, table_tiles, table_tiles), -1, np.int32)
-        self.t0 = self.half // n - table_tiles // 2
+        t0 = self.half // n - table_tiles // 2
+        self.t0 = (t0, t0)
         self.memory_slots = memory_slots
         self.store: TileStore | None = None
         # table positions where some particle's entry may be in the store (a superset: resampling
@@ -156,9 +157,9 @@ class TileMaps:
     def _table_box(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
         """Tile box (ti_min, tj_min, ti_max, tj_max), inclusive, as table rows and columns
         [u0, u1) x [v0, v1], clipped to the tables."""
-        T = self.TAB.shape[1]
-        u0, v0 = max(box[0] - self.t0, 0), max(box[1] - self.t0, 0)
-        u1, v1 = min(box[2] - self.t0 + 1, T), min(box[3] - self.t0 + 1, T)
+        U, V = self.TAB.shape[1:]
+        u0, v0 = max(box[0] - self.t0[0], 0), max(box[1] - self.t0[1], 0)
+        u1, v1 = min(box[2] - self.t0[0] + 1, U), min(box[3] - self.t0[1] + 1, V)
         return u0, v0, max(u1, u0), max(v1, v0)
 
     def restore(self, box: tuple[int, int, int, int]) -> int:
@@ -239,22 +240,25 @@ class TileMaps:
         self.nfree += added.size
 
     def ensure_covers(self, i_min: int, j_min: int, i_max: int, j_max: int) -> None:
-        """Grow the tables (keeping their tiles) until they cover the cell box."""
+        """Grow the tables (keeping their tiles) until they cover the cell box: each axis on its
+        own, doubled towards the side where it falls short (a survey down a long street: 30
+        tables of 2,048 x 2,048 tiles, square, were 480 MiB for 1.2 km of it)."""
         n = self.n
-        lo, hi = min(i_min, j_min) // n, max(i_max, j_max) // n
-        T = self.TAB.shape[1]
-        if lo >= self.t0 and hi < self.t0 + T:
+        t0, size = list(self.t0), list(self.TAB.shape[1:])
+        for a, (lo, hi) in enumerate(((i_min // n, i_max // n), (j_min // n, j_max // n))):
+            while lo < t0[a] or hi >= t0[a] + size[a]:
+                if lo < t0[a]:
+                    t0[a] -= size[a]
+                size[a] *= 2
+        if tuple(t0) == self.t0 and tuple(size) == self.TAB.shape[1:]:
             return
-        while lo < self.t0 or hi >= self.t0 + T:
-            grow = T
-            new_t0 = self.t0 - grow // 2
-            T2 = T + grow
-            TAB = np.full((self.TAB.shape[0], T2, T2), -1, np.int32)
-            off = self.t0 - new_t0
-            TAB[:, off: off + T, off: off + T] = self.TAB
-            stored = np.zeros((T2, T2), bool)
-            stored[off: off + T, off: off + T] = self._stored
-            self.TAB, self._stored, self.t0, T = TAB, stored, new_t0, T2
+        U, V = self.TAB.shape[1:]
+        a, b = self.t0[0] - t0[0], self.t0[1] - t0[1]
+        TAB = np.full((self.TAB.shape[0], size[0], size[1]), -1, np.int32)
+        TAB[:, a: a + U, b: b + V] = self.TAB
+        stored = np.zeros((size[0], size[1]), bool)
+        stored[a: a + U, b: b + V] = self._stored
+        self.TAB, self._stored, self.t0 = TAB, stored, (t0[0], t0[1])
 
     def replicate(self, src: int) -> None:
         """Every particle takes particle src's map (start of the filter)."""
@@ -289,20 +293,20 @@ class TileMaps:
             code = code.reshape(per, n // per, per, n // per).max(axis=(1, 3))
             a, b = (u - u0) // group * per, (v - v0) // group * per
             np.maximum(img[a: a + per, b: b + per], code, out=img[a: a + per, b: b + per])
-        return img, ((self.t0 + u0) * n, (self.t0 + v0) * n), f
+        return img, ((self.t0[0] + u0) * n, (self.t0[1] + v0) * n), f
 
     def count_grid(self, p: int):
         """Particle p's map as a CountGrid (hits, misses) in the global index space."""
         from .grid import CountGrid
 
         g = CountGrid(self.spec)
-        T = self.TAB.shape[1]
-        for u in range(T):
-            for v in range(T):
+        U, V = self.TAB.shape[1:]
+        for u in range(U):
+            for v in range(V):
                 s = self.TAB[p, u, v]
                 if s >= 0 or s <= -2:
                     tile = self.C[s] if s >= 0 else self.store.get(-2 - s)  # type: ignore[union-attr]
-                    g.tiles[(self.t0 + u, self.t0 + v)] = (tile[:, :, 0].astype(np.uint32),
+                    g.tiles[(self.t0[0] + u, self.t0[1] + v)] = (tile[:, :, 0].astype(np.uint32),
                                                            tile[:, :, 1].astype(np.uint32))
         return g
 
@@ -412,7 +416,7 @@ class ParticleFilter:
         block = 2 * tiles + 16  # every touched tile may be copied, and poses differ a little
         maps.ensure_free(self.P * block)
         maps.FREE, maps.nfree, exhausted = kernels.integrate_particles(
-            maps.TAB, maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, block, maps.shift,
+            maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, block, maps.shift,
             self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free)
         if exhausted:
             self.stats.blocks_exhausted += 1
@@ -446,7 +450,7 @@ class ParticleFilter:
 
     def tile_map(self, tables: np.ndarray) -> kernels.TileMap:
         maps = self.maps
-        return kernels.TileMap(tables, maps.t0, maps.C, maps.shift, self.res, maps.half)
+        return kernels.TileMap(tables, *maps.t0, maps.C, maps.shift, self.res, maps.half)
 
     def beam_set(self, r_m: np.ndarray) -> kernels.Beams:
         return kernels.Beams(kernels.as_ranges(r_m), self.cos_m, self.sin_m)
