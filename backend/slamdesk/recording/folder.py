@@ -53,7 +53,9 @@ def _stream_meta(s: ScanStream) -> dict:
 
 
 def _save_stream(folder: Path, name: str, s: ScanStream) -> None:
-    arrays: dict[str, Any] = {"timestamps": s.timestamps.astype(np.float64), "ranges": s.ranges.astype(np.float32)}
+    # no copy of what has the type already: an hour's ranges are 0.44 GiB a LiDAR
+    arrays: dict[str, Any] = {"timestamps": s.timestamps.astype(np.float64, copy=False),
+                              "ranges": s.ranges.astype(np.float32, copy=False)}
     if s.odom_poses is not None:
         arrays["odom_poses"] = s.odom_poses.astype(np.float64)
     if s.scan_layout is not None:
