@@ -82,3 +82,30 @@ def test_rigid_fit_recovers_a_rotation_and_a_shift():
     R_fit, t_fit = rigid_fit_2d(est, truth)
     assert np.degrees(np.arctan2(R_fit[1, 0], R_fit[0, 0])) == pytest.approx(0.3, abs=0.01)
     assert t_fit == pytest.approx([1.5, -0.7], abs=0.01) and np.linalg.det(R_fit) == pytest.approx(1.0)
+
+
+def test_the_map_written_a_row_of_tiles_at_a_time_is_the_fused_map(tmp_path):
+    """write_pgm_yaml_of (the map export of a job) against write_pgm_yaml of submaps.fuse: three
+    overlapping grids of random counts (a cell seen by several, cells never seen, a tile row that
+    only one grid reaches), the same PGM and YAML bytes."""
+    from slamdesk.export.occupancy import write_pgm_yaml, write_pgm_yaml_of
+    from slamdesk.slam.grid import CountGrid
+    from slamdesk.slam.submaps import Submap, fuse
+
+    spec = GridSpec(0.05, 65536, 16)
+    rng = np.random.default_rng(3)
+    grids = []
+    for k in range(3):
+        g = CountGrid(spec)
+        for _ in range(12):
+            key = (2048 + int(rng.integers(-4, 5)), 2048 + int(rng.integers(-3, 3)) + 2 * k)
+            h = rng.integers(0, 3, (16, 16)).astype(np.uint32) * (rng.random((16, 16)) < 0.3)
+            m = rng.integers(0, 6, (16, 16)).astype(np.uint32) * (rng.random((16, 16)) < 0.6)
+            g.tiles[key] = (h.astype(np.uint32), m.astype(np.uint32))
+        grids.append(g)
+    whole = fuse([Submap(k, 0, 0, 0, g) for k, g in enumerate(grids)], spec)
+    write_pgm_yaml(tmp_path / "whole.pgm", whole, 0.25)
+    write_pgm_yaml_of(tmp_path / "rows.pgm", grids, spec, 0.25)
+    assert (tmp_path / "whole.pgm").read_bytes() == (tmp_path / "rows.pgm").read_bytes()
+    assert (tmp_path / "whole.yaml").read_text().replace("whole", "rows") == (tmp_path / "rows.yaml").read_text()
+    assert len((tmp_path / "whole.pgm").read_bytes()) > 10_000

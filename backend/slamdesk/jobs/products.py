@@ -9,9 +9,9 @@ from sqlalchemy import select
 
 from ..cloud import Cloud
 from ..config import PipelineConfig
-from ..export.occupancy import occupancy_image
+from ..export.occupancy import occupancy_image, write_pgm_yaml_of
 from ..export.pointcloud import write_cloud, write_ply_from_file
-from ..export import write_g2o, write_pgm_yaml, write_tum
+from ..export import write_g2o, write_tum
 from ..slam.submaps import fuse, grid_spec
 from ..slam.uncertainty import REASONS
 from ..store import Store
@@ -51,8 +51,9 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
                                   .order_by(m.Cloud.id.desc())).first()
             cloud_file = store.local(cloud_row.path) if cloud_row is not None else None
     if submaps:
-        grid = fuse(submaps, grid_spec(config.map))
-        write_pgm_yaml(out / "map.pgm", grid, config.map.occupied_threshold)
+        # a row of tiles at a time: an hour's map drawn whole at 5 cm was the job's peak memory
+        write_pgm_yaml_of(out / "map.pgm", [sm.grid for sm in submaps], grid_spec(config.map),
+                          config.map.occupied_threshold)
         written["map"] = "map.pgm"
         written["map_yaml"] = "map.yaml"
     if cloud_row is not None and cloud_row.num_points > 0 and cloud_file is not None:
