@@ -45,7 +45,7 @@ def write_pgm_yaml(pgm_path: Path, grid: CountGrid, occupied_threshold: float = 
 def write_pgm_yaml_of(pgm_path: Path, grids: list[CountGrid], spec, occupied_threshold: float = 0.25) -> None:
     """write_pgm_yaml of the grids' sum (submaps.fuse) in the index space of `spec`, the same
     bytes, made a row of tiles at a time: the whole map is never dense in memory (an hour's
-    district at 5 cm is 36 million cells, ~1.3 GiB as counts and probabilities at once)."""
+    district at 5 cm is 36 million cells: by their size ~1.3 GiB as counts and probabilities)."""
     pgm_path = Path(pgm_path)
     boxes = [b for b in (g.bounds() for g in grids) if b is not None]
     if not boxes:
