@@ -62,7 +62,8 @@ def export_products(store: Store, recording_id: int, out: Path, config: Pipeline
             if product.endswith(".ply"):  # streamed: an hour's cloud need not be held
                 write_ply_from_file(cloud_file, out / product)
             else:  # laspy's and pye57's writers take the whole cloud
-                cloud = cloud or Cloud.load(cloud_file)
+                if cloud is None:
+                    cloud = Cloud.load(cloud_file)
                 write_cloud(cloud, out / product)
             written[product] = product
     return written

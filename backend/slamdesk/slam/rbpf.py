@@ -29,7 +29,7 @@ import numpy as np
 from ..config import MapConfig, SlamConfig
 from .. import se2
 from . import kernels
-from .grid import GridSpec
+from .grid import GridSpec, occupancy
 from .uncertainty import scan_weak_direction
 
 
@@ -180,9 +180,8 @@ class TileMaps:
                 self.C[s] = self.store.get(-2 - int(m))
                 self.store.drop(-2 - int(m))
                 hit = column == m
-                column[hit] = s
+                column[hit] = s  # a view of the tables
                 self.REF[s] = int(hit.sum())
-            self.TAB[:, u, v] = column
             self._stored[u, v] = False
             back += len(recs)
         return back
@@ -288,8 +287,8 @@ class TileMaps:
         for u, v in zip(us, vs):
             sl = int(T[u, v])
             tile = self.C[sl] if sl >= 0 else self.store.get(-2 - sl)  # type: ignore[union-attr]
-            hits, total = tile[:, :, 0], tile[:, :, 0] + tile[:, :, 1]
-            code = np.where(total > 0, np.where(hits >= occupied_threshold * total, 2, 1), 0).astype(np.uint8)
+            p_occ = occupancy(tile[:, :, 0], tile[:, :, 1])  # the map export's rule
+            code = np.where(np.isnan(p_occ), 0, np.where(p_occ >= occupied_threshold, 2, 1)).astype(np.uint8)
             code = code.reshape(per, n // per, per, n // per).max(axis=(1, 3))
             a, b = (u - u0) // group * per, (v - v0) // group * per
             np.maximum(img[a: a + per, b: b + per], code, out=img[a: a + per, b: b + per])
@@ -300,14 +299,12 @@ class TileMaps:
         from .grid import CountGrid
 
         g = CountGrid(self.spec)
-        U, V = self.TAB.shape[1:]
-        for u in range(U):
-            for v in range(V):
-                s = self.TAB[p, u, v]
-                if s >= 0 or s <= -2:
-                    tile = self.C[s] if s >= 0 else self.store.get(-2 - s)  # type: ignore[union-attr]
-                    g.tiles[(self.t0[0] + u, self.t0[1] + v)] = (tile[:, :, 0].astype(np.uint32),
-                                                           tile[:, :, 1].astype(np.uint32))
+        T = self.TAB[p]
+        for u, v in zip(*np.nonzero((T >= 0) | (T <= -2))):
+            s = int(T[u, v])
+            tile = self.C[s] if s >= 0 else self.store.get(-2 - s)  # type: ignore[union-attr]
+            g.tiles[(self.t0[0] + int(u), self.t0[1] + int(v))] = (tile[:, :, 0].astype(np.uint32),
+                                                                   tile[:, :, 1].astype(np.uint32))
         return g
 
 
@@ -337,7 +334,7 @@ class ParticleFilter:
         tile_bytes = cfg.filter_tile_size ** 2 * 16
         budget = None if all_in_memory else max(int(cfg.filter_memory_mib * 2 ** 20 / tile_bytes), 1)
         self.maps = TileMaps(self.P, self.spec, memory_slots=budget)
-        self._spill_at = self.maps.memory_slots
+        self._spill_at = 0  # the pool's size that the next spill waits for (past the budget)
         self.rng = np.random.default_rng(seed)
         self.mount = np.asarray(mount, np.float64)
         self.angles = angles
@@ -394,10 +391,10 @@ class ParticleFilter:
         so that a step back does not fetch them at once) go to disk. Where the particles' reach
         alone is over the budget, the next try waits until the pool has grown by half again."""
         maps = self.maps
-        if maps.memory_slots is None or self._spill_at is None or maps.used <= self._spill_at:
+        if maps.memory_slots is None or maps.used <= maps.memory_slots or maps.used <= self._spill_at:
             return
         self.stats.tiles_to_disk += maps.spill(self._reach(self.X, margin_tiles=2))
-        self._spill_at = max(maps.memory_slots, int(1.5 * maps.used))
+        self._spill_at = int(1.5 * maps.used)
         assert maps.store is not None
         self.stats.peak_tiles_on_disk = max(self.stats.peak_tiles_on_disk, len(maps.store.held))
 
@@ -491,7 +488,7 @@ class ParticleFilter:
                 u_check = hold_weak_axis(u_check, u, np.array([math.cos(a), math.sin(a)]))
         U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
         pred = se2.compose(self.X, U)
-        self._bring_back(self.X, pred, pred if u_check is None else se2.compose(self.X, u_check))
+        self._bring_back(self.X, pred, *(() if u_check is None else (se2.compose(self.X, u_check),)))
         r_m = self.matchable(ranges[self.match_idx])
         valid = int(np.isfinite(r_m).sum())
         matched_pose, score, matched = self._match(pred, r_m)
