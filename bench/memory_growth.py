@@ -9,7 +9,7 @@ without it, and the growth per minute between the two longest.
 length alone adds); `district` (district_world below: an hour's walk over new ground at
 --blocks 28, each street walked once or twice). Each run is `slamdesk map` in a subprocess, its
 own peak resident memory from wait4 (after one short run that fills the numba cache), and each
-stage's process_peak_mib from report.json (where the peak was reached). The last line is one
+stage's own peak (and the exports') from report.json's peak_mib. The last line is one
 JSON object."""
 
 from __future__ import annotations
@@ -124,15 +124,15 @@ def main() -> None:
             stages = full["report"]["stages"]
             points = stages.get("cloud", {}).get("points", 0)
             slam = stages.get("slam", {})
-            by_stage = {k: v.get("process_peak_mib") for k, v in stages.items() if isinstance(v, dict)}
+            by_stage = full["report"].get("peak_mib") or {}
             rows.append({"seconds": seconds, "peak_mib": round(full["peak_mib"]), "peak_no_cloud_mib":
                          None if args.no_bare else round(bare["peak_mib"]), "cloud_points": points,
-                         "wall_s": round(full["wall"], 1), "peak_after_stage_mib": by_stage,
+                         "wall_s": round(full["wall"], 1), "peak_of_each_stage_mib": by_stage,
                          "filter_peak_tiles_in_memory": slam.get("peak_slots_used"),
                          "filter_peak_tiles_on_disk": slam.get("peak_tiles_on_disk")})
             print(f"{seconds:g} s of walk: peak {full['peak_mib']:.0f} MiB"
                   + ("" if args.no_bare else f" ({bare['peak_mib']:.0f} MiB without the cloud)")
-                  + f", {points:,} cloud points, mapped in {full['wall']:.0f} s; peak after each stage {by_stage}; "
+                  + f", {points:,} cloud points, mapped in {full['wall']:.0f} s; each stage's peak {by_stage}; "
                   f"the filter's tiles: {slam.get('peak_slots_used')} at most in memory, "
                   f"{slam.get('peak_tiles_on_disk')} at most on disk", flush=True)
     fits = {}

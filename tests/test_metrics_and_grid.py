@@ -87,9 +87,10 @@ def test_rigid_fit_recovers_a_rotation_and_a_shift():
 def test_the_map_written_a_row_of_tiles_at_a_time_is_the_fused_map(tmp_path):
     """write_pgm_yaml_of (the map export of a job) against write_pgm_yaml of submaps.fuse: three
     overlapping grids of random counts (a cell seen by several, cells never seen, a tile row that
-    only one grid reaches), the same PGM and YAML bytes."""
-    from slamdesk.export.occupancy import write_pgm_yaml, write_pgm_yaml_of
-    from slamdesk.slam.grid import CountGrid
+    only one grid reaches), the same PGM and YAML bytes, and the same from the grids packed as
+    the sub-maps are kept (PackedGrid), whose tiles cannot be changed by mistake."""
+    from slamdesk.export.occupancy import occupancy_image, occupancy_image_of, write_pgm_yaml, write_pgm_yaml_of
+    from slamdesk.slam.grid import CountGrid, PackedGrid
     from slamdesk.slam.submaps import Submap, fuse
 
     spec = GridSpec(0.05, 65536, 16)
@@ -109,3 +110,15 @@ def test_the_map_written_a_row_of_tiles_at_a_time_is_the_fused_map(tmp_path):
     assert (tmp_path / "whole.pgm").read_bytes() == (tmp_path / "rows.pgm").read_bytes()
     assert (tmp_path / "whole.yaml").read_text().replace("whole", "rows") == (tmp_path / "rows.yaml").read_text()
     assert len((tmp_path / "whole.pgm").read_bytes()) > 10_000
+    packed = [PackedGrid.of(g) for g in grids]
+    write_pgm_yaml_of(tmp_path / "packed.pgm", packed, spec, 0.25)
+    assert (tmp_path / "packed.pgm").read_bytes() == (tmp_path / "whole.pgm").read_bytes()
+    img, origin = occupancy_image(whole, 0.25)
+    img_of, origin_of = occupancy_image_of(packed, spec, 0.25)
+    assert np.array_equal(img, img_of) and origin == origin_of
+    assert [p.bounds() for p in packed] == [g.bounds() for g in grids]
+    key = next(iter(packed[0].tiles))
+    with pytest.raises(ValueError):
+        packed[0].tiles[key][0][0, 0] += 1  # a change to an unpacked copy would be lost
+    with pytest.raises(TypeError):
+        packed[0].merge(grids[1])

@@ -279,6 +279,7 @@ def cmd_demo(args) -> int:
 def cmd_map(args) -> int:
     from .config import load_config
     from .jobs import create_job
+    from .jobs.pipeline import peak_memory, reset_stage_peak
     from .jobs.products import export_products
     from .store import Store, repo
     from .store import models as m
@@ -303,7 +304,9 @@ def cmd_map(args) -> int:
         rec_id, stage_report = job.recording_id, job.report
         summary = repo.get_or_404(s, m.Recording, rec_id).summary
     t1 = time.perf_counter()
+    reset_stage_peak()
     files = export_products(store, rec_id, out, cfg)
+    export_peak = peak_memory().get("stage_peak_mib")
     report = {
         "slamdesk_version": __version__,
         "input": src,
@@ -312,6 +315,8 @@ def cmd_map(args) -> int:
         "stages": stage_report,
         "seconds": {**{k: v.get("seconds") for k, v in stage_report.items()},
                     "export": round(time.perf_counter() - t1, 3), "total": round(time.perf_counter() - t0, 3)},
+        # each stage's own peak resident memory (Linux), the exports' too
+        "peak_mib": {**{k: v.get("stage_peak_mib") for k, v in stage_report.items()}, "export": export_peak},
         "files": files,
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
         "config": cfg.model_dump(),

@@ -1,15 +1,28 @@
-"""Writing .npz archives that np.load reads: deflated at level 1, not numpy's 6 (the products
-are mostly float coordinates: higher levels cost time and hardly shrink them)."""
+"""Arrays as bytes and files: .npz archives that np.load reads, deflated at level 1, not
+numpy's 6 (the products are mostly float coordinates: higher levels cost time and hardly
+shrink them); single arrays as zlib-compressed `.npy` bytes (the database's blobs). Never pickles."""
 
 from __future__ import annotations
 
+import io
 import shutil
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+
+
+def pack_array(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return zlib.compress(buf.getvalue(), 6)
+
+
+def unpack_array(blob: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(zlib.decompress(blob)), allow_pickle=False)
 
 
 def save_npz(path: str | Path, **arrays: np.ndarray) -> None:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from ..slam.grid import CountGrid, occupancy
+from ..slam.grid import CountGrid, GridSpec, occupancy
 
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205
 
@@ -42,33 +43,53 @@ def write_pgm_yaml(pgm_path: Path, grid: CountGrid, occupied_threshold: float = 
     _write_yaml(pgm_path, grid.spec.resolution, origin)
 
 
-def write_pgm_yaml_of(pgm_path: Path, grids: list[CountGrid], spec, occupied_threshold: float = 0.25) -> None:
-    """write_pgm_yaml of the grids' sum (submaps.fuse) in the index space of `spec`, the same
-    bytes, made a row of tiles at a time: the whole map is never dense in memory (an hour's
-    district at 5 cm is 36 million cells: by their size ~1.3 GiB as counts and probabilities)."""
-    pgm_path = Path(pgm_path)
+def occupancy_bands(grids: list[CountGrid], spec: GridSpec, occupied_threshold: float = 0.25
+                    ) -> tuple[tuple[int, int], tuple[float, float], Iterator[np.ndarray]]:
+    """occupancy_image of the grids' sum (submaps.fuse) in the index space of `spec`, made a row of
+    tiles at a time from the top: ((width, height), the lower-left corner, the image's bands).
+    The whole map is never dense as counts (an hour's district at 5 cm is 36 million cells: by
+    their size ~1.3 GiB as counts and probabilities), and a packed grid's tiles are unpacked
+    only for the band they lie in."""
     boxes = [b for b in (g.bounds() for g in grids) if b is not None]
     if not boxes:
-        write_pgm_yaml(pgm_path, CountGrid(spec), occupied_threshold)
-        return
+        img, origin = occupancy_image(CountGrid(spec), occupied_threshold)
+        return (img.shape[1], img.shape[0]), origin, iter([img])
     i0, j0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
     i1, j1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
     n = spec.tile_size
-    rows: dict[int, list] = defaultdict(list)  # tile row -> (ti, hits, misses) of every grid
+    rows: dict[int, list] = defaultdict(list)  # tile row -> (grid, tile key) of every grid's tiles
     for g in grids:
-        for (ti, tj), (hits, misses) in g.tiles.items():
-            rows[tj].append((ti, hits, misses))
-    with open(pgm_path, "wb") as f:
-        f.write(f"P5\n{i1 - i0 + 1} {j1 - j0 + 1}\n255\n".encode())
+        for key in g.tiles:
+            rows[key[1]].append((g, key))
+
+    def bands() -> Iterator[np.ndarray]:
         for tj in range(j1 // n, j0 // n - 1, -1):  # the image's top is the largest y
             b0, b1 = max(tj * n, j0), min(tj * n + n - 1, j1)
             band = CountGrid(spec)
-            for ti, hits, misses in rows.get(tj, ()):
-                band.merge(CountGrid(spec, {(ti, tj): (hits, misses)}))
-            img, _ = occupancy_image(band, occupied_threshold, (i0, b0, i1, b1))
-            f.write(img.tobytes())
-    origin = spec.cell_centre(np.array([i0, j0])) - spec.resolution / 2
-    _write_yaml(pgm_path, spec.resolution, (float(origin[0]), float(origin[1])))
+            for g, key in rows.get(tj, ()):
+                band.merge(CountGrid(spec, {key: g.tiles[key]}))
+            yield occupancy_image(band, occupied_threshold, (i0, b0, i1, b1))[0]
+
+    corner = spec.cell_centre(np.array([i0, j0])) - spec.resolution / 2
+    return (i1 - i0 + 1, j1 - j0 + 1), (float(corner[0]), float(corner[1])), bands()
+
+
+def occupancy_image_of(grids: list[CountGrid], spec: GridSpec, occupied_threshold: float = 0.25
+                       ) -> tuple[np.ndarray, tuple[float, float]]:
+    """occupancy_image(fuse(grids, spec)), the same pixels, with only the image whole (a byte a cell)."""
+    _, origin, bands = occupancy_bands(grids, spec, occupied_threshold)
+    return np.concatenate(list(bands), axis=0), origin
+
+
+def write_pgm_yaml_of(pgm_path: Path, grids: list[CountGrid], spec: GridSpec, occupied_threshold: float = 0.25) -> None:
+    """write_pgm_yaml of the grids' sum, the same bytes, written a band at a time (occupancy_bands)."""
+    pgm_path = Path(pgm_path)
+    (w, h), origin, bands = occupancy_bands(grids, spec, occupied_threshold)
+    with open(pgm_path, "wb") as f:
+        f.write(f"P5\n{w} {h}\n255\n".encode())
+        for band in bands:
+            f.write(band.tobytes())
+    _write_yaml(pgm_path, spec.resolution, origin)
 
 
 def _write_yaml(pgm_path: Path, resolution: float, origin: tuple[float, float]) -> None:

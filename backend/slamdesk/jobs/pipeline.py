@@ -37,15 +37,34 @@ HEARTBEAT_S = 2.0
 log = logging.getLogger("slamdesk.jobs")
 
 
-def _peak_memory() -> dict:
-    """The peak resident memory of this process so far (MiB): after each stage, so the stage
-    where it rose is the one that needed it (in a worker that ran other jobs before, theirs too)."""
+def reset_stage_peak() -> None:
+    """Start the kernel's high-water mark of this process again (Linux: clear_refs 5), so the
+    peak read after a stage is that stage's own, not the largest of any stage before it."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:  # not Linux, or not allowed: only the process's peak is reported
+        pass
+
+
+def peak_memory() -> dict:
+    """The peak resident memory (MiB) of this process so far and, on Linux, of the stage that
+    just ran (`stage_peak_mib`: since `reset_stage_peak`). In a worker that ran other jobs
+    before, the process's peak is theirs too."""
+    out = {}
+    try:
+        with open("/proc/self/status") as f:
+            hwm = next((line for line in f if line.startswith("VmHWM:")), None)
+        if hwm is not None:
+            out["stage_peak_mib"] = round(int(hwm.split()[1]) / 1024)
+    except OSError:
+        pass
     try:
         import resource
     except ImportError:  # not on Windows
-        return {}
+        return out
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"process_peak_mib": round(peak / (2 ** 20 if sys.platform == "darwin" else 1024))}
+    return {**out, "process_peak_mib": round(peak / (2 ** 20 if sys.platform == "darwin" else 1024))}
 
 
 def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
@@ -170,6 +189,7 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
             t0 = time.perf_counter()
             with store.session() as s:
                 job = repo.get_or_404(s, m.Job, job_id)
+            reset_stage_peak()
             ctx = StageContext(store, job, stage, on_progress, actor, worker, attempt)
             STAGES[stage](ctx)
             if not ctx.finished:
@@ -179,7 +199,7 @@ def run_job(store: Store, job_id: int, worker: str = "inline", on_progress: Call
                 fence(s, job_id, worker, attempt)
                 job = repo.get_or_404(s, m.Job, job_id)
                 job.report = {**job.report, stage: {**job.report.get(stage, {}), "seconds": round(seconds, 3),
-                                                    **_peak_memory()}}
+                                                    **peak_memory()}}
                 job.fraction = 1.0
             if on_progress:
                 on_progress(stage, 1.0, "done")

@@ -9,10 +9,10 @@ from sqlalchemy import select
 
 from ..cloud import Cloud
 from ..config import PipelineConfig
-from ..export.occupancy import occupancy_image, write_pgm_yaml_of
+from ..export.occupancy import occupancy_image_of, write_pgm_yaml_of
 from ..export.pointcloud import write_cloud, write_ply_from_file
 from ..export import write_g2o, write_tum
-from ..slam.submaps import fuse, grid_spec
+from ..slam.submaps import grid_spec
 from ..slam.uncertainty import REASONS
 from ..store import Store
 from ..store import models as m
@@ -117,7 +117,8 @@ def survey_report(store: Store, recording_id: int, config: PipelineConfig) -> tu
                 t.error_m = float(np.hypot(t.map_xyz[0] - t.surveyed_xyz[0], t.map_xyz[1] - t.surveyed_xyz[1]))
     img, origin = (None, (0.0, 0.0))
     if submaps:
-        img, origin = occupancy_image(fuse(submaps, grid_spec(config.map)), config.map.occupied_threshold)
+        img, origin = occupancy_image_of([sm.grid for sm in submaps], grid_spec(config.map),
+                                         config.map.occupied_threshold)
     inputs = ReportInputs(project, rec.name, recording_id, traj.version, utcnow().isoformat(timespec="seconds"),
                           targets, spans, loops, loop_edges, img, origin, config.map.resolution, frame, weak)
     return build_report(inputs), draw_targets(inputs)

@@ -9,9 +9,12 @@ p(occupied) = hits / (hits + misses).
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..npz import pack_array, unpack_array
 
 
 @dataclass
@@ -96,6 +99,49 @@ class CountGrid:
             H[si0 - i0: si1 - i0 + 1, sj0 - j0: sj1 - j0 + 1] += h[si0 - a0: si1 - a0 + 1, sj0 - b0: sj1 - b0 + 1]
             M[si0 - i0: si1 - i0 + 1, sj0 - j0: sj1 - j0 + 1] += m[si0 - a0: si1 - a0 + 1, sj0 - b0: sj1 - b0 + 1]
         return H, M, b
+
+
+class PackedTiles(Mapping):
+    """A grid's tiles as the database keeps them (npz.pack_array of hits and of misses), each
+    unpacked, read-only, when it is read."""
+
+    def __init__(self, blobs: dict[tuple[int, int], tuple[bytes, bytes]]):
+        self.blobs = blobs
+
+    def __getitem__(self, key: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        h, m = (unpack_array(b) for b in self.blobs[key])
+        h.flags.writeable = m.flags.writeable = False  # a change to a copy would be lost
+        return h, m
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        return iter(self.blobs)
+
+    def __len__(self) -> int:
+        return len(self.blobs)
+
+
+@dataclass
+class PackedGrid(CountGrid):
+    """A finished grid (a sub-map) kept compressed: an hour's district has 202 sub-maps, 656 MiB
+    as counts and 35 MiB packed, so a survey's sub-maps are never all dense at once. Read-only
+    (merge it into a CountGrid to add to it); its bounds are found once, when it is packed."""
+
+    tiles: PackedTiles  # type: ignore[assignment]
+    cell_bounds: tuple[int, int, int, int] | None = None
+
+    @classmethod
+    def of(cls, grid: CountGrid) -> "PackedGrid":
+        blobs = {k: (pack_array(h), pack_array(m)) for k, (h, m) in sorted(grid.tiles.items())}
+        return cls(grid.spec, PackedTiles(blobs), grid.bounds())
+
+    def bounds(self) -> tuple[int, int, int, int] | None:
+        return self.cell_bounds
+
+    def add_counts(self, linear: np.ndarray, counts: np.ndarray, which: int) -> None:
+        raise TypeError("a packed grid is read-only: merge it into a CountGrid to add counts")
+
+    def merge(self, other: CountGrid) -> None:
+        raise TypeError("a packed grid is read-only: merge it into a CountGrid to add counts")
 
 
 def occupancy(hits: np.ndarray, misses: np.ndarray) -> np.ndarray:

@@ -58,9 +58,11 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     poses, pf = run_filter(h.ranges, angles, mount, h.range_max, odo, cfg.slam, cfg.map, seed,
                            lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams,
                            wheels=motion != "lidar-odometry", live=live)
+    max_free, doubts, filter_stats = pf.max_free, pf.doubts, pf.stats
+    del pf  # the particles' maps (slam.filter_memory_mib and more) are not needed past here
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     report(0.85, "finding where the scans leave the map unsure")
-    weakness = scan_weakness(h.ranges, angles, beams, pf.max_free)
+    weakness = scan_weakness(h.ranges, angles, beams, max_free)
     weak_axes = weak_axes_of_edges([n.scan_index for n in nodes], poses, mount, weakness, cfg.slam)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
@@ -92,9 +94,9 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     run_stats["edges_fused_with_wheels"] = 0 if wheels is None else sum(a is not None for a in weak_axes)
     run_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
-    res.weak_stretches = weak_stretches(poses, mount, weakness, pf.doubts, cfg.slam)
+    res.weak_stretches = weak_stretches(poses, mount, weakness, doubts, cfg.slam)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
-    res.stats = {"particles": cfg.slam.particles, "motion": motion, **run_stats, **pf.stats.__dict__,
+    res.stats = {"particles": cfg.slam.particles, "motion": motion, **run_stats, **filter_stats.__dict__,
                  "weak_stretches": len(res.weak_stretches),
                  "weak_length_m": round(sum(w.length_m for w in res.weak_stretches), 2)}
     return res

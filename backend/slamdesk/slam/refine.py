@@ -20,6 +20,11 @@ from .matcher import ScanMatcher
 from .result import Node
 
 
+# scans hill-climbed per call: enough for both cores, and an hour's ranges are never copied
+# whole (108,478 scans of 1,081 beams: 0.44 GiB)
+REFINE_CHUNK = 8192
+
+
 @dataclass
 class RefineStats:
     scans: int
@@ -41,7 +46,10 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, s
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
     start = poses[which]
-    refined, matched = matcher.refine(scans.ranges[which], start)
+    refined, matched = np.empty_like(start), np.empty(len(which))
+    for a in range(0, len(which), REFINE_CHUNK):  # each scan alone: a chunk's ranges at a time
+        c = slice(a, a + REFINE_CHUNK)
+        refined[c], matched[c] = matcher.refine(scans.ranges[which[c]], start[c])
     d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])

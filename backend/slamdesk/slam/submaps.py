@@ -10,7 +10,7 @@ import numpy as np
 from ..config import MapConfig
 from ..recording.model import ScanStream
 from .. import se2
-from .grid import CountGrid, GridSpec, integrate_scans
+from .grid import CountGrid, GridSpec, PackedGrid, integrate_scans
 from .result import Node, Submap
 
 
@@ -36,7 +36,8 @@ def build_submaps(scans: ScanStream, nodes: list[Node], cfg: MapConfig,
                   progress: Callable[[float, str], None] | None = None) -> list[Submap]:
     """Render one sub-map per stretch of nodes from the nodes' scans at the nodes' poses.
 
-    Sets each node's `submap_index` (the sub-map it starts in)."""
+    Sets each node's `submap_index` (the sub-map it starts in). Each is packed as soon as it is
+    rendered: only one is ever held as counts."""
     spec = grid_spec(cfg)
     mount = se2.from_matrix(scans.T_base_sensor)
     angles = scans.angles()
@@ -50,7 +51,7 @@ def build_submaps(scans: ScanStream, nodes: list[Node], cfg: MapConfig,
         for n in group:
             if n.submap_index is None:
                 n.submap_index = k
-        out.append(Submap(k, int(idx[0]), int(idx[-1]), group[0].index, grid))
+        out.append(Submap(k, int(idx[0]), int(idx[-1]), group[0].index, PackedGrid.of(grid)))
         if progress:
             progress((k + 1) / len(groups), f"sub-map {k + 1}/{len(groups)}")
     return out

@@ -1,6 +1,6 @@
 """The project store: SQLAlchemy models, migrations, and the functions that read/write them."""
 
-from .arrays import pack_array, unpack_array
+from ..npz import pack_array, unpack_array
 from .db import Store
 
 __all__ = ["Store", "pack_array", "unpack_array"]

@@ -13,12 +13,12 @@ from sqlalchemy.orm import Session
 from ..config import PipelineConfig
 from ..errors import NotFound
 from ..graph import ControlPoint, GraphEdge, GraphResult, LandmarkObservation
-from ..slam.grid import CountGrid, GridSpec
+from ..slam.grid import GridSpec, PackedGrid, PackedTiles
 from ..slam.result import Node, OdometryEdge, SlamResult, Submap
 from ..slam.uncertainty import WeakStretch
 from ..survey import Anchor, StretchPath, locate, measure, stretches_across
 from . import models as m
-from .arrays import pack_array, unpack_array
+from ..npz import pack_array, unpack_array
 
 T = TypeVar("T")
 
@@ -153,20 +153,26 @@ def save_submaps(s: Session, recording_id: int, submaps: list[Submap], nodes: li
         row = m.Submap(recording_id=recording_id, index=sm.index, first_scan=sm.first_scan, last_scan=sm.last_scan,
                        anchor_node=sm.anchor_node, resolution=spec.resolution, grid_size=spec.grid_size,
                        tile_size=spec.tile_size, bounds=list(sm.grid.bounds() or (0, 0, -1, -1)), version=version)
-        row.tiles = [m.SubmapTile(ti=ti, tj=tj, hits=pack_array(h), misses=pack_array(mi))
-                     for (ti, tj), (h, mi) in sorted(sm.grid.tiles.items())]
+        packed = sm.grid if isinstance(sm.grid, PackedGrid) else PackedGrid.of(sm.grid)
+        row.tiles = [m.SubmapTile(ti=ti, tj=tj, hits=h, misses=mi) for (ti, tj), (h, mi) in sorted(packed.tiles.blobs.items())]
         s.add(row)
     by_index = {n.index: n.submap_index for n in nodes}
     for node in s.scalars(select(m.Node).where(m.Node.recording_id == recording_id)):
         node.submap_index = by_index.get(node.index)
 
 
-def load_submaps(s: Session, recording_id: int) -> list[Submap]:
+def load_submaps(s: Session, recording_id: int, index: int | None = None) -> list[Submap]:
+    """The recording's sub-maps (with `index`, that one only), packed as stored (each tile
+    unpacked when read)."""
     out = []
-    for row in s.scalars(select(m.Submap).where(m.Submap.recording_id == recording_id).order_by(m.Submap.index)):
-        g = CountGrid(GridSpec(row.resolution, row.grid_size, row.tile_size))
-        for t in row.tiles:
-            g.tiles[(t.ti, t.tj)] = (unpack_array(t.hits), unpack_array(t.misses))
+    q = select(m.Submap).where(m.Submap.recording_id == recording_id)
+    if index is not None:
+        q = q.where(m.Submap.index == index)
+    for row in s.scalars(q.order_by(m.Submap.index)):
+        blobs = {(t.ti, t.tj): (t.hits, t.misses) for t in row.tiles}
+        b = tuple(int(v) for v in row.bounds)
+        g = PackedGrid(GridSpec(row.resolution, row.grid_size, row.tile_size), PackedTiles(blobs),
+                       b if b[0] <= b[2] else None)  # type: ignore[arg-type]
         out.append(Submap(row.index, row.first_scan, row.last_scan, row.anchor_node or 0, g))
     return out
 

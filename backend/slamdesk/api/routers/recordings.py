@@ -13,10 +13,10 @@ from starlette.background import BackgroundTask
 from sqlalchemy.orm import Session
 
 from ...errors import InputError, NotFound
-from ...export.occupancy import occupancy_image
+from ...export.occupancy import occupancy_image_of
 from ...jobs import create_job
 from ...jobs.products import export_products
-from ...slam.submaps import fuse, grid_spec
+from ...slam.submaps import grid_spec
 from ...store import Store
 from ...store import models as m
 from ...store import repo
@@ -132,7 +132,7 @@ def map_raster(store: Store, recording_id: int, max_px: int):
         cfg = repo.config_of_recording(s, recording_id)
     if not submaps:
         raise NotFound(f"recording {recording_id} has no map yet: run the slam stage")
-    img, origin = occupancy_image(fuse(submaps, grid_spec(cfg.map)), cfg.map.occupied_threshold)
+    img, origin = occupancy_image_of([sm.grid for sm in submaps], grid_spec(cfg.map), cfg.map.occupied_threshold)
     scale = max(int(np.ceil(max(img.shape) / max(max_px, 1))), 1)
     if scale > 1:  # min-pool so that one-cell walls survive the downscale
         h, w = (img.shape[0] // scale) * scale, (img.shape[1] // scale) * scale

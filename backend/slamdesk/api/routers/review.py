@@ -243,7 +243,7 @@ def submap_image(recording_id: int, index: int, store: Store = Depends(get_store
     with store.session() as s:
         repo.get_or_404(s, m.Recording, recording_id)
         cfg = repo.config_of_recording(s, recording_id)
-        sm = next((x for x in repo.load_submaps(s, recording_id) if x.index == index), None)
+        sm = next(iter(repo.load_submaps(s, recording_id, index)), None)
     if sm is None:
         raise NotFound(f"recording {recording_id} has no sub-map {index}")
     img, _ = occupancy_image(sm.grid, cfg.map.occupied_threshold)
