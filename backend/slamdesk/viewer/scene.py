@@ -26,9 +26,16 @@ EDGE_COLOURS = {"odometry": (150, 150, 150), "accepted": (30, 160, 70), "pending
 @dataclass
 class SubmapImage:
     index: int
-    rgba: np.ndarray  # [H, W, 4] uint8, row 0 at the top (largest y)
+    grey: np.ndarray  # [H, W] uint8 occupancy image (export.occupancy), row 0 at the top (largest y)
+    colour: tuple[int, int, int] | None  # its walls' colour (None: black)
     centre: np.ndarray  # (x, y) of the image centre in the map frame
     size: tuple[float, float]  # metres (width, height)
+
+    @property
+    def rgba(self) -> np.ndarray:
+        """[H, W, 4] uint8, made when it is drawn: an hour's 202 sub-maps are 777 MiB as RGBA,
+        a quarter of it as the occupancy images kept."""
+        return submap_rgba(self.grey, self.colour)
 
 
 @dataclass
@@ -87,7 +94,7 @@ def load_scene(store: Store, recording_id: int, coloured_submaps: bool = True, s
             res = cfg.map.resolution
             size = (img.shape[1] * res, img.shape[0] * res)
             centre = np.array([origin[0] + size[0] / 2, origin[1] + size[1] / 2])
-            subs.append(SubmapImage(sm.index, submap_rgba(img, submap_colour(sm.index) if coloured_submaps else None),
+            subs.append(SubmapImage(sm.index, img, submap_colour(sm.index) if coloured_submaps else None,
                                     centre, size))
         edges: dict[str, list] = {k: [] for k in EDGE_COLOURS}
         for e in repo.load_edges(s, recording_id, ("odometry",)):
