@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -229,68 +230,85 @@ class LidarOdometry:
         """A base pose for every scan. `live(tile maps, local map, path, scan, N, phase)` (path: a function
         giving the base poses so far), with each progress report: a look at the local map and the
         path so far."""
-        cfg = self.cfg
         ranges = kernels.as_ranges(ranges)
         N = ranges.shape[0]
         poses = np.zeros((N, 3))
-        velocity = np.zeros(3)  # per scan, in the previous pose's frame
-        good_velocity = np.zeros(3)  # ... at the last well-matched scan
-        lost = 0  # well-matched scans missed in a row
         first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
         self._integrate(ranges[first], poses[first])
-        last_integrated = np.zeros(3)
         period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
-        # the steps of the last scans that fixed every direction, as many as lo_velocity_window_s
-        # holds, with their information along the weakest
-        recent: deque = deque(maxlen=max(1, round(cfg.lo_velocity_window_s / period)))
+        track = _Track(deque(maxlen=max(1, round(self.cfg.lo_velocity_window_s / period))))
         step = max(1, N // 100)
         for k in range(first + 1, N):
-            prev = poses[k - 1]
             # logger clocks jitter (CARMEN's step back): no gap counts as shorter than the usual one
             dt = min(max(abs(float(timestamps[k] - timestamps[k - 1])), period), 1.0)
-            reach = cfg.lo_max_speed * dt + 2 * self.res
-            turn = math.radians(cfg.lo_max_turn_rate_deg) * dt + math.radians(1.0)
-            if math.hypot(velocity[0], velocity[1]) > reach or abs(velocity[2]) > turn:
-                velocity = np.zeros(3)
-            pred = se2.compose(prev, velocity)
-            beams = self._matchable(ranges[k])
-            valid = int(np.isfinite(beams.ranges).sum())
-            if valid < 3:
-                poses[k] = pred
-                continue
-            base, matched = self._match(beams, prev, pred, reach, turn)
-            w = scan_weak_direction(ranges[k], self.cos_all, self.sin_all, self.idx, self.max_free) \
-                if cfg.weak_axis_from_prediction else None
-            weak = w is not None and w.information < cfg.weak_information
-            if w is not None and weak and len(recent) >= cfg.lo_hold_min_scans:
-                v = moving_velocity(recent)
-                if v is not None:
-                    base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
-            good = matched >= cfg.min_matched_fraction * valid
-            lost = 0 if good else lost + 1
-            restarted = lost > cfg.lo_restart_after
-            if restarted:
-                # from the pose the last good velocity predicts, and from standing still: a
-                # velocity carried over a restart, matched against one scan, can feed itself
-                base = se2.compose(prev, good_velocity)
-                good_velocity = np.zeros(3)
-                self._restart(k, ranges[k], base)
-                last_integrated, lost = base, 0
-            poses[k] = base
-            velocity = np.zeros(3) if restarted else se2.between(prev, base)
-            if restarted:
-                recent.clear()
-            elif w is not None and not weak:
-                recent.append((velocity, w.information))
-            if good:
-                good_velocity = velocity
-            d = se2.between(last_integrated, base)
-            if good and (math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= self.min_rot):
-                self._integrate(ranges[k], base)
-                last_integrated = base
+            poses[k] = self._track_scan(k, ranges[k], poses[k - 1], dt, track)
             if k % step == 0:
                 if progress:
                     progress(k / N, f"LiDAR odometry: scan {k}/{N}")
                 if live:
                     live(self.maps, self.active, lambda: poses[: k + 1], k, N, "LiDAR odometry")
         return poses
+
+    def _track_scan(self, k: int, scan: np.ndarray, prev: np.ndarray, dt: float, track: "_Track") -> np.ndarray:
+        """The base pose of scan k, taken `dt` seconds after the pose `prev`: matched from the
+        constant-velocity prediction, along a direction the scan leaves unfixed held to the
+        recent steps' velocity."""
+        cfg = self.cfg
+        reach = cfg.lo_max_speed * dt + 2 * self.res
+        turn = math.radians(cfg.lo_max_turn_rate_deg) * dt + math.radians(1.0)
+        if math.hypot(track.velocity[0], track.velocity[1]) > reach or abs(track.velocity[2]) > turn:
+            track.velocity = np.zeros(3)
+        pred = se2.compose(prev, track.velocity)
+        beams = self._matchable(scan)
+        valid = int(np.isfinite(beams.ranges).sum())
+        if valid < 3:
+            return pred
+        base, matched = self._match(beams, prev, pred, reach, turn)
+        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self.idx, self.max_free) \
+            if cfg.weak_axis_from_prediction else None
+        weak = w is not None and w.information < cfg.weak_information
+        if w is not None and weak and len(track.recent) >= cfg.lo_hold_min_scans:
+            v = moving_velocity(track.recent)
+            if v is not None:
+                base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
+        good = matched >= cfg.min_matched_fraction * valid
+        return self._step_taken(k, scan, prev, base, good, None if w is None or weak else w.information, track)
+
+    def _step_taken(self, k: int, scan: np.ndarray, prev: np.ndarray, base: np.ndarray, good: bool,
+                    information: float | None, track: "_Track") -> np.ndarray:
+        """The step from `prev` to `base` carried over to the next scan (the velocity; the scan
+        into the local map once it has moved far enough from the last one added), or, after too
+        many poor matches in a row, the local maps started again. `information`: along the
+        scan's weakest direction, None where it left one unfixed (or was not measured).
+        Returns the scan's pose."""
+        cfg = self.cfg
+        track.lost = 0 if good else track.lost + 1
+        if track.lost > cfg.lo_restart_after:
+            # from the pose the last good velocity predicts, and from standing still: a
+            # velocity carried over a restart, matched against one scan, can feed itself
+            base = se2.compose(prev, track.good_velocity)
+            self._restart(k, scan, base)
+            track.velocity, track.good_velocity, track.last_integrated, track.lost = np.zeros(3), np.zeros(3), base, 0
+            track.recent.clear()
+            return base
+        track.velocity = se2.between(prev, base)
+        if information is not None:
+            track.recent.append((track.velocity, information))
+        if good:
+            track.good_velocity = track.velocity
+            d = se2.between(track.last_integrated, base)
+            if math.hypot(d[0], d[1]) >= cfg.lo_integrate_translation or abs(d[2]) >= self.min_rot:
+                self._integrate(scan, base)
+                track.last_integrated = base
+        return base
+
+
+@dataclass
+class _Track:
+    """What LiDAR odometry carries from one scan to the next."""
+
+    recent: deque  # the steps of the last scans that fixed every direction, with their information along the weakest
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # per scan, in the previous pose's frame
+    good_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # ... at the last well-matched scan
+    lost: int = 0  # well-matched scans missed in a row
+    last_integrated: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the last scan put in the local map
