@@ -625,35 +625,40 @@ def correlative_search(tm, x0, y0, th0, beams, lik, window_xy, step_xy, window_t
 
 
 @njit(cache=True)
-def _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, top, bottom):
+def _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, j, first, stride, block):
     """The slot of tile (ti, tj) that this particle may write, for the parallel integration:
     its own if nobody shares it, else a copy (copy on write). The reference counts are read, never
-    written (they are recounted afterwards), and new slots come from this particle's own block
-    FREE[bottom:top]. Returns (slot, top); slot -1 if the tile is outside the table or the block
-    is used up."""
+    written (they are recounted afterwards). New slots come from this particle's share of the free
+    list, FREE[first - stride * j] for its j-th new slot, j < block: the particles' shares are
+    interleaved, so that every particle takes the lowest free slots first and the pool's pages
+    that are ever touched stay as few as the tiles in use (in blocks one after the other, the
+    last particle's reached 29 blocks past them: 370 MiB more in an hour's district). Returns
+    (slot, j); slot -1 if the tile is outside the table or the share is used up."""
     u = ti - ti0
     v = tj - tj0
     if u < 0 or v < 0 or u >= T.shape[0] or v >= T.shape[1]:
-        return -1, top
+        return -1, j
     sl = T[u, v]
     if sl >= 0 and REF[sl] == 1:
-        return sl, top
-    if top == bottom:
-        return -1, top
-    top -= 1
-    new = FREE[top]
+        return sl, j
+    if j == block:
+        return -1, j
+    new = FREE[first - stride * j]
+    j += 1
     if sl >= 0:
         C[new] = C[sl]
     else:
         C[new] = 0.0
-    REF[new] = 1  # a fresh slot of this particle's block: nobody else sees it
+    REF[new] = 1  # a fresh slot of this particle's share: nobody else sees it
     T[u, v] = new
-    return new, top
+    return new, j
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _integrate_one(T, ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sx, sy, sth, ranges, cosa, sina,
-                   max_free):
+def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, half, sx, sy, sth, ranges, cosa,
+                   sina, max_free):
+    """One scan ray-cast into one particle's map; returns how many new slots it took (_own_slot)."""
+    j = 0
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
     c = math.cos(sth)
@@ -686,7 +691,7 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sx,
             ti = ci >> shift
             tj = cj >> shift
             if ti != last_ti or tj != last_tj:
-                sl, top = _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, top, bottom)
+                sl, j = _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, j, first, stride, block)
                 last_ti, last_tj = ti, tj
             if sl >= 0:
                 C[sl, ci & mask, cj & mask, 1] += 1
@@ -700,14 +705,14 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sx,
                 err += di
                 cj += sj
         if r <= max_free:
-            sl, top = _own_slot(T, ti0, tj0, hi >> shift, hj >> shift, C, REF, FREE, top, bottom)
+            sl, j = _own_slot(T, ti0, tj0, hi >> shift, hj >> shift, C, REF, FREE, j, first, stride, block)
             if sl >= 0:
                 a = hi & mask
                 b = hj & mask
                 C[sl, a, b, 0] += 1
                 C[sl, a, b, 2] += hx - (hi - half) * res
                 C[sl, a, b, 3] += hy - (hj - half) * res
-    return top
+    return j
 
 
 @njit(cache=True, parallel=True)
@@ -715,20 +720,18 @@ def integrate_particles(TAB, ti0, tj0, C, REF, FREE, nfree, block, shift, res, h
                         sina, max_free):
     """Ray-cast one scan into every particle's map, in parallel (each particle p at sensors[p]).
 
-    Particle p draws new tiles from its own block of the free list; shared tiles are copied by
-    every particle that writes to them. Afterwards the reference counts are recounted from the
+    Particle p draws new tiles from its own share of the free list's last P * block entries
+    (every P-th, _own_slot); shared tiles are copied by every particle that writes to them. Afterwards the reference counts are recounted from the
     tables, which also frees the shared tiles that all their sharers copied. Returns
     (FREE, nfree, exhausted): exhausted is True if some block ran out (then some of that scan
     was not written: the caller reserves enough to make this not happen)."""
     P = sensors.shape[0]
     exhausted = np.zeros(P, np.bool_)
-    base = nfree - P * block
     for p in prange(P):
-        bottom = base + p * block
-        top = bottom + block
-        top = _integrate_one(TAB[p], ti0, tj0, C, REF, FREE, top, bottom, shift, res, half, sensors[p, 0],
-                             sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free)
-        exhausted[p] = top == bottom
+        # FREE ends with the lowest free slots (recount): particle p's j-th is FREE[nfree - 1 - p - P j]
+        taken = _integrate_one(TAB[p], ti0, tj0, C, REF, FREE, nfree - 1 - p, P, block, shift, res, half,
+                               sensors[p, 0], sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free)
+        exhausted[p] = taken == block
     FREE, nfree = recount(TAB, REF, C.shape[0])
     return FREE, nfree, exhausted.any()
 
