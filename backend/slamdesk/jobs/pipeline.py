@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import logging
 import sys
 import threading
@@ -35,11 +37,23 @@ STAGES: dict[str, Callable] = {
 DEFAULT_STAGES = ["import", "slam", "loops", "optimise", "cloud"]
 HEARTBEAT_S = 2.0
 log = logging.getLogger("slamdesk.jobs")
+_libc: ctypes.CDLL | None
+try:  # glibc's malloc_trim (Linux); elsewhere nothing to trim
+    _libc = ctypes.CDLL("libc.so.6")
+    _libc.malloc_trim  # noqa: B018 (raises AttributeError where it is missing)
+except (OSError, AttributeError):
+    _libc = None
 
 
 def reset_stage_peak() -> None:
     """Start the kernel's high-water mark of this process again (Linux: clear_refs 5), so the
-    peak read after a stage is that stage's own, not the largest of any stage before it."""
+    peak read after a stage is that stage's own, not the largest of any stage before it. First
+    the memory the last stage freed goes back to the system: glibc keeps freed heap (its mmap
+    threshold rises with each large array freed, so later arrays of up to 32 MB come from the
+    heap), and the next stage would start where the last one peaked."""
+    gc.collect()
+    if _libc is not None:
+        _libc.malloc_trim(0)
     try:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
