@@ -8,8 +8,8 @@ without it, and the growth per minute between the two longest.
 `walking-street` (builtin:walking-street, seed 1; its walk revisits streets it has mapped: what
 length alone adds); `district` (district_world below: an hour's walk over new ground at
 --blocks 28, each street walked once or twice). Each run is `slamdesk map` in a subprocess, its
-own peak resident memory from wait4 (after one short run that fills the numba cache), and each
-stage's own peak (and the exports') from report.json's peak_mib. The last line is one
+own peak resident memory (the largest of wait4's and of report.json's peak_mib, each stage's own
+and the exports', after one short run that fills the numba cache). The last line is one
 JSON object."""
 
 from __future__ import annotations

@@ -43,9 +43,12 @@ def run_map(log: Path, out: Path, config: str | None = None, extra: tuple[str, .
         raise subprocess.CalledProcessError(child.returncode, cmd)
     wall = time.perf_counter() - t0
     report = json.loads((out / "report.json").read_text())
+    # the map resets the kernel's high-water mark before each stage (which ru_maxrss forgets
+    # too): the stages' own peaks hold the rest
+    stages = [v for v in (report.get("peak_mib") or {}).values() if v is not None]
     return {"wall": wall, "slam_s": report["seconds"]["slam"], "loops_s": report["seconds"].get("loops", 0.0),
             "optimise_s": report["seconds"].get("optimise", 0.0), "report": report,
-            "peak_mib": usage.ru_maxrss / 1024}
+            "peak_mib": max([usage.ru_maxrss / 1024, *stages])}
 
 
 def relations(out: Path, rel: Path) -> str:

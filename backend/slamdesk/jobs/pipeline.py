@@ -45,12 +45,29 @@ except (OSError, AttributeError):
     _libc = None
 
 
+# The process's peak so far (MiB): the kernel forgets it (ru_maxrss too) when its high-water
+# mark is reset, so it is kept here
+_process_peak_mib = 0
+
+
+def _high_water_mib() -> int | None:
+    """The kernel's high-water mark of this process's resident memory (Linux), MiB."""
+    try:
+        with open("/proc/self/status") as f:
+            hwm = next((line for line in f if line.startswith("VmHWM:")), None)
+    except OSError:
+        return None
+    return None if hwm is None else round(int(hwm.split()[1]) / 1024)
+
+
 def reset_stage_peak() -> None:
     """Start the kernel's high-water mark of this process again (Linux: clear_refs 5), so the
     peak read after a stage is that stage's own, not the largest of any stage before it. First
     the memory the last stage freed goes back to the system: glibc keeps freed heap (its mmap
     threshold rises with each large array freed, so later arrays of up to 32 MB come from the
     heap), and the next stage would start where the last one peaked."""
+    global _process_peak_mib
+    _process_peak_mib = max(_process_peak_mib, _high_water_mib() or 0)
     gc.collect()
     if _libc is not None:
         _libc.malloc_trim(0)
@@ -66,19 +83,15 @@ def peak_memory() -> dict:
     just ran (`stage_peak_mib`: since `reset_stage_peak`). In a worker that ran other jobs
     before, the process's peak is theirs too."""
     out = {}
-    try:
-        with open("/proc/self/status") as f:
-            hwm = next((line for line in f if line.startswith("VmHWM:")), None)
-        if hwm is not None:
-            out["stage_peak_mib"] = round(int(hwm.split()[1]) / 1024)
-    except OSError:
-        pass
+    stage = _high_water_mib()
+    if stage is not None:
+        out["stage_peak_mib"] = stage
     try:
         import resource
     except ImportError:  # not on Windows
         return out
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {**out, "process_peak_mib": round(peak / (2 ** 20 if sys.platform == "darwin" else 1024))}
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / (2 ** 20 if sys.platform == "darwin" else 1024)
+    return {**out, "process_peak_mib": round(max(peak, _process_peak_mib, stage or 0))}
 
 
 def create_job(store: Store, project_id: int, *, input_path: str | None = None, recording_id: int | None = None,
