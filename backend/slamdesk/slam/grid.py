@@ -122,8 +122,8 @@ class PackedTiles(Mapping):
 
 @dataclass
 class PackedGrid(CountGrid):
-    """A finished grid (a sub-map) kept compressed: an hour's district has 202 sub-maps, 656 MiB
-    as counts and 35 MiB packed, so a survey's sub-maps are never all dense at once. Read-only
+    """A finished grid (a sub-map) kept compressed: an hour's district has 202 sub-maps, 641 MiB
+    as counts and 33 MiB packed (by their sizes), so a survey's sub-maps are never all dense at once. Read-only
     (merge it into a CountGrid to add to it); its bounds are found once, when it is packed."""
 
     tiles: PackedTiles  # type: ignore[assignment]
