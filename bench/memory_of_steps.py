@@ -1,8 +1,8 @@
 """The peak memory of each step that reads a whole mapped survey back, one process a step: the
 map export, the survey report, the render stage, the first optimisation (its refinement of every
-scan) and the loops stage, on the data folder of a `slamdesk map --out FOLDER` run.
+scan), the loops stage and the cloud stage, on the data folder of a `slamdesk map --out FOLDER` run.
 
-    .venv/bin/python bench/memory_of_steps.py FOLDER [--steps export,report,render,optimise,loops]
+    .venv/bin/python bench/memory_of_steps.py FOLDER [--steps export,report,render,optimise,loops,cloud]
 
 FOLDER is not changed: each step runs on a copy of its project.sqlite in a scratch folder that
 links to FOLDER's recordings. Each step's peak is the kernel's high-water mark of its process
@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-STEPS = ("export", "report", "render", "optimise", "loops")
+STEPS = ("export", "report", "render", "optimise", "loops", "cloud")
 
 
 def run_step(folder: Path, step: str) -> dict:
@@ -40,7 +40,7 @@ def run_step(folder: Path, step: str) -> dict:
     t0 = time.perf_counter()
     reset_stage_peak()
     start = peak_memory()["stage_peak_mib"]
-    if step in ("render", "loops"):
+    if step in ("render", "loops", "cloud"):
         from slamdesk.jobs import create_job
         from slamdesk.jobs.pipeline import run_job
         status = run_job(store, create_job(store, pid, recording_id=rid, stages_=[step], config=cfg))

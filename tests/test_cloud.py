@@ -244,11 +244,14 @@ def test_the_cloud_written_a_piece_at_a_time_is_the_cloud_built_whole(office, tm
     """build_cloud_file (pieces of 120 vertical scans, each with the scans and images around it)
     against build_cloud on the office loop's first 15 s: the same points, colours, scans and
     images that coloured them, the same counts; its PLY, streamed from the file, the same bytes
-    as the one written from the whole cloud."""
+    as the one written from the whole cloud. Read from the recording folder as the cloud stage
+    reads it (the vertical scans a window at a time from their file, the horizontal ones not at
+    all), the same file."""
     from slamdesk.cloud.build import build_cloud, build_cloud_file
     from slamdesk.config import CloudConfig
     from slamdesk.export.pointcloud import write_ply, write_ply_from_file
     from slamdesk.recording import read_recording
+    from slamdesk.recording.folder import read_cloud_source
 
     rec = read_recording(office)
     gt = rec.ground_truth
@@ -267,3 +270,11 @@ def test_the_cloud_written_a_piece_at_a_time_is_the_cloud_built_whole(office, tm
     write_ply(whole, tmp_path / "whole.ply")
     write_ply_from_file(tmp_path / "c.npz", tmp_path / "streamed.ply", rows=100_000)
     assert (tmp_path / "whole.ply").read_bytes() == (tmp_path / "streamed.ply").read_bytes()
+
+    src = read_cloud_source(office)
+    assert src.vertical.header.ranges.shape == (0, rec.vertical.num_beams)  # no scans read yet
+    try:
+        assert build_cloud_file(src, t, poses, cfg, tmp_path / "f.npz", piece_scans=120) == summary
+    finally:
+        src.vertical.close()
+    assert (tmp_path / "f.npz").read_bytes() == (tmp_path / "c.npz").read_bytes()

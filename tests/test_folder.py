@@ -7,7 +7,7 @@ import pytest
 from datapaths import HOSPITAL, INTEL
 from slamdesk.errors import InputError
 from slamdesk.recording import (Camera, CameraModel, GroundTruth, Recording, ScanStream, Target, read_recording)
-from slamdesk.recording.folder import read_recording_folder, write_recording_folder
+from slamdesk.recording.folder import read_cloud_source, read_recording_folder, write_recording_folder
 
 
 def _assert_same(a: Recording, b: Recording):
@@ -90,6 +90,22 @@ def test_full_rig_round_trip_is_exact(tmp_path):
     back = read_recording_folder(out)
     _assert_same(rec, back)
     assert (out / "ground_truth" / "trajectory.tum").is_file() and (out / "ground_truth" / "targets.csv").is_file()
+
+    # the cloud stage's reading: the vertical scans a window at a time, forward and back
+    src = read_cloud_source(out)
+    v = src.vertical
+    try:
+        assert src.name == "rig" and len(src.cameras) == 1 and v.num_scans == 50
+        assert np.array_equal(v.timestamps, rec.vertical.timestamps) and v.header.ranges.shape == (0, 1081)
+        for j0, j1 in ((0, 7), (3, 20), (20, 20), (25, 49), (49, 60), (2, 9), (-5, 3)):
+            w = v.window(j0, j1)
+            want = rec.vertical.ranges[max(j0, 0):min(j1, 50)]
+            assert w.ranges.dtype == np.float32 and np.array_equal(w.ranges, want, equal_nan=True), (j0, j1)
+            assert np.array_equal(w.timestamps, rec.vertical.timestamps[max(j0, 0):j1])
+            assert np.array_equal(w.T_base_sensor, rec.vertical.T_base_sensor)
+        assert np.array_equal(v.whole().ranges, rec.vertical.ranges, equal_nan=True)
+    finally:
+        v.close()
 
 
 def test_write_refuses_to_overwrite(tmp_path):

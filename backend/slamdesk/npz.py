@@ -10,7 +10,7 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Iterator
+from typing import IO, Iterator
 
 import numpy as np
 
@@ -110,3 +110,76 @@ def iter_npz_rows(path: str | Path, names: tuple[str, ...], rows: int = 1 << 20)
         finally:
             for f in files.values():
                 f.close()
+
+
+class NpzRowWindow:
+    """A 2-D array of an .npz read a window of rows at a time, for work that walks a long array
+    once and must not hold it whole (the cloud stage's vertical scans: 0.44 GiB an hour).
+    rows(j0, j1) gives a copy of rows j0..j1; windows that move forward (neither end goes back)
+    decompress each byte once and hold only the window; one that moves back reads the member
+    again from its start. Use it as a context manager, or close() it."""
+
+    def __init__(self, path: str | Path, name: str):
+        self.path, self.name = Path(path), name
+        self._zf = zipfile.ZipFile(self.path)
+        self._f: IO[bytes] | None = None
+        try:
+            self._open()
+        except BaseException:
+            self._zf.close()
+            raise
+
+    def _open(self) -> None:
+        if self._f is not None:
+            self._f.close()
+        f = self._f = self._zf.open(f"{self.name}.npy")
+        shape, fortran, dtype = _header(f)
+        if len(shape) != 2 or (fortran and shape[1] > 1) or dtype.hasobject:
+            raise ValueError(f"{self.path}: {self.name} is not a 2-D array of numbers in C order "
+                             f"(shape {shape}, dtype {dtype})")
+        self.shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
+        self.dtype = dtype
+        self._row_bytes = dtype.itemsize * self.shape[1]
+        self._start = 0  # the window held: rows [_start, _start + len(_held)), next in the stream after it
+        self._held = np.empty((0, self.shape[1]), dtype)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _read(self, k: int) -> np.ndarray:
+        assert self._f is not None
+        data = self._f.read(k * self._row_bytes)
+        if len(data) != k * self._row_bytes:
+            raise ValueError(f"{self.path}: {self.name} ends before its {self.shape[0]} rows")
+        return np.frombuffer(data, self.dtype).reshape(k, self.shape[1])
+
+    def rows(self, j0: int, j1: int) -> np.ndarray:
+        n = self.shape[0]
+        j0, j1 = max(0, min(j0, n)), max(0, min(j1, n))
+        j1 = max(j0, j1)
+        if j0 < self._start:
+            self._open()
+        end = self._start + len(self._held)
+        if j0 >= end:  # nothing held is wanted: skip to j0 a bounded chunk at a time
+            while end < j0:
+                k = min(j0 - end, max(1, (16 << 20) // max(1, self._row_bytes)))
+                self._read(k)
+                end += k
+            self._start, self._held = j0, self._held[:0]
+        else:
+            self._held, self._start = self._held[j0 - self._start:], j0
+        if j1 > end:
+            self._held = np.concatenate([self._held, self._read(j1 - end)])
+        return self._held[: j1 - j0].copy()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self._zf.close()
+
+    def __enter__(self) -> "NpzRowWindow":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

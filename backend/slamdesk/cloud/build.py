@@ -3,7 +3,6 @@ first camera's panoramas, thinned and cleaned as configured."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Callable
 
@@ -11,7 +10,7 @@ import numpy as np
 
 from ..config import CloudConfig
 from ..npz import NpzAppender
-from ..recording.model import Recording
+from ..recording.model import CloudSource, Recording
 from .assembly import Cloud, assemble, remove_outliers, voxel_downsample
 from .colour import ColourOptions, colour_cloud
 
@@ -20,17 +19,20 @@ from .colour import ColourOptions, colour_cloud
 PIECE_SCANS = 2000
 
 
-def build_cloud(rec: Recording, timestamps: np.ndarray, poses: np.ndarray, cfg: CloudConfig,
+def build_cloud(rec: Recording | CloudSource, timestamps: np.ndarray, poses: np.ndarray, cfg: CloudConfig,
                 progress: Callable[[float, str], None] | None = None) -> tuple[Cloud, dict]:
-    """(the cloud, what each step did). `poses` [N, 3]: the base's pose at `timestamps`."""
+    """(the cloud, what each step did), built whole in memory. `poses` [N, 3]: the base's pose at
+    `timestamps`."""
+    src = rec if isinstance(rec, CloudSource) else CloudSource.of(rec)
     report = progress or (lambda f, m: None)
-    if rec.vertical is None:
-        raise ValueError(f"{rec.name}: has no vertical LiDAR to build a cloud from")
-    cloud = assemble(rec.vertical, timestamps, poses, max_range=cfg.max_range)
+    if src.vertical is None:
+        raise ValueError(f"{src.name}: has no vertical LiDAR to build a cloud from")
+    vertical = src.vertical.whole()
+    cloud = assemble(vertical, timestamps, poses, max_range=cfg.max_range)
     stats: dict = {"assembled": len(cloud)}
-    if cfg.colour and rec.cameras and len(cloud):
+    if cfg.colour and src.cameras and len(cloud):
         opts = _colour_options(cfg)
-        stats.update(colour_cloud(cloud, rec.vertical.timestamps, rec.cameras[0], timestamps, poses, opts,
+        stats.update(colour_cloud(cloud, vertical.timestamps, src.cameras[0], timestamps, poses, opts,
                                   progress=lambda f, msg: report(0.1 + 0.7 * f, msg)))
     if cfg.voxel_size > 0:
         report(0.82, f"voxel grid {cfg.voxel_size} m")
@@ -47,7 +49,7 @@ def _colour_options(cfg: CloudConfig) -> ColourOptions:
                          tolerance_rel=cfg.occlusion_tolerance_rel, max_range=cfg.max_range)
 
 
-def build_cloud_file(rec: Recording, timestamps: np.ndarray, poses: np.ndarray, cfg: CloudConfig, path: Path,
+def build_cloud_file(rec: Recording | CloudSource, timestamps: np.ndarray, poses: np.ndarray, cfg: CloudConfig, path: Path,
                      progress: Callable[[float, str], None] | None = None, piece_scans: int = PIECE_SCANS) -> dict:
     """build_cloud, written to `path` (Cloud.save's format) a piece of the vertical scans at a
     time, so that the memory it needs does not grow with the survey's length; the same points,
@@ -56,19 +58,20 @@ def build_cloud_file(rec: Recording, timestamps: np.ndarray, poses: np.ndarray, 
     image sees and hides is what it would see with the whole cloud. Thinning and outlier removal
     work on the whole cloud, and a log out of time order is coloured in time order: those build
     it in memory. Returns build_cloud's counts, with points, coloured_points, bounds_min and
-    bounds_max."""
+    bounds_max. From a CloudSource read from a folder, only a piece's vertical scans are held."""
+    src = rec if isinstance(rec, CloudSource) else CloudSource.of(rec)
     report = progress or (lambda f, m: None)
-    v = rec.vertical
+    v = src.vertical
     if v is None:
-        raise ValueError(f"{rec.name}: has no vertical LiDAR to build a cloud from")
+        raise ValueError(f"{src.name}: has no vertical LiDAR to build a cloud from")
     t = np.asarray(v.timestamps, np.float64)
     if cfg.voxel_size > 0 or cfg.outlier_neighbours > 0 or (len(t) > 1 and np.any(np.diff(t) < 0)):
-        whole, counts = build_cloud(rec, timestamps, poses, cfg, progress)
+        whole, counts = build_cloud(src, timestamps, poses, cfg, progress)
         whole.save(path)
         return {**counts, "points": len(whole), "coloured_points": int(whole.coloured.sum()),
                 "bounds_min": whole.xyz.min(axis=0).tolist() if len(whole) else [0.0] * 3,
                 "bounds_max": whole.xyz.max(axis=0).tolist() if len(whole) else [0.0] * 3}
-    colour = bool(cfg.colour and rec.cameras)
+    colour = bool(cfg.colour and src.cameras)
     opts = _colour_options(cfg)
     margin = opts.window_s + opts.occlusion_window_s
     out = NpzAppender(path, xyz=(np.float64, (3,)), rgb=(np.uint8, (3,)), coloured=(np.bool_, ()),
@@ -83,12 +86,11 @@ def build_cloud_file(rec: Recording, timestamps: np.ndarray, poses: np.ndarray, 
             ta, tb = t[i0], (t[i1] if i1 < N else np.inf)
             j0 = int(np.searchsorted(t, ta - margin, side="left")) if colour else i0
             j1 = int(np.searchsorted(t, tb + margin, side="right")) if colour else i1
-            piece = dataclasses.replace(v, timestamps=t[j0:j1], ranges=v.ranges[j0:j1], odom_poses=None,
-                                        layouts=None, scan_layout=None)
+            piece = v.window(j0, j1)
             cloud = assemble(piece, timestamps, poses, max_range=cfg.max_range)
             if colour and len(cloud):
                 done = i0 / N
-                st = colour_cloud(cloud, piece.timestamps, rec.cameras[0], timestamps, poses, opts,
+                st = colour_cloud(cloud, piece.timestamps, src.cameras[0], timestamps, poses, opts,
                                   progress=lambda f, msg: report(0.1 + 0.8 * (done + f * (i1 - i0) / N), msg),
                                   image_times=(ta - opts.window_s, tb + opts.window_s), seen=seen)
                 cell = st["depth_cell_px"]

@@ -21,6 +21,7 @@ from ..slam.mapper import run_slam
 from ..slam.submaps import build_submaps
 from ..store import models as m
 from ..store import repo
+from ..store.recordings import load_cloud_source_of
 from .context import StageContext
 from .preview import MapPreview
 
@@ -170,8 +171,10 @@ def stage_cloud(ctx: StageContext) -> None:
     """The 3D cloud: the vertical scans along the latest trajectory, coloured from the panoramas,
     thinned and cleaned as configured, kept as a file the database points to."""
     cfg = ctx.config.cloud
-    rec = ctx.recording()
-    if not cfg.enabled or rec.vertical is None:
+    # the vertical scans read a piece at a time, the horizontal ones not at all: an hour's are
+    # 0.44 GiB a LiDAR, and this stage's memory should not grow with the survey
+    src = load_cloud_source_of(ctx.store, ctx.recording_id) if cfg.enabled else None
+    if src is None or src.vertical is None:
         why = "disabled in the config" if not cfg.enabled else "the recording has no vertical LiDAR"
         ctx.progress(1.0, f"no cloud: {why}")
         ctx.finish(lambda s: {"points": 0, "skipped": why})
@@ -179,14 +182,16 @@ def stage_cloud(ctx: StageContext) -> None:
     with ctx.store.session() as s:
         traj, t, poses = repo.latest_trajectory(s, ctx.recording_id)
         version = traj.version
-    ctx.progress(0.02, f"placing {rec.vertical.num_scans} vertical scans along trajectory version {version}")
+    ctx.progress(0.02, f"placing {src.vertical.num_scans} vertical scans along trajectory version {version}")
     rel = f"clouds/recording-{ctx.recording_id}-v{version}-{uuid.uuid4().hex[:8]}.npz"
     path = ctx.store.path(rel)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # written a piece at a time: the memory it needs does not grow with the survey
-    summary = build_cloud_file(rec, t, poses, cfg, path, ctx.progress)
+    try:
+        summary = build_cloud_file(src, t, poses, cfg, path, ctx.progress)
+    finally:
+        src.vertical.close()
     ctx.store.publish(rel)
-    summary.update(graph_version=version, camera=rec.cameras[0].name if rec.cameras else None)
+    summary.update(graph_version=version, camera=src.cameras[0].name if src.cameras else None)
     stale: list[str] = []
 
     def commit(s):

@@ -22,15 +22,17 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any
+from contextlib import contextmanager
+from dataclasses import replace
+from typing import Any, Iterator
 
 import numpy as np
 
 from ..errors import InputError
-from ..npz import save_npz
+from ..npz import NpzRowWindow, save_npz
 from .paths import inside, safe_name
 from .tum import read_tum, write_tum
-from .model import Camera, CameraModel, GroundTruth, Odometry, Recording, ScanStream, Target
+from .model import Camera, CameraModel, CloudSource, GroundTruth, Odometry, Recording, ScanStream, ScanWindows, Target
 
 FORMAT_NAME = "slamdesk-recording"
 FORMAT_VERSION = 1
@@ -136,7 +138,8 @@ def write_recording_folder(rec: Recording, out: str | Path, copy_images: bool = 
     return out
 
 
-def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+def _load_npz(path: Path, keys: tuple[str, ...], skip: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The arrays of an .npz, which must hold `keys`; those in `skip` are not read."""
     if not path.is_file():
         raise InputError(path, "is missing from the recording folder")
     inside(path.parent, path.name, path)  # a link to a file elsewhere is not part of the folder
@@ -145,13 +148,13 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
             missing = [k for k in keys if k not in z.files]
             if missing:
                 raise InputError(path, f"has no array {missing[0]!r}")
-            return {k: z[k] for k in z.files}
+            return {k: z[k] for k in z.files if k not in skip}
     except (ValueError, OSError, EOFError, zlib.error, zipfile.BadZipFile, NotImplementedError) as e:
         raise InputError(path, f"is not a readable .npz file: {e}") from e
 
 
-def _layouts(path: Path, meta: dict, scan_layout, ranges: np.ndarray) -> dict:
-    """A stream's scan layouts (layouts.py), checked against its ranges."""
+def _layouts(path: Path, meta: dict, scan_layout, shape: tuple[int, ...]) -> dict:
+    """A stream's scan layouts (layouts.py), checked against its ranges' shape."""
     table = meta.get("layouts")
     if table is None and scan_layout is None:
         return {}
@@ -161,28 +164,55 @@ def _layouts(path: Path, meta: dict, scan_layout, ranges: np.ndarray) -> dict:
         raise InputError(path.parent / "recording.json", "layouts must be rows of three integers "
                          "(first beam, beam step, count)", field="layouts") from None
     if table.ndim != 2 or table.shape[1] != 3 or len(table) == 0 or (table[:, 1:] < 1).any() or \
-            (table[:, 0] < 0).any() or (table[:, 0] + table[:, 1] * (table[:, 2] - 1) >= ranges.shape[1]).any():
+            (table[:, 0] < 0).any() or (table[:, 0] + table[:, 1] * (table[:, 2] - 1) >= shape[1]).any():
         raise InputError(path.parent / "recording.json", f"layouts must be rows of (first beam >= 0, step >= 1, "
-                         f"count >= 1) inside the {ranges.shape[1]} beams", field="layouts")
-    if scan_layout is None or scan_layout.shape != (ranges.shape[0],) or scan_layout.dtype.kind not in "iu" or \
+                         f"count >= 1) inside the {shape[1]} beams", field="layouts")
+    if scan_layout is None or scan_layout.shape != (shape[0],) or scan_layout.dtype.kind not in "iu" or \
             scan_layout.min() < 0 or scan_layout.max() >= len(table):
-        raise InputError(path, f"scan_layout must give each of the {ranges.shape[0]} scans one of the "
+        raise InputError(path, f"scan_layout must give each of the {shape[0]} scans one of the "
                                f"{len(table)} layouts", field="scan_layout")
     return {"layouts": table, "scan_layout": scan_layout.astype(np.int64)}
 
 
 def _load_stream(folder: Path, name: str, meta) -> ScanStream:
+    path = folder / f"{name}.npz"
+    a = _load_npz(path, ("timestamps", "ranges"))
+    return _stream(folder, name, meta, a, a["ranges"], a["ranges"].shape)
+
+
+def _stream_windows(folder: Path, name: str, meta) -> ScanWindows:
+    """A stream of the folder as windows read from its file (ScanWindows): only the ranges' header
+    is read here; the file is opened once and read forward as the windows move."""
+    path = folder / f"{name}.npz"
+    a = _load_npz(path, ("timestamps", "ranges"), skip=("ranges",))
+    try:
+        rows = NpzRowWindow(path, "ranges")
+    except (ValueError, OSError, EOFError, zlib.error, zipfile.BadZipFile, NotImplementedError) as e:
+        raise InputError(path, f"is not a readable .npz file: {e}") from e
+    header = _stream(folder, name, meta, a, np.empty((0, rows.shape[1]), rows.dtype), rows.shape)
+
+    def read(j0: int, j1: int) -> np.ndarray:
+        try:
+            return rows.rows(j0, j1)
+        except (ValueError, OSError, EOFError, zlib.error) as e:
+            raise InputError(path, f"is not a readable .npz file: {e}") from e
+
+    return ScanWindows(replace(header, timestamps=a["timestamps"][:0], odom_poses=None, scan_layout=None),
+                       a["timestamps"], read, rows.close)
+
+
+def _stream(folder: Path, name: str, meta, a: dict, ranges: np.ndarray, shape: tuple[int, ...]) -> ScanStream:
+    """The stream described by meta, from its file's arrays `a`, checked; `shape`: its ranges' shape."""
     if not isinstance(meta, dict):
         raise InputError(folder / "recording.json", "expected an object describing the scan stream", field=name)
     path = folder / f"{name}.npz"
-    a = _load_npz(path, ("timestamps", "ranges"))
-    t, r = a["timestamps"], a["ranges"]
-    if r.ndim != 2 or t.shape != (r.shape[0],):
-        raise InputError(path, f"timestamps {t.shape} and ranges {r.shape} do not match")
+    t = a["timestamps"]
+    if len(shape) != 2 or t.shape != (shape[0],):
+        raise InputError(path, f"timestamps {t.shape} and ranges {tuple(shape)} do not match")
     try:
         return ScanStream(
             timestamps=t,
-            ranges=r,
+            ranges=ranges,
             angle_min=float(meta["angle_min"]),
             angle_increment=float(meta["angle_increment"]),
             range_min=float(meta["range_min"]),
@@ -190,7 +220,7 @@ def _load_stream(folder: Path, name: str, meta) -> ScanStream:
             T_base_sensor=np.array(meta["T_base_sensor"], dtype=np.float64),
             frame_id=meta.get("frame_id", ""),
             odom_poses=a.get("odom_poses"),
-            **_layouts(path, meta, a.get("scan_layout"), r),
+            **_layouts(path, meta, a.get("scan_layout"), shape),
         )
     except KeyError as e:
         raise InputError(folder / "recording.json", f"is missing {e.args[0]!r}", field=name) from None
@@ -202,41 +232,60 @@ def read_recording_folder(folder: str | Path, vertical_scans: bool = True) -> Re
     """The recording in a folder; with vertical_scans=False, without its vertical LiDAR (for the
     work that does not use it: the 2D stages of an hour's survey hold 0.47 GiB less)."""
     folder = Path(folder)
+    mpath, meta = _read_meta(folder)
+    with _wrong_fields(mpath):
+        return _recording_from_meta(folder, mpath, meta, vertical_scans)
+
+
+def read_cloud_source(folder: str | Path) -> CloudSource:
+    """What the cloud stage reads of a recording folder: the vertical LiDAR's scans as windows
+    read from its file when asked for (never whole: 0.44 GiB an hour), and the cameras; not the
+    horizontal LiDAR. Checked as read_recording_folder checks them. The vertical scans' file stays
+    open while the source is referenced (closed with it)."""
+    folder = Path(folder)
+    mpath, meta = _read_meta(folder)
+    with _wrong_fields(mpath):
+        _check_format(mpath, meta)
+        vertical = _stream_windows(folder, "vertical", meta["vertical"]) if meta.get("vertical") else None
+        return CloudSource(name=meta.get("name", folder.name), vertical=vertical,
+                           cameras=_read_cameras(folder, mpath, meta))
+
+
+def _read_meta(folder: Path) -> tuple[Path, Any]:
     mpath = folder / "recording.json"
     try:
         inside(folder, "recording.json", mpath)
-        meta = json.loads(mpath.read_text(encoding="utf-8"))
+        return mpath, json.loads(mpath.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(mpath, "is missing: not a slamdesk recording folder") from None
     except UnicodeDecodeError as e:
         raise InputError(mpath, f"is not UTF-8 text: {e.reason}") from None
     except json.JSONDecodeError as e:
         raise InputError(mpath, f"is not valid JSON: {e.msg}", line=e.lineno) from None
+
+
+@contextmanager
+def _wrong_fields(mpath: Path) -> Iterator[None]:
+    """A field of the wrong kind or missing deep inside recording.json: name the file and what was wrong."""
     try:
-        return _recording_from_meta(folder, mpath, meta, vertical_scans)
+        yield
     except InputError:
         raise
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
-        # a field of the wrong kind or missing deep inside: name the file and what was wrong
         what = f"is missing {e.args[0]!r}" if isinstance(e, KeyError) else f"has a value of the wrong kind ({e})"
         raise InputError(mpath, what) from None
 
 
-def _recording_from_meta(folder: Path, mpath: Path, meta, vertical_scans: bool = True) -> Recording:
+def _check_format(mpath: Path, meta) -> None:
     if not isinstance(meta, dict):
         raise InputError(mpath, "expected a JSON object")
     if meta.get("format") != FORMAT_NAME:
         raise InputError(mpath, f"expected format {FORMAT_NAME!r}, got {meta.get('format')!r}", field="format")
     if meta.get("version", 0) > FORMAT_VERSION:
         raise InputError(mpath, f"version {meta['version']} is newer than this slamdesk reads ({FORMAT_VERSION})", field="version")
-    if not meta.get("horizontal"):
-        raise InputError(mpath, "has no horizontal scan stream", field="horizontal")
-    horizontal = _load_stream(folder, "horizontal", meta["horizontal"])
-    vertical = _load_stream(folder, "vertical", meta["vertical"]) if meta.get("vertical") and vertical_scans else None
-    odometry = None
-    if meta.get("odometry"):
-        a = _load_npz(folder / "odometry.npz", ("timestamps", "poses"))
-        odometry = Odometry(a["timestamps"], a["poses"])
+
+
+def _read_cameras(folder: Path, mpath: Path, meta) -> list[Camera]:
     cameras = []
     for k, c in enumerate(meta.get("cameras") or []):
         name = safe_name(c.get("name"), mpath, f"cameras[{k}].name")
@@ -272,6 +321,20 @@ def _recording_from_meta(folder: Path, mpath: Path, meta, vertical_scans: bool =
             image_paths=paths,
             T_base_camera=np.array(c["T_base_camera"], dtype=np.float64),
         ))
+    return cameras
+
+
+def _recording_from_meta(folder: Path, mpath: Path, meta, vertical_scans: bool = True) -> Recording:
+    _check_format(mpath, meta)
+    if not meta.get("horizontal"):
+        raise InputError(mpath, "has no horizontal scan stream", field="horizontal")
+    horizontal = _load_stream(folder, "horizontal", meta["horizontal"])
+    vertical = _load_stream(folder, "vertical", meta["vertical"]) if meta.get("vertical") and vertical_scans else None
+    odometry = None
+    if meta.get("odometry"):
+        a = _load_npz(folder / "odometry.npz", ("timestamps", "poses"))
+        odometry = Odometry(a["timestamps"], a["poses"])
+    cameras = _read_cameras(folder, mpath, meta)
     gt = None
     if meta.get("ground_truth"):
         gdir = folder / "ground_truth"

@@ -6,9 +6,9 @@ ipc timestamps key the Freiburg benchmark relations, so they are never shifted o
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -71,6 +71,38 @@ class ScanStream:
         a = self.angles()
         ok = np.isfinite(r)
         return np.stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])], axis=1)
+
+
+@dataclass
+class ScanWindows:
+    """A scan stream read a window of scans at a time, for work that walks a long recording once
+    and must not hold its ranges whole (the cloud stage). `header`: the stream's every field but
+    the scans (its timestamps and ranges hold none); `read(j0, j1)`: scans j0..j1's ranges."""
+
+    header: ScanStream
+    timestamps: np.ndarray  # [N] float64, every scan's
+    read: Callable[[int, int], np.ndarray]
+    close: Callable[[], None] = lambda: None  # lets go of the file the windows are read from
+
+    @classmethod
+    def of(cls, stream: ScanStream) -> "ScanWindows":
+        """Windows onto a stream held in memory."""
+        empty = replace(stream, timestamps=stream.timestamps[:0], ranges=stream.ranges[:0], odom_poses=None,
+                        scan_layout=None)
+        return cls(empty, stream.timestamps, lambda j0, j1: stream.ranges[j0:j1])
+
+    @property
+    def num_scans(self) -> int:
+        return int(len(self.timestamps))
+
+    def window(self, j0: int, j1: int) -> ScanStream:
+        """Scans j0..j1 (clipped to the stream) as a stream of their own (layouts dropped: each
+        beam keeps its angle)."""
+        j0, j1 = max(0, min(j0, self.num_scans)), max(0, min(j1, self.num_scans))
+        return replace(self.header, timestamps=self.timestamps[j0:j1], ranges=self.read(j0, j1), layouts=None)
+
+    def whole(self) -> ScanStream:
+        return self.window(0, self.num_scans)
 
 
 @dataclass
@@ -144,6 +176,19 @@ class Recording:
             "has_ground_truth": self.ground_truth is not None,
             "duration_s": float(t.max() - t.min()) if len(t) else 0.0,
         }
+
+
+@dataclass
+class CloudSource:
+    """What the 3D cloud is made from: the vertical LiDAR, read a window at a time, and the cameras."""
+
+    name: str
+    vertical: ScanWindows | None
+    cameras: list[Camera] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, rec: Recording) -> "CloudSource":
+        return cls(rec.name, ScanWindows.of(rec.vertical) if rec.vertical is not None else None, rec.cameras)
 
 
 def odometry_at_scans(rec: Recording) -> np.ndarray | None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 
-from ..recording.folder import read_recording_folder
+from ..recording.folder import read_cloud_source, read_recording_folder
 from . import models as m
 from . import repo
 
@@ -15,6 +15,13 @@ def load_recording_of(store, recording_id: int, vertical_scans: bool = True):
         row = repo.get_or_404(s, m.Recording, recording_id)
         folder = store.local(row.folder)
     return read_recording_folder(folder, vertical_scans)
+
+
+def load_cloud_source_of(store, recording_id: int):
+    """What the cloud stage reads of the recording (recording.folder.read_cloud_source)."""
+    with store.session() as s:
+        folder = store.local(repo.get_or_404(s, m.Recording, recording_id).folder)
+    return read_cloud_source(folder)
 
 
 _recordings: dict[tuple[str, float], object] = {}
