@@ -57,7 +57,7 @@ def counting_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish
             COUNT[("moves", level)] += 1
         else:
             ld, ad, level, back = ld * 0.5, ad * 0.5, level + 1, -1
-    if polish > 0:  # the Gauss-Newton steps that finish the climb (slam.match_gauss_newton): not counted
+    if polish > 0:  # the Gauss-Newton steps that finish the climb (slam.matching.gauss_newton): not counted
         bx, by, bth, best = kernels.gauss_newton_polish(tm, bx, by, bth, best, beams, lik, 2 * ld, 2 * ad, polish)
     return bx, by, bth, best
 
@@ -81,7 +81,7 @@ def main() -> None:
             if best is coarse:
                 valid = int(np.isfinite(beams.ranges).sum())
                 d = se2.between(fine[2], coarse[2])
-                wins.append((bool(fine[3] and fine[1] >= self.cfg.lo_good_match_fraction * valid),
+                wins.append((bool(fine[3] and fine[1] >= self.cfg.lidar_odometry.good_match_fraction * valid),
                              math.hypot(d[0], d[1])))
             COUNT["scans"] += 1
             return best
@@ -89,7 +89,7 @@ def main() -> None:
     lo_module.kernels = Kernels()
     try:
         odo = Counted(h.angles(), se2.from_matrix(h.T_base_sensor), h.range_max, cfg.slam, cfg.map,
-                      h.match_beams(cfg.slam.match_max_beams))
+                      h.match_beams(cfg.slam.matching.max_beams))
         n = min(args.scans, h.num_scans)
         odo.run(h.timestamps[:n], h.ranges[:n])
     finally:
@@ -97,8 +97,8 @@ def main() -> None:
     climbs = COUNT["climbs"]
     total = sum(v for k, v in COUNT.items() if isinstance(k, tuple) and k[0] == "scores")
     print(f"{rec.name}, first {n} scans: {climbs} climbs with the fine window, {total / climbs:.1f} scores a climb")
-    step, turn = cfg.slam.match_linear_step, math.degrees(cfg.slam.match_angular_step)
-    for level in range(cfg.slam.match_iterations + 1):
+    step, turn = cfg.slam.matching.linear_step, math.degrees(cfg.slam.matching.angular_step)
+    for level in range(cfg.slam.matching.iterations + 1):
         f = 0.5 ** level
         print(f"  step {100 * step * f:.2f} cm / {turn * f:.2f} deg: "
               f"{COUNT[('scores', level)] / climbs:.1f} scores, {COUNT[('moves', level)] / climbs:.2f} moves a climb")

@@ -56,17 +56,17 @@ def main() -> None:
     mount = se2.from_matrix(h.T_base_sensor)
     gt = rec.ground_truth.poses
     ca, sa = np.cos(h.angles()), np.sin(h.angles())
-    spec = GridSpec(res, cfg.map.grid_size, sc.filter_tile_size)
-    even = np.asarray(h.match_beams(sc.match_max_beams))
-    sig2_score = (a.kernel * res) ** 2 if a.kernel > 1 else (sc.score_sigma_cells * res) ** 2
-    sig2_lik = 2 * sc.likelihood_sigma ** 2
-    lik = kernels.Likelihood(sc.occupied_threshold, a.kernel, sig2_score, sig2_lik, -sc.null_distance ** 2 / sig2_lik)
+    spec = GridSpec(res, cfg.map.grid_size, sc.filter.tile_size)
+    even = np.asarray(h.match_beams(sc.matching.max_beams))
+    sig2_score = (a.kernel * res) ** 2 if a.kernel > 1 else (sc.matching.score_sigma_cells * res) ** 2
+    sig2_lik = 2 * sc.matching.likelihood_sigma ** 2
+    lik = kernels.Likelihood(sc.matching.occupied_threshold, a.kernel, sig2_score, sig2_lik, -sc.matching.null_distance ** 2 / sig2_lik)
     ends = []
     for K in range(240, 900, a.every):
         maps = TileMaps(1, spec, slots=1024)
         last = None
         for k in (range(K - 45, K + 45) if a.symmetric else range(K + 1, K + 91) if a.ahead else range(K - 90, K)):
-            if k == K or (last is not None and math.hypot(*(gt[k][:2] - gt[last][:2])) < sc.lo_integrate_translation):
+            if k == K or (last is not None and math.hypot(*(gt[k][:2] - gt[last][:2])) < sc.lidar_odometry.integrate_translation):
                 continue
             s = se2.compose(gt[k], mount)
             c = spec.cell_of(s[None, :2])[0]
@@ -79,8 +79,8 @@ def main() -> None:
             last = k
         r = h.ranges[K]
         sin_inc, direction = kernels.surface_at_hits(r, ca, sa, GRAZING_CHORD_M, GRAZING_MAX_STEP)
-        direction[sin_inc < math.sin(math.radians(sc.match_min_incidence_deg))] = np.nan
-        use = with_weak_direction_held(even, direction, 0.0 if a.no_extra_beams else sc.lo_weak_direction_ratio,
+        direction[sin_inc < math.sin(math.radians(sc.lidar_odometry.min_incidence_deg))] = np.nan
+        use = with_weak_direction_held(even, direction, 0.0 if a.no_extra_beams else sc.lidar_odometry.weak_direction_ratio,
                                        len(even))
         rr = np.where(r[use] <= 30, r[use], np.nan)
         s0 = se2.compose(gt[K], mount)
@@ -93,8 +93,8 @@ def main() -> None:
                            for dx, dy in ((0, 0), (m, 0), (-m, 0), (0, m), (0, -m))):
                     rr[i] = np.nan
         tm = kernels.TileMap(maps.TAB[0], *maps.t0, maps.C, maps.shift, res, maps.half)
-        x, _, _, _ = kernels.hill_climb(tm, *s0, kernels.Beams(rr, ca[use], sa[use]), lik, sc.match_linear_step,
-                                        0.0 if a.no_turn else sc.match_angular_step, *sc.climb(sc.match_iterations))
+        x, _, _, _ = kernels.hill_climb(tm, *s0, kernels.Beams(rr, ca[use], sa[use]), lik, sc.matching.linear_step,
+                                        0.0 if a.no_turn else sc.matching.angular_step, *sc.matching.climb(sc.matching.iterations))
         ends.append(x - s0[0])
     ends = np.array(ends)
     print(f"range noise {100 * a.noise:.0f} cm, kernel {a.kernel}, map {'before and after' if a.symmetric else 'after' if a.ahead else 'before'}, "

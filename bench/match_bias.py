@@ -29,7 +29,7 @@ def main() -> None:
     ap.add_argument("--back", type=float, default=15.0, help="m of earlier update scans in the map")
     ap.add_argument("--start", type=float, default=0.0, help="m along the heading the climb starts from")
     ap.add_argument("--every", type=int, default=3, help="try every this many updates")
-    ap.add_argument("--gauss-newton", type=int, help="slam.match_gauss_newton (default: the default's)")
+    ap.add_argument("--gauss-newton", type=int, help="slam.matching.gauss_newton (default: the default's)")
     a = ap.parse_args()
     rec = read_recording(a.recording)
     if rec.ground_truth is None:
@@ -40,17 +40,17 @@ def main() -> None:
     updates = [0]
     for k in range(1, len(gt)):
         u = se2.between(gt[updates[-1]], gt[k])
-        if math.hypot(u[0], u[1]) >= cfg.slam.update_min_translation or \
-                abs(u[2]) >= math.radians(cfg.slam.update_min_rotation_deg):
+        if math.hypot(u[0], u[1]) >= cfg.slam.filter.update_min_translation or \
+                abs(u[2]) >= math.radians(cfg.slam.filter.update_min_rotation_deg):
             updates.append(k)
     walked = np.r_[0, np.cumsum(np.linalg.norm(np.diff(gt[:, :2], axis=0), axis=1))]
-    slam = cfg.slam.model_copy(update={"particles": 1})
+    slam = cfg.slam.updated({"filter.particles": 1})
     if a.gauss_newton is not None:
-        slam = slam.model_copy(update={"match_gauss_newton": a.gauss_newton})
+        slam = slam.updated({"matching.gauss_newton": a.gauss_newton})
     ends, heading = [], []
     for n in range(40, len(updates), a.every):
         K = updates[n]
-        pf = ParticleFilter(slam, cfg.map, h.angles(), mount, h.range_max, 0, h.match_beams(slam.match_max_beams))
+        pf = ParticleFilter(slam, cfg.map, h.angles(), mount, h.range_max, 0, h.match_beams(slam.matching.max_beams))
         pf.maps = TileMaps(1, pf.spec)
         for k in updates[:n]:
             if walked[K] - walked[k] <= a.back:

@@ -1,6 +1,6 @@
 """From a reviewer's decision to the re-optimised map: the optimise stage of the re-optimisation
 job that a decision queues, run as the worker runs it, with its refinement limited to the scans
-the graph moved (`slam.rerefine_min_shift`, the default) and of every scan (0), from the same
+the graph moved (`slam.refinement.rerefine_min_shift`, the default) and of every scan (0), from the same
 decision on a copy of the same processed survey each time. Prints each run's stage time and the
 trajectory's error against the ground truth, and how far apart the two runs' poses are.
 
@@ -58,8 +58,7 @@ def _reoptimise(map_dir: Path, decisions: list[tuple[int, str]], rerefine: bool)
             rid, pid = rec.id, rec.project_id
             cfg = repo.config_of_recording(s, rid)
         if not rerefine:
-            cfg = cfg.model_copy(update={"slam": cfg.slam.model_copy(update={"rerefine_min_shift": 0.0,
-                                                                             "rerefine_min_turn_deg": 0.0})})
+            cfg = cfg.updated({"slam.refinement.rerefine_min_shift": 0.0, "slam.refinement.rerefine_min_turn_deg": 0.0})
         runs = []
         for cid, decision in decisions:
             with store.session() as s:

@@ -2,7 +2,7 @@
 after a rigid fit (ATE), the weak stretches and what the holds did. To compare a setting with the
 default on one recording without loops, graph or cloud in the way.
 
-    .venv/bin/python bench/slam_stage.py --recording DIR [--set slam.weak_axis_from_prediction=false ...]
+    .venv/bin/python bench/slam_stage.py --recording DIR [--set slam.lidar_odometry.weak_axis_from_prediction=false ...]
 
 DIR is a `slamdesk simulate` output folder (e.g. `slamdesk simulate builtin:random --seed 5 --out
 DIR`, the tuning seeds are those below 1000)."""

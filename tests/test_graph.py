@@ -280,8 +280,7 @@ def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_da
         _, t, before = repo.latest_trajectory(s, rid)
     rec = load_recording_of(store, rid)
     store.close()
-    every = cfg.model_copy(update={"slam": cfg.slam.model_copy(update={"rerefine_min_shift": 0.0,
-                                                                       "rerefine_min_turn_deg": 0.0})})
+    every = cfg.updated({"slam.refinement.rerefine_min_shift": 0.0, "slam.refinement.rerefine_min_turn_deg": 0.0})
     runs = {}
     for name, c in (("moved", cfg), ("every", every)):
         nodes = [n.__class__(**n.__dict__) for n in inputs[0]]  # reoptimise moves the nodes in place

@@ -71,7 +71,7 @@ def test_correlative_search_recovers_a_large_offset(intel):
 def test_filter_map_counts_follow_eq_5_by_hand():
     """One beam straight ahead from the origin, 1.02 m, 3 times: the end cell is hit 3 times,
     every cell on the way missed 3 times; p = hits / (hits + misses)."""
-    cfg = CFG.slam.model_copy(update={"particles": 2})
+    cfg = CFG.slam.updated({"filter.particles": 2})
     pf = ParticleFilter(cfg, CFG.map, np.array([0.0]), np.zeros(3), 30.0)
     for _ in range(3):
         pf._integrate(np.array([1.02], np.float32))
@@ -88,7 +88,7 @@ def test_filter_map_counts_follow_eq_5_by_hand():
 
 def test_particles_share_tiles_until_they_write(intel):
     h = intel.horizontal
-    cfg = CFG.slam.model_copy(update={"particles": 4})
+    cfg = CFG.slam.updated({"filter.particles": 4})
     pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max)
     pf.start(0, h.ranges[0])
     maps = pf.maps
@@ -108,7 +108,7 @@ def test_particles_share_tiles_until_they_write(intel):
 
 
 def test_tiles_beyond_the_memory_budget_go_to_disk_and_come_back_the_same(intel):
-    """The filter's maps past filter_memory_mib: the tiles out of every particle's reach go to a
+    """The filter's maps past filter.memory_mib: the tiles out of every particle's reach go to a
     file and are read back where the robot returns. Intel's last 1,500 scans with the free space
     cut at 8 m (so that the loops leave tiles behind and come back to them), a 2 MiB budget: the
     poses and the best particle's map are the ones kept all in memory, bit for bit."""
@@ -118,7 +118,7 @@ def test_tiles_beyond_the_memory_budget_go_to_disk_and_come_back_the_same(intel)
     map_cfg = CFG.map.model_copy(update={"max_free_range": 8.0})
     runs = []
     for mib in (1e6, 2.0):
-        cfg = CFG.slam.model_copy(update={"filter_memory_mib": mib})
+        cfg = CFG.slam.updated({"filter.memory_mib": mib})
         poses, pf = run_filter(h.ranges[a:b], h.angles(), np.zeros(3), h.range_max, odo, cfg, map_cfg, seed=0)
         runs.append((poses, pf.maps.count_grid(pf.best()), pf.stats, pf.maps))
     (p_all, g_all, s_all, _), (p_disk, g_disk, s_disk, maps) = runs
@@ -413,7 +413,7 @@ def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     long = steps * [1.02, 1.0, 1.0]
     slips = good.copy()
     slips[rng.random(n - 1) < 0.3, 0] *= 1.3
-    limit = CFG.slam.wheels_max_disagreement
+    limit = CFG.slam.keyframes.wheels_max_disagreement
     assert wheel_disagreement(nodes, chain(good), CFG.slam) < 0.3 * limit
     assert wheel_disagreement(nodes, chain(long), CFG.slam) > limit
     assert wheel_disagreement(nodes, chain(slips), CFG.slam) > limit
@@ -472,13 +472,13 @@ def test_lidar_odometry_on_the_hospital_log_follows_its_wheels():
     are 50 m off (beyond the 30 m the local map holds hits to). LiDAR odometry on its first
     1,000 scans (203 m by the robot's own odometry, which it does not use) travels 207 m and
     ends 2.4 m from where the wheels put the robot (113 m east, 100 m south); where the local
-    map lost what the laser saw, it started again (lo_restart_after) instead of drifting off."""
+    map lost what the laser saw, it started again (lidar_odometry.restart_after) instead of drifting off."""
     rec = read_recording(HOSPITAL, line_odometry=True)
     h = rec.horizontal
     odo = odometry_at_scans(rec)[:1000]
     restarts = []
     lo = lidar_odometry(h.timestamps[:1000], h.ranges[:1000], h.angles(), se2.from_matrix(h.T_base_sensor),
-                        h.range_max, CFG.slam, CFG.map, beams=h.match_beams(CFG.slam.match_max_beams),
+                        h.range_max, CFG.slam, CFG.map, beams=h.match_beams(CFG.slam.matching.max_beams),
                         restarts=restarts)
     travel = np.hypot(*np.diff(lo[:, :2], axis=0).T).sum()
     travel_odo = np.hypot(*np.diff(odo[:, :2], axis=0).T).sum()
@@ -498,7 +498,7 @@ def test_a_failed_match_is_searched_before_the_motion_model_is_sampled(intel, wi
     h = intel.horizontal
     odo = odometry_at_scans(intel)
     still = np.flatnonzero(np.all(np.abs(odo - odo[0]) < 1e-9, axis=1))
-    cfg = CFG.slam.model_copy(update={"particles": 4, "rescue_window_m": window})
+    cfg = CFG.slam.updated({"filter.particles": 4, "filter.rescue_window_m": window})
     pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max, seed=1)
     pf.start(int(still[0]), h.ranges[still[0]])
     pf.update(int(still[-1]), h.ranges[still[-1]], np.array([-0.45, 0.3, math.radians(9)]))
@@ -595,11 +595,11 @@ def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     assert got[0].length_m == pytest.approx(1.49) and got[0].information == pytest.approx(0.1)
     assert got[0].direction_deg == pytest.approx(0.0, abs=1e-6) or got[0].direction_deg == pytest.approx(180.0)
     # an update whose particles' matches mostly failed covers the scans since the update before
-    # it; runs closer than weak_merge_gap_m are one stretch
+    # it; runs closer than uncertainty.merge_gap_m are one stretch
     got = weak_stretches(poses, mount, weakness, [(250, 0.0, 0.01), (270, 0.8, 0.02), (290, 0.0, 0.01)], cfg)
     assert [(w.first_scan, w.last_scan) for w in got] == [(100, 270)]
     assert got[0].reasons == ["unconstrained", "failed_match"] and got[0].failed_fraction == pytest.approx(0.8)
-    # particles that lost track (spread over doubt_spread_m), however short the stretch
+    # particles that lost track (spread over uncertainty.spread_m), however short the stretch
     got = weak_stretches(poses, mount, np.column_stack([np.full(N, 50.0), np.zeros(N), np.ones(N)]),
                          [(10, 0.0, 0.01), (20, 0.0, 0.9)], cfg)
     assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(11, 20, ["particles_disagree"])]
@@ -646,7 +646,7 @@ def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
     assert res.stats["weak_axis_held"] > 10
     assert any("unconstrained" in w.reasons for w in res.weak_stretches)
     # the simulated wheels track the filter, so the graph's edges along the corridor carry them too
-    assert res.stats["wheel_disagreement"] < CFG.slam.wheels_max_disagreement
+    assert res.stats["wheel_disagreement"] < CFG.slam.keyframes.wheels_max_disagreement
     assert res.stats["edges_fused_with_wheels"] > 10
 
 
@@ -739,7 +739,7 @@ def _box_room(angles, sensor, half=(6.0, 4.0)):
 def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
     """A box room mapped from 8 scans, a ninth matched from 60 starts up to ~5 cm and 2 degrees
     off. The climb alone (5 halvings) ends wherever its 1.6 mm steps stop (0.5 mm spread); two
-    levels of climb and the Gauss-Newton steps (slam.refine_gauss_newton = 4) end on the score's
+    levels of climb and the Gauss-Newton steps (slam.matching.finished_map_gauss_newton = 4) end on the score's
     peak from every start, scoring at least as much, on one core and
     on two."""
     angles = np.radians(np.linspace(-135, 135, 1081))
@@ -752,9 +752,9 @@ def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
     tm, lik = pf.tile_map(pf.maps.TAB[0]), pf.likelihood()
     truth = np.array([0.5, -0.3, 0.4])
     beams = pf.beam_set(pf.matchable(_box_room(angles, truth)[pf.match_idx] + rng.normal(0, 0.01, len(pf.match_idx))))
-    fast = CFG.slam.model_copy(update={"refine_gauss_newton": 4})
-    halvings, polish = fast.climb(fast.match_iterations, finished_map=True)
-    assert (halvings, polish) == (1, 4) and CFG.slam.climb(5, finished_map=True) == (5, 0)
+    fast = CFG.slam.updated({"matching.finished_map_gauss_newton": 4})
+    halvings, polish = fast.matching.climb(fast.matching.iterations, finished_map=True)
+    assert (halvings, polish) == (1, 4) and CFG.slam.matching.climb(5, finished_map=True) == (5, 0)
     climbed, polished = [], []
     for _ in range(60):
         x, y, th = truth + rng.normal(0, [0.05, 0.05, 0.03])
@@ -775,7 +775,7 @@ def test_gauss_newton_along_a_wall_that_nothing_fixes_goes_no_further_than_its_r
     sparse for a line, give a little). Undamped, a step along it could be anything; the steps
     stay within the reach they are given (the climb's last step) and bring the match onto the
     wall. Where the scan leaves a direction unfixed, the filter keeps the motion's prediction
-    along it anyway (slam.weak_axis_from_odometry, weak_axis_from_prediction)."""
+    along it anyway (slam.filter.weak_axis_from_odometry, lidar_odometry.weak_axis_from_prediction)."""
     angles = np.radians(np.linspace(-135, 135, 1081))
 
     def wall(sensor, y=2.0):  # the wall y = 2, endless
@@ -809,7 +809,7 @@ def test_gauss_newton_along_a_wall_that_nothing_fixes_goes_no_further_than_its_r
 
 def test_with_wheel_odometry_the_particles_are_drawn_narrower():
     """Along a corridor the proposal's fitted spread is its 1 cm grid's own (~8 mm), not the
-    scan's; with wheel odometry the particles are drawn with slam.proposal_spread_wheels of it
+    scan's; with wheel odometry the particles are drawn with slam.filter.proposal_spread_wheels of it
     (docs/slam.md), with LiDAR odometry as the motion with all of it."""
     from slamdesk.config import PipelineConfig
     from slamdesk.recording.simulator.sim import simulate
@@ -824,10 +824,10 @@ def test_with_wheel_odometry_the_particles_are_drawn_narrower():
     spread = {}
     for wheels in (True, False):
         pf = ParticleFilter(cfg.slam, cfg.map, h.angles(), mount, h.range_max, seed=3,
-                            beams=h.match_beams(cfg.slam.match_max_beams), wheels=wheels)
+                            beams=h.match_beams(cfg.slam.matching.max_beams), wheels=wheels)
         pf.start(0, h.ranges[0])
         pf.update(k, h.ranges[k], se2.between(truth[0], truth[k]))
         spread[wheels] = float(pf.X[:, 0].std())
     ratio = spread[True] / spread[False]
-    assert abs(ratio - cfg.slam.proposal_spread_wheels) < 0.05, spread
+    assert abs(ratio - cfg.slam.filter.proposal_spread_wheels) < 0.05, spread
     assert spread[False] > 0.004, spread  # the grid's own spread along the corridor

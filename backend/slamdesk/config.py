@@ -5,30 +5,100 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import InputError
+
+
+# The flat [slam] keys of configs written before the sections: old name -> (section, name).
+LEGACY_SLAM_KEYS: dict[str, tuple[str, str]] = {
+    "particles": ("filter", "particles"), "update_min_translation": ("filter", "update_min_translation"),
+    "update_min_rotation_deg": ("filter", "update_min_rotation_deg"),
+    "resample_threshold": ("filter", "resample_threshold"), "filter_tile_size": ("filter", "tile_size"),
+    "filter_memory_mib": ("filter", "memory_mib"), "srr": ("filter", "srr"), "srt": ("filter", "srt"),
+    "str_": ("filter", "str_"), "stt": ("filter", "stt"), "motion_floor_xy": ("filter", "motion_floor_xy"),
+    "motion_floor_theta_deg": ("filter", "motion_floor_theta_deg"),
+    "observation_gain": ("filter", "observation_gain"), "rescue_window_m": ("filter", "rescue_window_m"),
+    "rescue_window_deg": ("filter", "rescue_window_deg"), "rescue_kernel": ("filter", "rescue_kernel"),
+    "proposal_step_xy": ("filter", "proposal_step_xy"),
+    "proposal_step_theta_deg": ("filter", "proposal_step_theta_deg"),
+    "proposal_spread_wheels": ("filter", "proposal_spread_wheels"),
+    "weak_axis_from_odometry": ("filter", "weak_axis_from_odometry"),
+    "match_max_beams": ("matching", "max_beams"), "match_linear_step": ("matching", "linear_step"),
+    "match_angular_step": ("matching", "angular_step"), "match_iterations": ("matching", "iterations"),
+    "match_gauss_newton": ("matching", "gauss_newton"),
+    "match_gauss_newton_after": ("matching", "gauss_newton_after"),
+    "refine_gauss_newton": ("matching", "finished_map_gauss_newton"),
+    "occupied_threshold": ("matching", "occupied_threshold"), "score_sigma_cells": ("matching", "score_sigma_cells"),
+    "likelihood_sigma": ("matching", "likelihood_sigma"), "null_distance": ("matching", "null_distance"),
+    "min_matched_fraction": ("matching", "min_matched_fraction"),
+    "weak_information": ("matching", "weak_information"),
+    "lo_local_map_scans": ("lidar_odometry", "local_map_scans"),
+    "lo_integrate_translation": ("lidar_odometry", "integrate_translation"),
+    "lo_integrate_rotation_deg": ("lidar_odometry", "integrate_rotation_deg"),
+    "lo_good_match_fraction": ("lidar_odometry", "good_match_fraction"),
+    "lo_search_window": ("lidar_odometry", "search_window"),
+    "lo_search_window_deg": ("lidar_odometry", "search_window_deg"),
+    "lo_coarse_kernel": ("lidar_odometry", "coarse_kernel"), "lo_search_gain": ("lidar_odometry", "search_gain"),
+    "lo_restart_after": ("lidar_odometry", "restart_after"), "lo_max_speed": ("lidar_odometry", "max_speed"),
+    "lo_max_turn_rate_deg": ("lidar_odometry", "max_turn_rate_deg"),
+    "match_min_incidence_deg": ("lidar_odometry", "min_incidence_deg"),
+    "lo_weak_direction_ratio": ("lidar_odometry", "weak_direction_ratio"),
+    "weak_axis_from_prediction": ("lidar_odometry", "weak_axis_from_prediction"),
+    "lo_velocity_window_s": ("lidar_odometry", "velocity_window_s"),
+    "lo_hold_min_scans": ("lidar_odometry", "hold_min_scans"),
+    "doubt_failed_fraction": ("uncertainty", "failed_fraction"), "doubt_spread_m": ("uncertainty", "spread_m"),
+    "doubt_window_m": ("uncertainty", "spread_window_m"), "weak_min_length_m": ("uncertainty", "min_length_m"),
+    "weak_merge_gap_m": ("uncertainty", "merge_gap_m"),
+    "refine_scans": ("refinement", "enabled"), "refine_min_matched": ("refinement", "min_matched"),
+    "refine_max_shift": ("refinement", "max_shift"), "refine_max_turn_deg": ("refinement", "max_turn_deg"),
+    "rerefine_min_shift": ("refinement", "rerefine_min_shift"),
+    "rerefine_min_turn_deg": ("refinement", "rerefine_min_turn_deg"),
+    "node_min_translation": ("keyframes", "min_translation"),
+    "node_min_rotation_deg": ("keyframes", "min_rotation_deg"), "edge_source": ("keyframes", "edge_source"),
+    "edges_with_wheels": ("keyframes", "edges_with_wheels"),
+    "wheels_max_disagreement": ("keyframes", "wheels_max_disagreement"),
+    "edge_window_m": ("keyframes", "edge_window_m"), "edge_max_disagreement": ("keyframes", "edge_max_disagreement"),
+    "odom_sigma_xy_base": ("keyframes", "odom_sigma_xy_base"),
+    "odom_sigma_xy_per_m": ("keyframes", "odom_sigma_xy_per_m"),
+    "odom_sigma_theta_base_deg": ("keyframes", "odom_sigma_theta_base_deg"),
+    "odom_sigma_theta_per_rad": ("keyframes", "odom_sigma_theta_per_rad"),
+    "weak_edge_sigma_per_m": ("keyframes", "weak_edge_sigma_per_m"),
+}
 
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
+    def updated(self, changes: dict[str, Any]) -> Self:
+        """A copy with `changes` made and checked as a file's would be: {"name": value}, or
+        {"section.name": value} for a field of one of its sections (model_copy checks nothing)."""
+        data = self.model_dump()
+        for key, value in changes.items():
+            *path, name = key.split(".")
+            part = data
+            for p in path:
+                if not isinstance(part.get(p), dict):
+                    raise ValueError(f"{type(self).__name__} has no section {key.rsplit('.', 1)[0]!r}")
+                part = part[p]
+            if name not in part:
+                raise ValueError(f"{type(self).__name__} has no field {key!r}")
+            part[name] = value
+        return self.model_validate(data)
 
-class SlamConfig(_Section):
-    method: Literal["rbpf", "odometry-passthrough"] = "rbpf"
-    motion: Literal["auto", "odometry", "lidar"] = Field(
-        "auto", description="the filter's motion source: auto = wheel odometry checked against LiDAR odometry "
-        "if the recording has odometry (the better-matching of the two wherever they differ), else LiDAR "
-        "odometry; odometry = wheel odometry alone; lidar = LiDAR odometry alone")
-    # -- particle filter ------------------------------------------------------------------------
+
+class FilterConfig(_Section):
+    """[slam.filter]: the Rao-Blackwellised particle filter (slam/rbpf.py): its particles, updates,
+    motion model, proposal and the search that rescues a failed match."""
+
     particles: int = Field(30, ge=1)
     update_min_translation: float = Field(0.5, gt=0, description="filter update after this many metres")
     update_min_rotation_deg: float = Field(15.0, gt=0, description="... or after this many degrees of turn")
     resample_threshold: float = Field(0.5, gt=0, le=1, description="resample when N_eff < this x particles")
-    filter_tile_size: int = Field(32, gt=0, description="n of the filter's copy-on-write n x n tiles")
-    filter_memory_mib: float = Field(
+    tile_size: int = Field(32, gt=0, description="n of the filter's copy-on-write n x n tiles")
+    memory_mib: float = Field(
         512.0, gt=0, description="MiB of the particles' map tiles kept in memory: beyond it, the tiles out of "
         "every particle's reach go to a temporary file and come back where the rig returns (the poses are the "
         "same; what grows with a survey's length goes to disk: docs/speed.md)")
@@ -39,25 +109,7 @@ class SlamConfig(_Section):
     stt: float = 0.2
     motion_floor_xy: float = 0.01
     motion_floor_theta_deg: float = 0.5
-    # scan matching (GMapping-style likelihood field on the mean hit points, hill climbing)
-    match_max_beams: int = Field(180, gt=0, description="beams used for matching (evenly subsampled)")
-    match_linear_step: float = 0.05
-    match_angular_step: float = 0.05
-    match_iterations: int = Field(5, ge=0, description="the hill climb halves its steps this many times")
-    match_gauss_newton: int = Field(0, ge=0, description="Gauss-Newton steps that finish the filter's and LiDAR "
-                                    "odometry's matches after match_gauss_newton_after halvings of the climb (0: the "
-                                    "climb alone; faster, and less accurate on the generated worlds: docs/speed.md)")
-    match_gauss_newton_after: int = Field(1, ge=0, description="halvings the climb makes before Gauss-Newton "
-                                          "takes over (1: the 5 and 2.5 cm steps find the basin)")
-    refine_gauss_newton: int = Field(0, ge=0, description="the same for the matches against a finished map: every "
-                                     "scan's refinement after the graph, a loop's match (0: the climb alone; "
-                                     "twice as fast, one walking-street span over 5 cm: docs/speed.md)")
-    occupied_threshold: float = 0.1
-    score_sigma_cells: float = 1.0
-    likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
-    null_distance: float = Field(0.7, gt=0, description="an unmatched beam counts as this far off")
     observation_gain: float = Field(3.0, gt=0, description="weights use loglik / (gain x particles)")
-    min_matched_fraction: float = Field(0.3, ge=0, le=1, description="below: the match failed, sample odometry")
     rescue_window_m: float = Field(0.5, ge=0, description="a failed match is searched this far around the "
                                    "prediction (0: sample the motion model instead)")
     rescue_window_deg: float = Field(10.0, gt=0)
@@ -67,64 +119,118 @@ class SlamConfig(_Section):
     proposal_spread_wheels: float = Field(
         0.2, ge=0, description="with wheel odometry as the motion, particles are drawn with this share of the "
         "proposal's standard deviation (docs/slam.md)")
-    # LiDAR odometry (the motion source when a recording has no odometry)
-    lo_local_map_scans: int = Field(60, gt=1, description="scans in a local map before it restarts")
-    lo_integrate_translation: float = 0.1
-    lo_integrate_rotation_deg: float = 2.0
-    lo_good_match_fraction: float = Field(0.6, description="below: search a window instead of hill climbing")
-    lo_search_window: float = 0.3
-    lo_search_window_deg: float = 10.0
-    lo_coarse_kernel: int = Field(3, ge=1, description="cells each side of the coarse matching window")
-    lo_search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
-    lo_restart_after: int = Field(5, ge=1, description="LiDAR odometry starts its local maps again after this "
-                                  "many poorly matched scans in a row")
-    lo_max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
-    lo_max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
-    match_min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "
-                                           "meeting their surface at less than this angle (0: none)")
-    lo_weak_direction_ratio: float = Field(
-        0.15, ge=0, le=1, description="LiDAR odometry adds the beams that hold a direction of motion the evenly "
-        "spaced ones leave weaker than this fraction of the strongest (a wall's few posts); 0: never")
-    # -- where the map is unsure (slam/uncertainty.py) ----------------------------------------
+    weak_axis_from_odometry: bool = Field(
+        True, description="with wheel odometry: along the direction a scan leaves unfixed (matching.weak_information), "
+        "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
+        "match (both slide there, towards where the map's scans were taken)")
+
+
+class MatchConfig(_Section):
+    """[slam.matching]: scan matching against a likelihood field (slam/matcher.py, slam/kernels.py),
+    as the filter, LiDAR odometry, the refinement and the loops' checks do it."""
+
+    max_beams: int = Field(180, gt=0, description="beams used for matching (evenly subsampled)")
+    linear_step: float = 0.05
+    angular_step: float = 0.05
+    iterations: int = Field(5, ge=0, description="the hill climb halves its steps this many times")
+    gauss_newton: int = Field(0, ge=0, description="Gauss-Newton steps that finish the filter's and LiDAR "
+                              "odometry's matches after gauss_newton_after halvings of the climb (0: the "
+                              "climb alone; faster, and less accurate on the generated worlds: docs/speed.md)")
+    gauss_newton_after: int = Field(1, ge=0, description="halvings the climb makes before Gauss-Newton "
+                                    "takes over (1: the 5 and 2.5 cm steps find the basin)")
+    finished_map_gauss_newton: int = Field(
+        0, ge=0, description="the same for the matches against a finished map: every scan's refinement after "
+        "the graph, a loop's match (0: the climb alone; twice as fast, one walking-street span over 5 cm: "
+        "docs/speed.md)")
+    occupied_threshold: float = 0.1
+    score_sigma_cells: float = 1.0
+    likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
+    null_distance: float = Field(0.7, gt=0, description="an unmatched beam counts as this far off")
+    min_matched_fraction: float = Field(0.3, ge=0, le=1, description="below: the match failed, sample odometry")
     weak_information: float = Field(
         0.35, ge=0, description="beams: a scan that fixes a direction of motion less than this leaves it "
         "unconstrained (slam/information.py; a plain corridor with 3 cm range noise: ~0.1, a door frame in view: 0.5+)")
-    weak_axis_from_odometry: bool = Field(
-        True, description="with wheel odometry: along the direction a scan leaves unfixed (weak_information), "
-        "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
-        "match (both slide there, towards where the map's scans were taken)")
+
+    def climb(self, halvings: int, finished_map: bool = False) -> tuple[int, int]:
+        """(halvings, Gauss-Newton steps) of a scan match whose climb alone would halve its steps
+        `halvings` times: a match in the filter or LiDAR odometry, or (finished_map) against a map
+        that no longer changes."""
+        steps = self.finished_map_gauss_newton if finished_map else self.gauss_newton
+        if steps == 0:
+            return halvings, 0
+        return min(halvings, self.gauss_newton_after), steps
+
+
+class LidarOdometryConfig(_Section):
+    """[slam.lidar_odometry]: LiDAR odometry (slam/lidar_odometry.py), scan-to-local-map matching:
+    the motion source without wheel odometry, and the check of the wheels with it."""
+
+    local_map_scans: int = Field(60, gt=1, description="scans in a local map before it restarts")
+    integrate_translation: float = 0.1
+    integrate_rotation_deg: float = 2.0
+    good_match_fraction: float = Field(0.6, description="below: search a window instead of hill climbing")
+    search_window: float = 0.3
+    search_window_deg: float = 10.0
+    coarse_kernel: int = Field(3, ge=1, description="cells each side of the coarse matching window")
+    search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
+    restart_after: int = Field(5, ge=1, description="LiDAR odometry starts its local maps again after this "
+                               "many poorly matched scans in a row")
+    max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
+    max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
+    min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "
+                                     "meeting their surface at less than this angle (0: none)")
+    weak_direction_ratio: float = Field(
+        0.15, ge=0, le=1, description="LiDAR odometry adds the beams that hold a direction of motion the evenly "
+        "spaced ones leave weaker than this fraction of the strongest (a wall's few posts); 0: never")
     weak_axis_from_prediction: bool = Field(
         True, description="LiDAR odometry as the motion source (no wheel odometry): along the direction a scan "
-        "leaves unfixed (weak_information), the match keeps the recent velocity (it slides back towards the "
+        "leaves unfixed (matching.weak_information), the match keeps the recent velocity (it slides back towards the "
         "local map's scans there)")
-    lo_velocity_window_s: float = Field(1.0, gt=0, description="... the velocity of the scans of this last while "
-                                        "that fixed every direction")
-    lo_hold_min_scans: int = Field(5, ge=1, description="... where at least this many fit in that while: a "
-                                   "slower laser sees the rig change its speed between two scans (the hospital "
-                                   "log's 1.6 scans a second)")
-    doubt_failed_fraction: float = Field(0.5, ge=0, le=1, description="a filter update with at least this "
-                                         "fraction of failed matches is a weak stretch")
-    doubt_spread_m: float = Field(0.5, gt=0, description="m: particles spread wider than this have lost track (a "
-                                  "long corridor spreads them along it by the motion model's noise: MIT CSAIL's "
-                                  "median 0.15 m, its largest 0.41)")
-    doubt_window_m: float = Field(10.0, gt=0, description="m: ... the spread of the particles' motion over this "
-                                  "much of the walk back: a spread that arose further back and that no scan can "
-                                  "resolve (a corridor longer than the range) is no doubt about the map here")
-    weak_min_length_m: float = Field(1.0, ge=0, description="m: shorter unconstrained runs are not flagged (either "
-                                     "motion source bridges a metre without a door frame in view to a cm or two)")
-    weak_merge_gap_m: float = Field(1.0, ge=0, description="m: weak runs closer than this are one stretch")
-    # scan-to-map refinement of every scan after the graph optimisation (slam/refine.py)
-    refine_scans: bool = True
-    refine_min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")
-    refine_max_shift: float = Field(0.15, gt=0, description="m: a refinement moving a scan further is refused")
-    refine_max_turn_deg: float = Field(3.0, gt=0)
+    velocity_window_s: float = Field(1.0, gt=0, description="... the velocity of the scans of this last while "
+                                     "that fixed every direction")
+    hold_min_scans: int = Field(5, ge=1, description="... where at least this many fit in that while: a "
+                                "slower laser sees the rig change its speed between two scans (the hospital "
+                                "log's 1.6 scans a second)")
+
+
+class UncertaintyConfig(_Section):
+    """[slam.uncertainty]: where the map is unsure (slam/uncertainty.py), the weak stretches stored
+    with the trajectory."""
+
+    failed_fraction: float = Field(0.5, ge=0, le=1, description="a filter update with at least this "
+                                   "fraction of failed matches is a weak stretch")
+    spread_m: float = Field(0.5, gt=0, description="m: particles spread wider than this have lost track (a "
+                            "long corridor spreads them along it by the motion model's noise: MIT CSAIL's "
+                            "median 0.15 m, its largest 0.41)")
+    spread_window_m: float = Field(10.0, gt=0, description="m: ... the spread of the particles' motion over this "
+                                   "much of the walk back: a spread that arose further back and that no scan can "
+                                   "resolve (a corridor longer than the range) is no doubt about the map here")
+    min_length_m: float = Field(1.0, ge=0, description="m: shorter unconstrained runs are not flagged (either "
+                                "motion source bridges a metre without a door frame in view to a cm or two)")
+    merge_gap_m: float = Field(1.0, ge=0, description="m: weak runs closer than this are one stretch")
+
+
+class RefinementConfig(_Section):
+    """[slam.refinement]: every scan matched against the finished map after the graph optimisation
+    (slam/refine.py), and again after a review."""
+
+    enabled: bool = Field(True, description="refine every scan's pose against the optimised map (else the graph's "
+                          "correction alone moves them)")
+    min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")
+    max_shift: float = Field(0.15, gt=0, description="m: a refinement moving a scan further is refused")
+    max_turn_deg: float = Field(3.0, gt=0)
     rerefine_min_shift: float = Field(0.002, ge=0, description="m: a re-optimisation (after a review) refines "
                                       "again only the scans its graph moved further than this, or turned more "
                                       "than rerefine_min_turn_deg; the others keep their refined poses (0: every scan)")
     rerefine_min_turn_deg: float = Field(0.05, ge=0)
-    # -- keyframe nodes and their edges ----------------------------------------------------------
-    node_min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
-    node_min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")
+
+
+class KeyframeConfig(_Section):
+    """[slam.keyframes]: the keyframe nodes of the pose graph and the edges between consecutive ones
+    (slam/keyframes.py)."""
+
+    min_translation: float = Field(0.25, gt=0, description="new keyframe node after this many metres")
+    min_rotation_deg: float = Field(10.0, gt=0, description="... or after this many degrees of turn")
     edge_source: Literal["auto", "filter", "motion", "mean"] = Field(
         "auto", description="the relative poses of the edges between consecutive nodes: the filter's, the motion "
         "source's (odometry or LiDAR odometry), or their mean where they agree; auto = the mean where LiDAR "
@@ -133,7 +239,7 @@ class SlamConfig(_Section):
         True, description="with wheel odometry as the motion source and the filter's own edges (edge_source auto "
         "or filter): an edge between consecutive nodes whose "
         "scans left an axis unfixed (weak_edge_sigma_per_m) is fused with the wheels' motion over it, weighed "
-        "by the filter's motion model (srr, srt, str, stt), if the wheels agree with the filter "
+        "by the filter's motion model (filter.srr, srt, str, stt), if the wheels agree with the filter "
         "(wheels_max_disagreement)")
     wheels_max_disagreement: float = Field(
         0.25, ge=0, description="the wheels are fused into the edges only if they stray from the filter's "
@@ -142,7 +248,7 @@ class SlamConfig(_Section):
     edge_window_m: float = Field(5.0, gt=0, description="mean edges: the stretch over which the two must agree")
     edge_max_disagreement: float = Field(0.01, ge=0, description="mean edges: more disagreement than this "
                                          "fraction of the stretch's length, and the edge is the filter's")
-    # Odometry edge covariance: sigma = base + factor * |motion|, per axis.
+    # an edge's covariance: sigma = base + factor * |motion|, per axis
     odom_sigma_xy_base: float = 0.02
     odom_sigma_xy_per_m: float = 0.05
     odom_sigma_theta_base_deg: float = 0.5
@@ -151,14 +257,38 @@ class SlamConfig(_Section):
                                          "sigma along it per metre moved (LiDAR odometry can stall there)")
 
 
-    def climb(self, halvings: int, finished_map: bool = False) -> tuple[int, int]:
-        """(halvings, Gauss-Newton steps) of a scan match whose climb alone would halve its steps
-        `halvings` times: a match in the filter or LiDAR odometry, or (finished_map) against a map
-        that no longer changes."""
-        steps = self.refine_gauss_newton if finished_map else self.match_gauss_newton
-        if steps == 0:
-            return halvings, 0
-        return min(halvings, self.match_gauss_newton_after), steps
+class SlamConfig(_Section):
+    """The 2D SLAM: the motion source, and a section for each of its components."""
+
+    method: Literal["rbpf", "odometry-passthrough"] = "rbpf"
+    motion: Literal["auto", "odometry", "lidar"] = Field(
+        "auto", description="the filter's motion source: auto = wheel odometry checked against LiDAR odometry "
+        "if the recording has odometry (the better-matching of the two wherever they differ), else LiDAR "
+        "odometry; odometry = wheel odometry alone; lidar = LiDAR odometry alone")
+    filter: FilterConfig = FilterConfig()
+    matching: MatchConfig = MatchConfig()
+    lidar_odometry: LidarOdometryConfig = LidarOdometryConfig()
+    keyframes: KeyframeConfig = KeyframeConfig()
+    refinement: RefinementConfig = RefinementConfig()
+    uncertainty: UncertaintyConfig = UncertaintyConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _sections_of_flat_keys(cls, data: Any) -> Any:
+        """A config written before the sections (flat [slam] keys, as stored with earlier jobs)
+        reads as it did: each key goes to its component's section under its new name."""
+        if not isinstance(data, dict) or not any(k in LEGACY_SLAM_KEYS for k in data):
+            return data
+        data = dict(data)
+        for old in [k for k in data if k in LEGACY_SLAM_KEYS]:
+            section, new = LEGACY_SLAM_KEYS[old]
+            part = data.get(section)
+            part = dict(part) if isinstance(part, dict) else part.model_dump() if isinstance(part, BaseModel) else {}
+            if new in part:
+                raise ValueError(f"{old} and {section}.{new} are the same setting: give it once")
+            part[new] = data.pop(old)
+            data[section] = part
+        return data
 
 
 class MapConfig(_Section):

@@ -74,12 +74,12 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
     after = np.stack([n.pose for n in nodes])
     poses = correct_scan_poses(scan_poses, np.array([n.scan_index for n in nodes]), before, after)
     refine = None
-    if cfg.slam.refine_scans:
+    if cfg.slam.refinement.enabled:
         # After a review the graph moves the scans near the decision and leaves the rest where
         # their last refinement put them: refining those again from there gives their pose back
         # (docs/benchmarks.md, "The pose graph"), and is most of a re-optimisation's time.
-        only = None if first else moved_scans(scan_poses, poses, cfg.slam.rerefine_min_shift,
-                                              math.radians(cfg.slam.rerefine_min_turn_deg))
+        only = None if first else moved_scans(scan_poses, poses, cfg.slam.refinement.rerefine_min_shift,
+                                              math.radians(cfg.slam.refinement.rerefine_min_turn_deg))
         report(0.3, "refining every scan against the optimised map" if only is None else
                f"refining the {len(only)} scans the graph moved against the optimised map")
         poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam, cfg.map, only)

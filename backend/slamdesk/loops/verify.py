@@ -74,14 +74,14 @@ class LoopVerifier:
         loop with both ends in them is never accepted automatically (ambiguity)."""
         self.scans, self.nodes, self.cfg = scans, nodes, cfg
         self.weak_ranges = list(weak_ranges or [])
-        self.weak_information = slam.weak_information
-        self.match_beams = scans.match_beams(slam.match_max_beams)
+        self.weak_information = slam.matching.weak_information
+        self.match_beams = scans.match_beams(slam.matching.max_beams)
         self.max_free = min(map_cfg.max_free_range, scans.range_max)
         self.mount = se2.from_matrix(scans.T_base_sensor)
         self.angles = scans.angles()
         self.cos_a, self.sin_a = np.cos(self.angles), np.sin(self.angles)
         self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, slam, map_cfg,
-                                   beams=scans.match_beams(slam.match_max_beams))
+                                   beams=scans.match_beams(slam.matching.max_beams))
         self.poses = np.stack([n.pose for n in nodes])
         steps = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
         self.travelled = np.concatenate([[0.0], np.cumsum(steps)])

@@ -16,10 +16,10 @@ def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: SlamConfig) -> 
     """A node at the first scan, then whenever the rig has moved or turned past the thresholds."""
     nodes = [Node(0, 0, float(timestamps[0]), poses[0].copy())]
     last = poses[0]
-    min_rot = math.radians(cfg.node_min_rotation_deg)
+    min_rot = math.radians(cfg.keyframes.min_rotation_deg)
     for k in range(1, len(poses)):
         d = se2.between(last, poses[k])
-        if math.hypot(d[0], d[1]) >= cfg.node_min_translation or abs(d[2]) >= min_rot:
+        if math.hypot(d[0], d[1]) >= cfg.keyframes.min_translation or abs(d[2]) >= min_rot:
             nodes.append(Node(len(nodes), k, float(timestamps[k]), poses[k].copy()))
             last = poses[k]
     if nodes[-1].scan_index != len(poses) - 1:  # the end of the trajectory is a node too
@@ -30,19 +30,19 @@ def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: SlamConfig) -> 
 
 def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.ndarray:
     """For each edge between consecutive nodes [len(nodes) - 1]: whether the nodes' poses and
-    `motion` agree on the stretch around it (`edge_window_m`) within `edge_max_disagreement`
+    `motion` agree on the stretch around it (`keyframes.edge_window_m`) within `keyframes.edge_max_disagreement`
     of its length."""
     P = np.array([n.pose for n in nodes])
     M = motion[[n.scan_index for n in nodes]]
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P[:, :2], axis=0).T))]
-    half = cfg.edge_window_m / 2
+    half = cfg.keyframes.edge_window_m / 2
     out = np.zeros(max(len(nodes) - 1, 0), bool)
     for i in range(len(out)):
         j0 = int(np.searchsorted(s, s[i] - half))
         j1 = max(int(np.searchsorted(s, s[i + 1] + half, side="right")) - 1, i + 1)
         f, g = se2.between(P[j0], P[j1]), se2.between(M[j0], M[j1])
-        length = max(s[j1] - s[j0], cfg.edge_window_m)
-        out[i] = math.hypot(f[0] - g[0], f[1] - g[1]) <= cfg.edge_max_disagreement * length
+        length = max(s[j1] - s[j0], cfg.keyframes.edge_window_m)
+        out[i] = math.hypot(f[0] - g[0], f[1] - g[1]) <= cfg.keyframes.edge_max_disagreement * length
     return out
 
 
@@ -55,7 +55,7 @@ def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None
     elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
     local map can slide). Covariance grows with the motion; along `weak_axes[i]` (a unit vector
     in the first node's frame: the scans did not fix the motion along it) by
-    `weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
+    `keyframes.weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
     an edge is fused with the wheels' relative motion under the filter's motion model
     (fuse_with_wheels): along the axis the scans left unfixed, the wheels measured the motion.
     Elsewhere the edge stays the scans' own: there the filter is as often more precise than
@@ -70,12 +70,12 @@ def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None
             elif mean_where[i]:
                 d = np.array([(d[0] + m[0]) / 2, (d[1] + m[1]) / 2, d[2] + se2.wrap(m[2] - d[2]) / 2])
         dist = math.hypot(d[0], d[1])
-        s_xy = cfg.odom_sigma_xy_base + cfg.odom_sigma_xy_per_m * dist
-        s_th = math.radians(cfg.odom_sigma_theta_base_deg) + cfg.odom_sigma_theta_per_rad * abs(d[2])
+        s_xy = cfg.keyframes.odom_sigma_xy_base + cfg.keyframes.odom_sigma_xy_per_m * dist
+        s_th = math.radians(cfg.keyframes.odom_sigma_theta_base_deg) + cfg.keyframes.odom_sigma_theta_per_rad * abs(d[2])
         info = np.diag([1 / s_xy**2, 1 / s_xy**2, 1 / s_th**2])
         if weak_axes is not None and weak_axes[i] is not None:
             v = np.asarray(weak_axes[i], float)
-            s_weak = cfg.odom_sigma_xy_base + cfg.weak_edge_sigma_per_m * dist
+            s_weak = cfg.keyframes.odom_sigma_xy_base + cfg.keyframes.weak_edge_sigma_per_m * dist
             R = np.array([[v[0], -v[1]], [v[1], v[0]]])
             info[:2, :2] = R @ np.diag([1 / s_weak**2, 1 / s_xy**2]) @ R.T
             if wheels is not None:

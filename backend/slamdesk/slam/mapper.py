@@ -35,7 +35,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     h = rec.horizontal
     mount = se2.from_matrix(h.T_base_sensor)
     angles = h.angles()
-    beams = h.match_beams(cfg.slam.match_max_beams)
+    beams = h.match_beams(cfg.slam.matching.max_beams)
     odo = None if cfg.slam.motion == "lidar" else odometry_at_scans(rec)
     if odo is None and cfg.slam.motion == "odometry":
         raise InputError(rec.name, "has no odometry, and the config asks for odometry as the motion source "
@@ -44,9 +44,9 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     run_stats: dict = {}
     span = (0.0, 0.85)
     if odo is None or cfg.slam.motion == "auto":
-        # with wheels, they hold along the axes the scans leave unfixed (weak_axis_from_odometry);
+        # with wheels, they hold along the axes the scans leave unfixed (filter.weak_axis_from_odometry);
         # LiDAR odometry's own hold is for when it is the motion source
-        lo_cfg = cfg.slam if odo is None else cfg.slam.model_copy(update={"weak_axis_from_prediction": False})
+        lo_cfg = cfg.slam if odo is None else cfg.slam.updated({"lidar_odometry.weak_axis_from_prediction": False})
         lidar_odo = LidarOdometry(angles, mount, h.range_max, lo_cfg, cfg.map, beams)
         lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m), live=live)
         run_stats["lidar_odometry_weak_axis_held"] = lidar_odo.held
@@ -59,7 +59,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
                            lambda f, m: report(span[0] + (span[1] - span[0]) * f, m), check=check, beams=beams,
                            wheels=motion != "lidar-odometry", live=live)
     max_free, doubts, filter_stats = pf.max_free, pf.doubts, pf.stats
-    del pf  # the particles' maps (slam.filter_memory_mib and more) are not needed past here
+    del pf  # the particles' maps (slam.filter.memory_mib and more) are not needed past here
     nodes = select_nodes(h.timestamps, poses, cfg.slam)
     report(0.85, "finding where the scans leave the map unsure")
     weakness = scan_weakness(h.ranges, angles, beams, max_free)
@@ -71,7 +71,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # slide where little constrains it (walking-street's south alley, +8 cm per 10 m); where
     # the two disagree, the filter's. Wheel odometry is locally worse than the filter (Intel):
     # there the filter's own.
-    source = cfg.slam.edge_source
+    source = cfg.slam.keyframes.edge_source
     if source == "auto":
         source = "mean" if motion == "lidar-odometry" else "filter"
     run_stats["edge_source"] = source
@@ -79,16 +79,16 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     if source == "mean":
         agree = motion_agrees(nodes, odo, cfg.slam)
         run_stats["edges_from_the_filter"] = int((~agree).sum())
-    # Along an axis the scans left unfixed the filter's edge says little (weak_edge_sigma_per_m),
+    # Along an axis the scans left unfixed the filter's edge says little (keyframes.weak_edge_sigma_per_m),
     # so that a loop or a control point can stretch it; wheels that measured the motion there
     # hold it instead (docs/slam.md, "The wheels in the graph"). Only into the filter's own edges:
     # a motion or mean edge holds the wheels already.
     # Only wheels that track the filter well inside their model's width are trusted with it:
     # the 20 generated worlds with wheels 0.018-0.115 of its variance; FR079's 1.17, Intel's 2.22.
     wheels = None
-    if cfg.slam.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
+    if cfg.slam.keyframes.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
         run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam), 4)
-        if run_stats["wheel_disagreement"] <= cfg.slam.wheels_max_disagreement:
+        if run_stats["wheel_disagreement"] <= cfg.slam.keyframes.wheels_max_disagreement:
             wheels = odo
     edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes, wheels)
     run_stats["edges_fused_with_wheels"] = 0 if wheels is None else sum(a is not None for a in weak_axes)
@@ -96,7 +96,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
     res.weak_stretches = weak_stretches(poses, mount, weakness, doubts, cfg.slam)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
-    res.stats = {"particles": cfg.slam.particles, "motion": motion, **run_stats, **filter_stats.__dict__,
+    res.stats = {"particles": cfg.slam.filter.particles, "motion": motion, **run_stats, **filter_stats.__dict__,
                  "weak_stretches": len(res.weak_stretches),
                  "weak_length_m": round(sum(w.length_m for w in res.weak_stretches), 2)}
     return res

@@ -34,7 +34,7 @@ class ScanMatcher:
 
     def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, slam: SlamConfig | None = None,
                  map_cfg: MapConfig | None = None, search_sigma: float = 0.1, beams: np.ndarray | None = None):
-        self.slam = (slam or SlamConfig()).model_copy(update={"particles": 1})
+        self.slam = (slam or SlamConfig()).updated({"filter.particles": 1})
         self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams,
                                   all_in_memory=True)
         self.search_sigma = search_sigma
@@ -91,9 +91,9 @@ class ScanMatcher:
                 math.radians(window_theta_deg), math.radians(1.0))
             # from the search's grid into the fine basin: a wider scoring window first
             x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, pf.likelihood(3), step / 2, math.radians(0.5),
-                                             cfg.match_iterations, 0)
-        x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, cfg.match_linear_step,
-                                             cfg.match_angular_step, *cfg.climb(cfg.match_iterations, finished_map=True))
+                                             cfg.matching.iterations, 0)
+        x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, cfg.matching.linear_step,
+                                             cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations, finished_map=True))
         _, _, matched = kernels.score_pose(tm, x, y, th, beams, lik)
         base = se2.compose(np.array([x, y, th]), se2.inverse(pf.mount))
         # the likelihood's own spread: no motion prior (zero inverse variances)
@@ -115,6 +115,6 @@ class ScanMatcher:
         r = np.ascontiguousarray(pf.matchable(kernels.as_ranges(ranges)[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
         out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(),
-                                            linear_step, angular_step, *self.slam.climb(iterations, finished_map=True))
+                                            linear_step, angular_step, *self.slam.matching.climb(iterations, finished_map=True))
         valid = np.maximum(np.isfinite(r).sum(1), 1)
         return se2.compose(out, se2.inverse(pf.mount)), matched / valid

@@ -311,10 +311,10 @@ class TileMaps:
 def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
     """GMapping's odometry noise in the frame of the previous pose (srr, srt, str, stt), plus a floor."""
     dx, dy, dth = abs(d[0]), abs(d[1]), abs(d[2])
-    sxy = 0.3 * cfg.srr
-    sx = cfg.srr * dx + cfg.str_ * dth + sxy * dy + cfg.motion_floor_xy
-    sy = cfg.srr * dy + cfg.str_ * dth + sxy * dx + cfg.motion_floor_xy
-    sth = cfg.stt * dth + cfg.srt * math.hypot(dx, dy) + math.radians(cfg.motion_floor_theta_deg)
+    sxy = 0.3 * cfg.filter.srr
+    sx = cfg.filter.srr * dx + cfg.filter.str_ * dth + sxy * dy + cfg.filter.motion_floor_xy
+    sy = cfg.filter.srr * dy + cfg.filter.str_ * dth + sxy * dx + cfg.filter.motion_floor_xy
+    sth = cfg.filter.stt * dth + cfg.filter.srt * math.hypot(dx, dy) + math.radians(cfg.filter.motion_floor_theta_deg)
     return sx, sy, sth
 
 
@@ -323,16 +323,16 @@ class ParticleFilter:
                  range_max: float, seed: int = 0, beams: np.ndarray | None = None, wheels: bool = False,
                  all_in_memory: bool = False):
         """`beams`: the beams to match (ScanStream.match_beams); None: every beam, evenly
-        subsampled to cfg.match_max_beams. `wheels`: the motion is wheel odometry.
+        subsampled to cfg.matching.max_beams. `wheels`: the motion is wheel odometry.
         `all_in_memory`: keep every tile in memory (maps read anywhere: ScanMatcher's), not only
-        cfg.filter_memory_mib."""
+        cfg.filter.memory_mib."""
         self.cfg = cfg
         self.res = map_cfg.resolution
         self.max_free = min(map_cfg.max_free_range, range_max)
-        self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.filter_tile_size)
-        self.P = cfg.particles
-        tile_bytes = cfg.filter_tile_size ** 2 * 16
-        budget = None if all_in_memory else max(int(cfg.filter_memory_mib * 2 ** 20 / tile_bytes), 1)
+        self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.filter.tile_size)
+        self.P = cfg.filter.particles
+        tile_bytes = cfg.filter.tile_size ** 2 * 16
+        budget = None if all_in_memory else max(int(cfg.filter.memory_mib * 2 ** 20 / tile_bytes), 1)
         self.maps = TileMaps(self.P, self.spec, memory_slots=budget)
         self._spill_at = 0  # the pool's size that the next spill waits for (past the budget)
         self.rng = np.random.default_rng(seed)
@@ -340,7 +340,7 @@ class ParticleFilter:
         self.angles = angles
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
         if beams is None:
-            beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.match_max_beams))))
+            beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.matching.max_beams))))
         self.match_idx = np.asarray(beams, np.int64)
         self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
         self.X = np.zeros((self.P, 3))
@@ -349,7 +349,7 @@ class ParticleFilter:
         self.history: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         # each update's scan, the fraction of particles whose match failed, and the particles'
         # spread (m, the larger standard deviation of their weighted motion over the last
-        # doubt_window_m): where the map is unsure
+        # uncertainty.spread_window_m): where the map is unsure
         self.doubts: list[tuple[int, float, float]] = []
         # the particles at the recent updates, in the order of the current ones (remapped at
         # every resampling), with the trajectory walked then: a spread that arose in a corridor
@@ -360,10 +360,10 @@ class ParticleFilter:
         self.wheels = wheels
         self.kernel = 1
         r = self.res
-        self.sig2_score = (cfg.score_sigma_cells * r) ** 2
-        self.sig2_lik = cfg.likelihood_sigma ** 2 * 2.0
-        self.null_lik = -cfg.null_distance ** 2 / self.sig2_lik
-        self.gain = 1.0 / (cfg.observation_gain * self.P)
+        self.sig2_score = (cfg.matching.score_sigma_cells * r) ** 2
+        self.sig2_lik = cfg.matching.likelihood_sigma ** 2 * 2.0
+        self.null_lik = -cfg.matching.null_distance ** 2 / self.sig2_lik
+        self.gain = 1.0 / (cfg.filter.observation_gain * self.P)
 
     def matchable(self, r: np.ndarray) -> np.ndarray:
         """The ranges to match: those beyond the range the maps hold hits to are no return (they
@@ -376,7 +376,7 @@ class ParticleFilter:
         max_free around every sensor, the rescue window, and two tiles for a climb's steps and the
         proposal's draw (plus margin_tiles)."""
         xy = np.concatenate([se2.compose(X, self.mount)[:, :2] for X in poses])
-        m = self.max_free + self.cfg.rescue_window_m + (2 + margin_tiles) * self.maps.n * self.res
+        m = self.max_free + self.cfg.filter.rescue_window_m + (2 + margin_tiles) * self.maps.n * self.res
         lo = (np.floor((xy.min(axis=0) - m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
         hi = (np.floor((xy.max(axis=0) + m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
         return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
@@ -443,7 +443,7 @@ class ParticleFilter:
         cfg, maps = self.cfg, self.maps
         tables = maps.TAB if which is None else maps.TAB[which]
         return kernels.match_particles(self.tile_map(tables), pred, self.beam_set(r_m), self.mount, self.likelihood(),
-                                       cfg.match_linear_step, cfg.match_angular_step, *cfg.climb(cfg.match_iterations))
+                                       cfg.matching.linear_step, cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations))
 
     def tile_map(self, tables: np.ndarray) -> kernels.TileMap:
         maps = self.maps
@@ -455,15 +455,15 @@ class ParticleFilter:
     def likelihood(self, kernel: int | None = None) -> kernels.Likelihood:
         """The matching likelihood; with `kernel`, a coarser window of that many cells."""
         if kernel is None:
-            return kernels.Likelihood(self.cfg.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik,
+            return kernels.Likelihood(self.cfg.matching.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik,
                                       self.null_lik)
-        return kernels.Likelihood(self.cfg.occupied_threshold, kernel, (kernel * self.res) ** 2, self.sig2_lik,
+        return kernels.Likelihood(self.cfg.matching.occupied_threshold, kernel, (kernel * self.res) ** 2, self.sig2_lik,
                                   self.null_lik)
 
     def _differ(self, u: np.ndarray, v: np.ndarray) -> bool:
         """Would a climb from u and one from v start in different basins?"""
         d = se2.between(u, v)
-        return bool(math.hypot(d[0], d[1]) > self.cfg.match_linear_step or abs(d[2]) > self.cfg.match_angular_step)
+        return bool(math.hypot(d[0], d[1]) > self.cfg.matching.linear_step or abs(d[2]) > self.cfg.matching.angular_step)
 
     def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray, u_check: np.ndarray | None = None,
                weak: np.ndarray | None = None) -> None:
@@ -496,15 +496,15 @@ class ParticleFilter:
         if u_check is not None and self._differ(u, u_check):
             pred2 = se2.compose(self.X, u_check)
             pose2, score2, matched2 = self._match(pred2, r_m)
-            checked = (score2 > score) & (matched2 >= cfg.min_matched_fraction * valid)
+            checked = (score2 > score) & (matched2 >= cfg.matching.min_matched_fraction * valid)
             U[checked], pred[checked] = u_check, pred2[checked]
             matched_pose[checked], matched[checked] = pose2[checked], matched2[checked]
             self.stats.checked_motion_chosen += int(checked.sum())
         sig = np.array([motion_sigmas(U[p], cfg) for p in range(self.P)]) if checked.any() else \
             np.repeat(np.array(motion_sigmas(u, cfg))[None], self.P, axis=0)
         sx, sy, sth = sig[:, 0], sig[:, 1], sig[:, 2]
-        failed = matched < cfg.min_matched_fraction * max(valid, 1)
-        if valid > 0 and failed.any() and cfg.rescue_window_m > 0:
+        failed = matched < cfg.matching.min_matched_fraction * max(valid, 1)
+        if valid > 0 and failed.any() and cfg.filter.rescue_window_m > 0:
             pred, matched_pose, matched = self._rescue(pred, matched_pose, matched, failed, r_m, valid)
         if weak is not None:
             a = matched_pose[:, 2] + self.mount[2] + math.atan2(weak[1], weak[0])  # each match's map frame
@@ -519,13 +519,13 @@ class ParticleFilter:
         prior_ivar = np.stack([1 / var_x, 1 / var_y, np.full(self.P, 1 / (sth * sth))], axis=1)
         mu, cov, log_eta = kernels.propose_particles(
             self.tile_map(maps.TAB), matched_pose, pred, prior_ivar, self.beam_set(r_m), self.likelihood(),
-            cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg), self.mount)
+            cfg.filter.proposal_step_xy, math.radians(cfg.filter.proposal_step_theta_deg), self.mount)
         newX = np.empty_like(self.X)
         noise_sd = np.stack([sx, sy, sth], axis=1)
-        draw = cfg.proposal_spread_wheels if self.wheels else 1.0
+        draw = cfg.filter.proposal_spread_wheels if self.wheels else 1.0
         n_failed = 0
         for p in range(self.P):
-            if valid > 0 and matched[p] >= cfg.min_matched_fraction * valid:
+            if valid > 0 and matched[p] >= cfg.matching.min_matched_fraction * valid:
                 L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
                 newX[p] = mu[p] + draw * (L @ self.rng.standard_normal(3))
                 self.logw[p] += self.gain * log_eta[p]
@@ -544,11 +544,11 @@ class ParticleFilter:
         w = self._normalised()
         self._walked += float(math.hypot(u[0], u[1]))
         recent = self._recent
-        while len(recent) > 1 and self._walked - recent[1][0] >= cfg.doubt_window_m:
+        while len(recent) > 1 and self._walked - recent[1][0] >= cfg.uncertainty.spread_window_m:
             recent.popleft()
         moved = se2.between(recent[0][1], self.X)  # each particle's motion since then
         self.doubts.append((scan_index, n_failed / self.P, _spread(moved[:, :2], w)))
-        if 1.0 / np.sum(w * w) < cfg.resample_threshold * self.P:
+        if 1.0 / np.sum(w * w) < cfg.filter.resample_threshold * self.P:
             parents = self._low_variance(w)
             maps.TAB, maps.nfree = kernels.adopt_tables(maps.TAB, parents, maps.REF, maps.FREE, maps.nfree)
             self.X = self.X[parents]
@@ -570,17 +570,17 @@ class ParticleFilter:
         bad = np.flatnonzero(failed)
         p0 = bad[np.argmax(self.logw[bad])]
         sensor = se2.compose(pred[p0], self.mount)
-        tm, beams, k = self.tile_map(maps.TAB[p0]), self.beam_set(r_m), cfg.rescue_kernel
+        tm, beams, k = self.tile_map(maps.TAB[p0]), self.beam_set(r_m), cfg.filter.rescue_kernel
         x, y, th, _ = kernels.correlative_search(tm, sensor[0], sensor[1], sensor[2], beams, self.likelihood(k),
-                                                 cfg.rescue_window_m, k * self.res,
-                                                 math.radians(cfg.rescue_window_deg), math.radians(1.0))
-        x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), cfg.match_linear_step,
-                                         cfg.match_angular_step, *cfg.climb(cfg.match_iterations))
+                                                 cfg.filter.rescue_window_m, k * self.res,
+                                                 math.radians(cfg.filter.rescue_window_deg), math.radians(1.0))
+        x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), cfg.matching.linear_step,
+                                         cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations))
         found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         delta = se2.between(pred[p0], found)
         moved = se2.compose(pred[bad], delta)
         m_pose, _, m_count = self._match(moved, r_m, bad)
-        held = m_count >= cfg.min_matched_fraction * valid
+        held = m_count >= cfg.matching.min_matched_fraction * valid
         pred, matched_pose, matched = pred.copy(), matched_pose.copy(), matched.copy()
         pred[bad[held]] = moved[held]
         matched_pose[bad[held]] = m_pose[held]
@@ -667,7 +667,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
     odometry) tried wherever the two differ (ParticleFilter.update). `wheels`: odo is wheel
-    odometry, which holds along the directions a scan leaves unfixed (weak_axis_from_odometry).
+    odometry, which holds along the directions a scan leaves unfixed (filter.weak_axis_from_odometry).
     `live(tile maps, particle, path, scan, N, phase)` (path: a function giving the base poses so
     far), with each progress report: a look at the best particle's map and path so far.
     Returns (pose for every scan [N, 3], the filter)."""
@@ -676,16 +676,16 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])
     last = first
-    min_rot = math.radians(cfg.update_min_rotation_deg)
+    min_rot = math.radians(cfg.filter.update_min_rotation_deg)
     step = max(1, N // 200)
     for k in range(first + 1, N):
         u = se2.between(odo[last], odo[k])
-        if math.hypot(u[0], u[1]) >= cfg.update_min_translation or abs(u[2]) >= min_rot:
+        if math.hypot(u[0], u[1]) >= cfg.filter.update_min_translation or abs(u[2]) >= min_rot:
             if np.isfinite(ranges[k]).sum() >= 3:
                 weak = None
-                if wheels and cfg.weak_axis_from_odometry:
+                if wheels and cfg.filter.weak_axis_from_odometry:
                     w = scan_weak_direction(ranges[k], pf.cos_all, pf.sin_all, pf.match_idx, pf.max_free)
-                    if w is not None and w.information < cfg.weak_information:
+                    if w is not None and w.information < cfg.matching.weak_information:
                         weak = w.direction
                 pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]), weak)
                 last = k

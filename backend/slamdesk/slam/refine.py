@@ -42,7 +42,7 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, s
         return out, RefineStats(len(poses), 0, 0.0, 0.0)
     mount = se2.from_matrix(scans.T_base_sensor)
     matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg,
-                          beams=scans.match_beams(slam.match_max_beams))
+                          beams=scans.match_beams(slam.matching.max_beams))
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
     start = poses[which]
@@ -53,8 +53,8 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, s
     d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])
-    ok = ((matched >= slam.refine_min_matched) & (shift <= slam.refine_max_shift)
-          & (turn <= math.radians(slam.refine_max_turn_deg)))
+    ok = ((matched >= slam.refinement.min_matched) & (shift <= slam.refinement.max_shift)
+          & (turn <= math.radians(slam.refinement.max_turn_deg)))
     out[which[ok]] = refined[ok]
     stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
                         float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)
