@@ -50,7 +50,8 @@ def main() -> None:
     ends, heading = [], []
     for n in range(40, len(updates), a.every):
         K = updates[n]
-        pf = ParticleFilter(slam, cfg.map, h.angles(), mount, h.range_max, 0, h.match_beams(slam.matching.max_beams))
+        pf = ParticleFilter(slam.filter, slam.matching, cfg.map, h.angles(), mount, h.range_max, 0,
+                            h.match_beams(slam.matching.max_beams))
         pf.maps = TileMaps(1, pf.spec)
         for k in updates[:n]:
             if walked[K] - walked[k] <= a.back:

@@ -206,11 +206,11 @@ def test_control_points_stretch_a_corridor_where_the_scans_did_not_fix_it():
     weak axis on those edges (keyframes.odometry_edges) the graph puts the missing 0.5 m where
     the odometry was never measured and keeps the measured edges as they were; without it the
     error is spread over every edge."""
-    from slamdesk.config import SlamConfig
+    from slamdesk.config import KeyframeConfig
     from slamdesk.slam.keyframes import odometry_edges
     from slamdesk.slam.result import Node
 
-    cfg = SlamConfig()
+    cfg = KeyframeConfig()
     n = 41
     nodes = [Node(i, i, float(i), np.array([0.25 * i, 0.0, 0.0])) for i in range(n)]
     weak = [np.array([1.0, 0.0]) if 10 <= i < 30 else None for i in range(n - 1)]

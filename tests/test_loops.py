@@ -41,10 +41,10 @@ def test_verification_recovers_the_true_relative_pose(office_truth):
     """Node b's pose is put 0.4 m and 4 degrees off; matching against the first pass's local map
     finds where it really is."""
     rec, truth = office_truth
-    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam.keyframes)
     a, b = _revisit(nodes, truth)
     nodes[b].pose = se2.compose(nodes[b].pose, [0.4, -0.3, math.radians(4)])
-    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map)
     cand = ver.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar")
     assert cand is not None and cand.status == "accepted"
     want = se2.between(truth[nodes[a].scan_index], truth[nodes[b].scan_index])
@@ -54,13 +54,13 @@ def test_verification_recovers_the_true_relative_pose(office_truth):
     assert cand.icp_fitness > 0.9 and cand.icp_rmse < 0.03
     # the same match with both ends in weak stretches of the map: held for review, and it says why
     ka, kb = nodes[a].scan_index, nodes[b].scan_index
-    held = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map, [(ka - 5, ka + 5), (kb - 5, kb + 5)])
+    held = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map, [(ka - 5, ka + 5), (kb - 5, kb + 5)])
     c2 = held.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar")
     assert c2.status == "pending" and "both ends lie in weak stretches" in c2.evidence["ambiguous"]
     assert c2.evidence["held_for_review"].startswith("ambiguous")
     np.testing.assert_allclose(c2.delta, cand.delta, atol=1e-9)
     # one end only: the loop is what ties the weak stretch down, it stays accepted
-    one = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map, [(kb - 5, kb + 5)])
+    one = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map, [(kb - 5, kb + 5)])
     assert one.verify(a, b, window_xy=0.8, window_theta_deg=8, method="lidar").status == "accepted"
 
 
@@ -68,11 +68,11 @@ def test_a_loop_that_moves_the_map_further_than_it_can_drift_goes_to_review(offi
     """The right match, but the map has node b 10 m away from it after some 100 m walked (a map
     drifts by a fraction of a percent of that): held for review with the reason, not accepted."""
     rec, truth = office_truth
-    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam.keyframes)
     a, b = _revisit(nodes, truth)
     right = nodes[b].pose.copy()
     nodes[b].pose = se2.compose(nodes[b].pose, [10.0, 0.0, 0.0])
-    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map)
     cand = ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual", initial=right)
     assert cand is not None and cand.status == "pending", cand.evidence
     assert cand.evidence["held_for_review"].startswith("implausible") and "10.0" in cand.evidence["implausible"]
@@ -80,20 +80,20 @@ def test_a_loop_that_moves_the_map_further_than_it_can_drift_goes_to_review(offi
     assert math.hypot(*se2.between(want, cand.delta)[:2]) < 0.03  # the match itself is right: a reviewer approves it
     # within what the map can drift, the same match is accepted
     nodes[b].pose = se2.compose(right, [0.6, 0.0, 0.0])
-    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map)
     assert ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual", initial=right).status == "accepted"
 
 
 def test_a_wrong_place_is_not_accepted(office_truth):
     """Node b taken to be where node a is, though it is 10 m away: no candidate, or one for review."""
     rec, truth = office_truth
-    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam.keyframes)
     a = 5
     P = np.stack([n.pose for n in nodes])
     far = np.flatnonzero(np.hypot(*(P[:, :2] - P[a, :2]).T) > 10)
     b = int(far[len(far) // 2])
     nodes[b].pose = nodes[a].pose.copy()
-    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map)
     cand = ver.verify(a, b, window_xy=0.5, window_theta_deg=5, method="visual")
     assert cand is None or cand.status == "pending"
 
@@ -101,8 +101,8 @@ def test_a_wrong_place_is_not_accepted(office_truth):
 def test_candidate_search_finds_the_loop_closure(office_truth):
     """On the true trajectory, every candidate found joins nodes that see the same place."""
     rec, truth = office_truth
-    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam)
-    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam, CFG.map)
+    nodes = select_nodes(rec.horizontal.timestamps, truth, CFG.slam.keyframes)
+    ver = LoopVerifier(rec.horizontal, nodes, CFG.loops, CFG.slam.matching, CFG.map)
     cands = lidar_candidates(ver, CFG.loops)
     assert len(cands) >= 5
     for c in cands:

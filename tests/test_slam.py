@@ -72,7 +72,7 @@ def test_filter_map_counts_follow_eq_5_by_hand():
     """One beam straight ahead from the origin, 1.02 m, 3 times: the end cell is hit 3 times,
     every cell on the way missed 3 times; p = hits / (hits + misses)."""
     cfg = CFG.slam.updated({"filter.particles": 2})
-    pf = ParticleFilter(cfg, CFG.map, np.array([0.0]), np.zeros(3), 30.0)
+    pf = ParticleFilter(cfg.filter, cfg.matching, CFG.map, np.array([0.0]), np.zeros(3), 30.0)
     for _ in range(3):
         pf._integrate(np.array([1.02], np.float32))
     g = pf.maps.count_grid(0)
@@ -89,7 +89,7 @@ def test_filter_map_counts_follow_eq_5_by_hand():
 def test_particles_share_tiles_until_they_write(intel):
     h = intel.horizontal
     cfg = CFG.slam.updated({"filter.particles": 4})
-    pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max)
+    pf = ParticleFilter(cfg.filter, cfg.matching, CFG.map, h.angles(), np.zeros(3), h.range_max)
     pf.start(0, h.ranges[0])
     maps = pf.maps
     used = maps.slots - maps.nfree
@@ -157,7 +157,7 @@ def test_the_tables_grow_along_each_axis_on_their_own():
 def test_tiles_only_where_points_fall_and_submap_bounds(intel):
     h = intel.horizontal
     poses = odometry_at_scans(intel)[:400]
-    nodes = select_nodes(h.timestamps[:400], se2.compose(se2.inverse(poses[0]), poses), CFG.slam)
+    nodes = select_nodes(h.timestamps[:400], se2.compose(se2.inverse(poses[0]), poses), CFG.slam.keyframes)
     groups = split_nodes(nodes, 5.0)
     assert len(groups) >= 2 and all(g[-1].index == n[0].index for g, n in zip(groups[:-1], groups[1:]))
     submaps = build_submaps(h, nodes, CFG.map.model_copy(update={"submap_length_m": 5.0}))
@@ -303,7 +303,7 @@ def test_a_match_is_not_pulled_towards_a_post():
         return np.where((disc >= 0) & (t > 0), t, np.nan)
 
     angles = np.radians(np.linspace(-135, 135, 1081))
-    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam.matching, CFG.map)
     rng = np.random.default_rng(0)
     for b in np.radians(np.linspace(120, 240, 41)):
         p = np.array([2.5 * math.cos(b), 2.5 * math.sin(b), b + math.pi])
@@ -349,19 +349,19 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     frame = np.array([5.0, 5.0, 1.0])
     motion = se2.compose(np.repeat(frame[None], 40, 0), np.c_[filt[:, 0] * 1.005, filt[:, 1:]])
     nodes = [Node(i, i, float(i), p) for i, p in enumerate(filt)]
-    f = odometry_edges(nodes, CFG.slam)
-    m = odometry_edges(nodes, CFG.slam, motion)
-    avg = odometry_edges(nodes, CFG.slam, motion, motion_agrees(nodes, motion, CFG.slam))
+    f = odometry_edges(nodes, CFG.slam.keyframes)
+    m = odometry_edges(nodes, CFG.slam.keyframes, motion)
+    avg = odometry_edges(nodes, CFG.slam.keyframes, motion, motion_agrees(nodes, motion, CFG.slam.keyframes))
     assert f[0].delta == pytest.approx([0.25, 0, 0])
     assert m[0].delta == pytest.approx([0.25 * 1.005, 0, 0])  # in the first node's frame
     assert all(e.delta == pytest.approx((a.delta + b.delta) / 2) for e, a, b in zip(avg, f, m))
-    assert motion_agrees(nodes, motion, CFG.slam).all()
+    assert motion_agrees(nodes, motion, CFG.slam.keyframes).all()
     # the motion source slides 30 cm over the last metres: there the edges are the filter's
     slid = motion.copy()
     slid[30:] = se2.compose(slid[30:], np.array([0.3, 0.0, 0.0]))
-    agree = motion_agrees(nodes, slid, CFG.slam)
+    agree = motion_agrees(nodes, slid, CFG.slam.keyframes)
     assert agree[:15].all() and not agree[25:35].any()
-    avg = odometry_edges(nodes, CFG.slam, slid, agree)
+    avg = odometry_edges(nodes, CFG.slam.keyframes, slid, agree)
     assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)
 
 
@@ -381,8 +381,8 @@ def test_where_the_scans_left_an_axis_unfixed_the_edge_takes_the_wheels_length()
     wheels = se2.compose(np.repeat(np.array([[3.0, -2.0, 0.7]]), 5, 0), wheels)
     nodes = [Node(i, i, float(i), p) for i, p in enumerate(filt)]
     axes = [None, np.array([1.0, 0.0]), None, np.array([1.0, 0.0])]
-    alone = odometry_edges(nodes, CFG.slam, weak_axes=axes)
-    fused = odometry_edges(nodes, CFG.slam, weak_axes=axes, wheels=wheels)
+    alone = odometry_edges(nodes, CFG.slam.keyframes, weak_axes=axes)
+    fused = odometry_edges(nodes, CFG.slam.keyframes, weak_axes=axes, wheels=wheels, wheel_model=CFG.slam.filter)
     assert fused[0].delta == pytest.approx([0.25, 0.0, 0.02], abs=1e-9)
     assert np.array_equal(fused[2].information, alone[2].information)
     e = fused[1].delta
@@ -414,9 +414,9 @@ def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     slips = good.copy()
     slips[rng.random(n - 1) < 0.3, 0] *= 1.3
     limit = CFG.slam.keyframes.wheels_max_disagreement
-    assert wheel_disagreement(nodes, chain(good), CFG.slam) < 0.3 * limit
-    assert wheel_disagreement(nodes, chain(long), CFG.slam) > limit
-    assert wheel_disagreement(nodes, chain(slips), CFG.slam) > limit
+    assert wheel_disagreement(nodes, chain(good), CFG.slam.filter) < 0.3 * limit
+    assert wheel_disagreement(nodes, chain(long), CFG.slam.filter) > limit
+    assert wheel_disagreement(nodes, chain(slips), CFG.slam.filter) > limit
 
 
 def _agreement(h, poses, scans, back=(5, 15), near=0.05):
@@ -499,7 +499,7 @@ def test_a_failed_match_is_searched_before_the_motion_model_is_sampled(intel, wi
     odo = odometry_at_scans(intel)
     still = np.flatnonzero(np.all(np.abs(odo - odo[0]) < 1e-9, axis=1))
     cfg = CFG.slam.updated({"filter.particles": 4, "filter.rescue_window_m": window})
-    pf = ParticleFilter(cfg, CFG.map, h.angles(), np.zeros(3), h.range_max, seed=1)
+    pf = ParticleFilter(cfg.filter, cfg.matching, CFG.map, h.angles(), np.zeros(3), h.range_max, seed=1)
     pf.start(int(still[0]), h.ranges[still[0]])
     pf.update(int(still[-1]), h.ranges[still[-1]], np.array([-0.45, 0.3, math.radians(9)]))
     off = np.hypot(pf.X[:, 0], pf.X[:, 1])
@@ -580,7 +580,7 @@ def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     from slamdesk.config import SlamConfig
     from slamdesk.slam.uncertainty import weak_stretches
 
-    cfg = SlamConfig()
+    cfg, weak_information = SlamConfig().uncertainty, SlamConfig().matching.weak_information
     # 400 scans along x at 1 cm each (4 m), the rig heading north (pi / 2), the laser turned
     # back by 90 degrees on its mount: the sensor frame's x is the map's x
     N = 400
@@ -590,18 +590,19 @@ def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     weakness[100:250] = [0.1, 1.0, 0.0]  # 1.5 m unconstrained along the sensor's x
     weakness[385:400] = [0.1, 1.0, 0.0]  # 0.15 m, 1.4 m on: too short alone
     weakness[5] = np.nan  # no surfaces: not a sign either way
-    got = weak_stretches(poses, mount, weakness, [], cfg)
+    got = weak_stretches(poses, mount, weakness, [], cfg, weak_information)
     assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(100, 249, ["unconstrained"])]
     assert got[0].length_m == pytest.approx(1.49) and got[0].information == pytest.approx(0.1)
     assert got[0].direction_deg == pytest.approx(0.0, abs=1e-6) or got[0].direction_deg == pytest.approx(180.0)
     # an update whose particles' matches mostly failed covers the scans since the update before
     # it; runs closer than uncertainty.merge_gap_m are one stretch
-    got = weak_stretches(poses, mount, weakness, [(250, 0.0, 0.01), (270, 0.8, 0.02), (290, 0.0, 0.01)], cfg)
+    got = weak_stretches(poses, mount, weakness, [(250, 0.0, 0.01), (270, 0.8, 0.02), (290, 0.0, 0.01)], cfg,
+                         weak_information)
     assert [(w.first_scan, w.last_scan) for w in got] == [(100, 270)]
     assert got[0].reasons == ["unconstrained", "failed_match"] and got[0].failed_fraction == pytest.approx(0.8)
     # particles that lost track (spread over uncertainty.spread_m), however short the stretch
     got = weak_stretches(poses, mount, np.column_stack([np.full(N, 50.0), np.zeros(N), np.ones(N)]),
-                         [(10, 0.0, 0.01), (20, 0.0, 0.9)], cfg)
+                         [(10, 0.0, 0.01), (20, 0.0, 0.9)], cfg, weak_information)
     assert [(w.first_scan, w.last_scan, w.reasons) for w in got] == [(11, 20, ["particles_disagree"])]
 
 
@@ -697,7 +698,7 @@ def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
             ty = np.where(d[:, 1] > 0, (half[1] - sensor[1]) / d[:, 1], (-half[1] - sensor[1]) / d[:, 1])
         return np.minimum(tx, ty)
 
-    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam.matching, CFG.map)
     rng = np.random.default_rng(1)
     for _ in range(8):
         p = np.array([rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(-3, 3)])
@@ -743,7 +744,7 @@ def test_gauss_newton_finishes_the_climb_at_the_peak_of_its_score():
     peak from every start, scoring at least as much, on one core and
     on two."""
     angles = np.radians(np.linspace(-135, 135, 1081))
-    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam.matching, CFG.map)
     rng = np.random.default_rng(1)
     for _ in range(8):
         p = np.array([rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(-3, 3)])
@@ -784,7 +785,7 @@ def test_gauss_newton_along_a_wall_that_nothing_fixes_goes_no_further_than_its_r
             t = (y - sensor[1]) / dy
         return np.where((dy > 1e-6) & (t < 20.0), t, np.nan)
 
-    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam, CFG.map)
+    sm = ScanMatcher(angles, np.zeros(3), 30.0, CFG.slam.matching, CFG.map)
     rng = np.random.default_rng(2)
     for x in np.linspace(-3, 3, 13):
         p = np.array([x, 0.0, math.pi / 2])
@@ -823,7 +824,7 @@ def test_with_wheel_odometry_the_particles_are_drawn_narrower():
     mount = se2.from_matrix(h.T_base_sensor)
     spread = {}
     for wheels in (True, False):
-        pf = ParticleFilter(cfg.slam, cfg.map, h.angles(), mount, h.range_max, seed=3,
+        pf = ParticleFilter(cfg.slam.filter, cfg.slam.matching, cfg.map, h.angles(), mount, h.range_max, seed=3,
                             beams=h.match_beams(cfg.slam.matching.max_beams), wheels=wheels)
         pf.start(0, h.ranges[0])
         pf.update(k, h.ranges[k], se2.between(truth[0], truth[k]))

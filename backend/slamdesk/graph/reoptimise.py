@@ -82,7 +82,7 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
                                               math.radians(cfg.slam.refinement.rerefine_min_turn_deg))
         report(0.3, "refining every scan against the optimised map" if only is None else
                f"refining the {len(only)} scans the graph moved against the optimised map")
-        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam, cfg.map, only)
+        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam.refinement, cfg.slam.matching, cfg.map, only)
     report(0.6, "rendering the sub-maps")
     for n in nodes:
         n.submap_index = None

@@ -37,7 +37,7 @@ def find_loops(rec: Recording, nodes: list[Node], weak_ranges: list[tuple[int, i
     ranges of its weak stretches (a loop with both ends in them is never accepted by itself)."""
     report = progress or (lambda f, msg: None)
     report(0.01, "preparing the loop search")
-    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam, cfg.map, weak_ranges)
+    verifier = LoopVerifier(rec.horizontal, nodes, cfg.loops, cfg.slam.matching, cfg.map, weak_ranges)
     visual: list[LoopCandidate] = []
     image_matches: list = []
     vectors = None

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import open3d as o3d
 
-from ..config import LoopConfig, MapConfig, SlamConfig
+from ..config import LoopConfig, MapConfig, MatchConfig
 from ..recording.model import ScanStream
 from .. import se2
 from ..slam.matcher import ScanMatcher
@@ -68,20 +68,21 @@ def scan_points(ranges: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, sensor
 
 
 class LoopVerifier:
-    def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, slam: SlamConfig, map_cfg: MapConfig,
+    def __init__(self, scans: ScanStream, nodes: list[Node], cfg: LoopConfig, matching: MatchConfig, map_cfg: MapConfig,
                  weak_ranges: list[tuple[int, int]] | None = None):
         """`weak_ranges`: the (first, last) scans of the weak stretches (slam/uncertainty.py): a
-        loop with both ends in them is never accepted automatically (ambiguity)."""
+        loop with both ends in them is never accepted automatically (ambiguity). `matching`: the
+        scan matching's settings (slam.matching), which the loop's matches share."""
         self.scans, self.nodes, self.cfg = scans, nodes, cfg
         self.weak_ranges = list(weak_ranges or [])
-        self.weak_information = slam.matching.weak_information
-        self.match_beams = scans.match_beams(slam.matching.max_beams)
+        self.weak_information = matching.weak_information
+        self.match_beams = scans.match_beams(matching.max_beams)
         self.max_free = min(map_cfg.max_free_range, scans.range_max)
         self.mount = se2.from_matrix(scans.T_base_sensor)
         self.angles = scans.angles()
         self.cos_a, self.sin_a = np.cos(self.angles), np.sin(self.angles)
-        self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, slam, map_cfg,
-                                   beams=scans.match_beams(slam.matching.max_beams))
+        self.matcher = ScanMatcher(self.angles, self.mount, scans.range_max, matching, map_cfg,
+                                   beams=scans.match_beams(matching.max_beams))
         self.poses = np.stack([n.pose for n in nodes])
         steps = np.hypot(*np.diff(self.poses[:, :2], axis=0).T)
         self.travelled = np.concatenate([[0.0], np.cumsum(steps)])

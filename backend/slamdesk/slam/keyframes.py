@@ -6,20 +6,20 @@ import math
 
 import numpy as np
 
-from ..config import SlamConfig
+from ..config import FilterConfig, KeyframeConfig
 from .. import se2
 from .rbpf import motion_sigmas
 from .result import Node, OdometryEdge
 
 
-def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: SlamConfig) -> list[Node]:
+def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: KeyframeConfig) -> list[Node]:
     """A node at the first scan, then whenever the rig has moved or turned past the thresholds."""
     nodes = [Node(0, 0, float(timestamps[0]), poses[0].copy())]
     last = poses[0]
-    min_rot = math.radians(cfg.keyframes.min_rotation_deg)
+    min_rot = math.radians(cfg.min_rotation_deg)
     for k in range(1, len(poses)):
         d = se2.between(last, poses[k])
-        if math.hypot(d[0], d[1]) >= cfg.keyframes.min_translation or abs(d[2]) >= min_rot:
+        if math.hypot(d[0], d[1]) >= cfg.min_translation or abs(d[2]) >= min_rot:
             nodes.append(Node(len(nodes), k, float(timestamps[k]), poses[k].copy()))
             last = poses[k]
     if nodes[-1].scan_index != len(poses) - 1:  # the end of the trajectory is a node too
@@ -28,38 +28,40 @@ def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: SlamConfig) -> 
     return nodes
 
 
-def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: SlamConfig) -> np.ndarray:
+def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: KeyframeConfig) -> np.ndarray:
     """For each edge between consecutive nodes [len(nodes) - 1]: whether the nodes' poses and
-    `motion` agree on the stretch around it (`keyframes.edge_window_m`) within `keyframes.edge_max_disagreement`
-    of its length."""
+    `motion` agree on the stretch around it (`edge_window_m`) within `edge_max_disagreement` of
+    its length."""
     P = np.array([n.pose for n in nodes])
     M = motion[[n.scan_index for n in nodes]]
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P[:, :2], axis=0).T))]
-    half = cfg.keyframes.edge_window_m / 2
+    half = cfg.edge_window_m / 2
     out = np.zeros(max(len(nodes) - 1, 0), bool)
     for i in range(len(out)):
         j0 = int(np.searchsorted(s, s[i] - half))
         j1 = max(int(np.searchsorted(s, s[i + 1] + half, side="right")) - 1, i + 1)
         f, g = se2.between(P[j0], P[j1]), se2.between(M[j0], M[j1])
-        length = max(s[j1] - s[j0], cfg.keyframes.edge_window_m)
-        out[i] = math.hypot(f[0] - g[0], f[1] - g[1]) <= cfg.keyframes.edge_max_disagreement * length
+        length = max(s[j1] - s[j0], cfg.edge_window_m)
+        out[i] = math.hypot(f[0] - g[0], f[1] - g[1]) <= cfg.edge_max_disagreement * length
     return out
 
 
-def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None = None,
-                   mean_where: np.ndarray | None = None,
-                   weak_axes: list[np.ndarray | None] | None = None, wheels: np.ndarray | None = None) -> list[OdometryEdge]:
+def odometry_edges(nodes: list[Node], cfg: KeyframeConfig, motion: np.ndarray | None = None,
+                   mean_where: np.ndarray | None = None, weak_axes: list[np.ndarray | None] | None = None,
+                   wheels: np.ndarray | None = None, wheel_model: FilterConfig | None = None) -> list[OdometryEdge]:
     """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
     [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
     (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
     elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
     local map can slide). Covariance grows with the motion; along `weak_axes[i]` (a unit vector
     in the first node's frame: the scans did not fix the motion along it) by
-    `keyframes.weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
+    `weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
     an edge is fused with the wheels' relative motion under the filter's motion model
-    (fuse_with_wheels): along the axis the scans left unfixed, the wheels measured the motion.
+    (`wheel_model`: fuse_with_wheels): along the axis the scans left unfixed, the wheels measured the motion.
     Elsewhere the edge stays the scans' own: there the filter is as often more precise than
     the wheels as less (docs/slam.md)."""
+    if wheels is not None and wheel_model is None:
+        raise ValueError("odometry_edges: the wheels need the motion model they are weighed by (wheel_model)")
     edges = []
     for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
@@ -70,29 +72,30 @@ def odometry_edges(nodes: list[Node], cfg: SlamConfig, motion: np.ndarray | None
             elif mean_where[i]:
                 d = np.array([(d[0] + m[0]) / 2, (d[1] + m[1]) / 2, d[2] + se2.wrap(m[2] - d[2]) / 2])
         dist = math.hypot(d[0], d[1])
-        s_xy = cfg.keyframes.odom_sigma_xy_base + cfg.keyframes.odom_sigma_xy_per_m * dist
-        s_th = math.radians(cfg.keyframes.odom_sigma_theta_base_deg) + cfg.keyframes.odom_sigma_theta_per_rad * abs(d[2])
+        s_xy = cfg.odom_sigma_xy_base + cfg.odom_sigma_xy_per_m * dist
+        s_th = math.radians(cfg.odom_sigma_theta_base_deg) + cfg.odom_sigma_theta_per_rad * abs(d[2])
         info = np.diag([1 / s_xy**2, 1 / s_xy**2, 1 / s_th**2])
         if weak_axes is not None and weak_axes[i] is not None:
             v = np.asarray(weak_axes[i], float)
-            s_weak = cfg.keyframes.odom_sigma_xy_base + cfg.keyframes.weak_edge_sigma_per_m * dist
+            s_weak = cfg.odom_sigma_xy_base + cfg.weak_edge_sigma_per_m * dist
             R = np.array([[v[0], -v[1]], [v[1], v[0]]])
             info[:2, :2] = R @ np.diag([1 / s_weak**2, 1 / s_xy**2]) @ R.T
-            if wheels is not None:
-                d, info = fuse_with_wheels(d, info, se2.between(wheels[a.scan_index], wheels[b.scan_index]), cfg)
+            if wheels is not None and wheel_model is not None:
+                d, info = fuse_with_wheels(d, info, se2.between(wheels[a.scan_index], wheels[b.scan_index]), wheel_model)
         edges.append(OdometryEdge(a.index, b.index, d, info))
     return edges
 
 
-def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, cfg: SlamConfig, short: int = 4, long: int = 40) -> float:
+def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, model: FilterConfig, short: int = 4,
+                       long: int = 40) -> float:
     """How far the wheels' motion strays from the nodes', in units of the motion model's
     variance over the same stretch: over `short` edges at a time (about a metre) per axis
     (along, across, heading), and over `long` edges (about 10 m) in the length moved, where a
-    wheel's scale error adds up. Each is the median of the windows' squared differences over the
+    wheel's scale error adds up (`model`: the filter's motion model). Each is the median of the windows' squared differences over the
     model's variance, divided by the median of a unit chi-square (0.455), so that wheels erring
     as the model says give 1; returns the largest. 0 with fewer than `short` edges."""
     ks = [n.scan_index for n in nodes]
-    var = np.square(np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), cfg) for a, b in zip(ks[:-1], ks[1:])]))
+    var = np.square(np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), model) for a, b in zip(ks[:-1], ks[1:])]))
     cum = np.vstack([np.zeros(3), np.cumsum(var, axis=0)]) if len(ks) > 1 else np.zeros((1, 3))
     out = 0.0
     for window in (short, long):
@@ -110,13 +113,14 @@ def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, cfg: SlamConfig, s
     return out
 
 
-def fuse_with_wheels(d: np.ndarray, info: np.ndarray, wheel_d: np.ndarray, cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
+def fuse_with_wheels(d: np.ndarray, info: np.ndarray, wheel_d: np.ndarray,
+                     model: FilterConfig) -> tuple[np.ndarray, np.ndarray]:
     """An edge's relative pose `d` (information `info`) and the wheels' `wheel_d` over the same
     stretch, as one Gaussian: the information-weighted mean in d's tangent space, the sum of the
     informations. The wheels' covariance is the filter's motion model (GMapping's srr, srt, str,
     stt: rbpf.motion_sigmas): they weigh most along the motion, and little in heading, which
     they lose with every turn and metre."""
-    sx, sy, sth = motion_sigmas(wheel_d, cfg)
+    sx, sy, sth = motion_sigmas(wheel_d, model)
     info_w = np.diag([1 / sx**2, 1 / sy**2, 1 / sth**2])
     total = info + info_w
     e = se2.between(d, wheel_d)  # the wheels' motion in the tangent space at d (small: one edge)

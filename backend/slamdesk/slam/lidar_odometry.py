@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..config import MapConfig, SlamConfig
+from ..config import FilterConfig, LidarOdometryConfig, MapConfig, MatchConfig, SlamConfig
 from .. import se2
 from . import kernels
 from .grid import GridSpec
@@ -73,7 +73,7 @@ def lidar_odometry(timestamps: np.ndarray, ranges: np.ndarray, angles: np.ndarra
     """A base pose for every scan [N, 3], in the frame of the first. `beams`: those to match
     (ScanStream.match_beams; None: every beam, evenly subsampled). `restarts`, if given, gets the
     scans where the local maps started again (lidar_odometry.restart_after)."""
-    lo = LidarOdometry(angles, mount, range_max, cfg, map_cfg, beams)
+    lo = LidarOdometry(angles, mount, range_max, cfg.lidar_odometry, cfg.matching, map_cfg, beams, cfg.filter.tile_size)
     poses = lo.run(timestamps, ranges, progress)
     if restarts is not None:
         restarts.extend(lo.restarts)
@@ -89,24 +89,27 @@ class LidarOdometry:
     (`lidar_odometry.max_speed`), a match past the cap is searched again around the standstill pose, and
     only well-matched scans are added to the local map."""
 
-    def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, cfg: SlamConfig,
-                 map_cfg: MapConfig, beams: np.ndarray | None = None):
-        self.cfg, self.mount = cfg, mount
+    def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, cfg: LidarOdometryConfig,
+                 matching: MatchConfig, map_cfg: MapConfig, beams: np.ndarray | None = None,
+                 tile_size: int | None = None):
+        """`tile_size`: that of the tiles its two local maps are kept in (the filter's; None: its
+        default)."""
+        self.cfg, self.matching, self.mount = cfg, matching, mount
         self.res = res = map_cfg.resolution
-        self.spec = GridSpec(res, map_cfg.grid_size, cfg.filter.tile_size)
+        self.spec = GridSpec(res, map_cfg.grid_size, FilterConfig().tile_size if tile_size is None else tile_size)
         self.maps = TileMaps(2, self.spec, slots=1024)
         self.max_free = min(map_cfg.max_free_range, range_max)
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
-        self.idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.matching.max_beams)))) \
+        self.idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / matching.max_beams)))) \
             if beams is None else np.asarray(beams, np.int64)
-        sig2_lik = 2 * cfg.matching.likelihood_sigma ** 2
-        null_lik = -cfg.matching.null_distance ** 2 / sig2_lik
-        self.lik = kernels.Likelihood(cfg.matching.occupied_threshold, 1, (cfg.matching.score_sigma_cells * res) ** 2, sig2_lik,
+        sig2_lik = 2 * matching.likelihood_sigma ** 2
+        null_lik = -matching.null_distance ** 2 / sig2_lik
+        self.lik = kernels.Likelihood(matching.occupied_threshold, 1, (matching.score_sigma_cells * res) ** 2, sig2_lik,
                                       null_lik)
-        self.lik_coarse = kernels.Likelihood(cfg.matching.occupied_threshold, cfg.lidar_odometry.coarse_kernel,
-                                             (cfg.lidar_odometry.coarse_kernel * res) ** 2, sig2_lik, null_lik)
-        self.min_rot = math.radians(cfg.lidar_odometry.integrate_rotation_deg)
-        self.min_sin_inc = math.sin(math.radians(cfg.lidar_odometry.min_incidence_deg))
+        self.lik_coarse = kernels.Likelihood(matching.occupied_threshold, cfg.coarse_kernel,
+                                             (cfg.coarse_kernel * res) ** 2, sig2_lik, null_lik)
+        self.min_rot = math.radians(cfg.integrate_rotation_deg)
+        self.min_sin_inc = math.sin(math.radians(cfg.min_incidence_deg))
         self.restarts: list[int] = []
         self.held = 0  # scans whose match kept the prediction along a direction the scan leaves unfixed
         self._reset_local_maps()
@@ -130,10 +133,10 @@ class LidarOdometry:
             res, maps.half, sensors, ranges, self.cos_all, self.sin_all, self.max_free)
         for m in range(live):
             self.scans_in[m] += 1
-        if not self.started[1] and self.scans_in[0] >= self.cfg.lidar_odometry.local_map_scans // 2:
+        if not self.started[1] and self.scans_in[0] >= self.cfg.local_map_scans // 2:
             self.started[1] = True  # the two maps are staggered by half a map
         # the older map has seen enough: restart it; the other one becomes the one matched against
-        if self.scans_in[self.active] >= self.cfg.lidar_odometry.local_map_scans:
+        if self.scans_in[self.active] >= self.cfg.local_map_scans:
             maps.nfree = kernels.clear_table(maps.TAB, self.active, maps.REF, maps.FREE, maps.nfree)
             self.scans_in[self.active] = 0
             self.active = 1 - self.active
@@ -151,19 +154,19 @@ class LidarOdometry:
         sin_inc, direction = kernels.surface_at_hits(ranges, self.cos_all, self.sin_all, GRAZING_CHORD_M,
                                                      GRAZING_MAX_STEP)
         direction[sin_inc < self.min_sin_inc] = np.nan
-        use = with_weak_direction_held(self.idx, direction, self.cfg.lidar_odometry.weak_direction_ratio, len(self.idx))
+        use = with_weak_direction_held(self.idx, direction, self.cfg.weak_direction_ratio, len(self.idx))
         r = ranges[use]
         r = np.where(r <= self.max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
         return kernels.Beams(r, self.cos_all[use], self.sin_all[use])
 
     def _climb(self, beams, prev, reach, turn, start, lstep=None, astep=None, coarse=False):
         """Hill climb from sensor pose `start`: (score, matched beams, base pose, plausible)."""
-        cfg = self.cfg
-        lstep = cfg.matching.linear_step if lstep is None else lstep
-        astep = cfg.matching.angular_step if astep is None else astep
+        matching = self.matching
+        lstep = matching.linear_step if lstep is None else lstep
+        astep = matching.angular_step if astep is None else astep
         tm = self._tiles()
         x, y, th = start
-        halvings, polish = cfg.matching.climb(cfg.matching.iterations)
+        halvings, polish = matching.climb(matching.iterations)
         if coarse:  # a wide window first: its basin reaches past a fast scan-to-scan motion
             x, y, th, _ = kernels.hill_climb_parallel(tm, x, y, th, beams, self.lik_coarse, 2 * lstep, astep,
                                                       max(halvings - 1, 0), 0)
@@ -176,7 +179,7 @@ class LidarOdometry:
     def _best_climb(self, beams, prev, reach, turn, start):
         """The fine climb, and the coarse-to-fine one: the better of the plausible two."""
         cands = [self._climb(beams, prev, reach, turn, start)]
-        if self.cfg.lidar_odometry.coarse_kernel > 1:
+        if self.cfg.coarse_kernel > 1:
             cands.append(self._climb(beams, prev, reach, turn, start, coarse=True))
         ok = [c for c in cands if c[3]]
         return max(ok, key=lambda c: c[0]) if ok else cands[0]
@@ -191,15 +194,15 @@ class LidarOdometry:
             if not plausible:  # no match to trust: keep moving as before
                 score, matched, base = 0.0, 0, pred.copy()
         valid = int(np.isfinite(beams.ranges).sum())
-        if matched < cfg.lidar_odometry.good_match_fraction * valid:
+        if matched < cfg.good_match_fraction * valid:
             # a poor match: search a window around the prediction, no wider than the rig can
             # have moved; take its answer only if it is clearly better
             x, y, th, _ = kernels.correlative_search(self._tiles(), sensor[0], sensor[1], sensor[2], beams, self.lik,
-                                                     min(cfg.lidar_odometry.search_window, reach), 2 * self.res,
-                                                     min(math.radians(cfg.lidar_odometry.search_window_deg), turn),
+                                                     min(cfg.search_window, reach), 2 * self.res,
+                                                     min(math.radians(cfg.search_window_deg), turn),
                                                      math.radians(1.0))
             sc2, mt2, b2, ok2 = self._climb(beams, prev, reach, turn, np.array([x, y, th]), self.res, 0.02)
-            if ok2 and sc2 > cfg.lidar_odometry.search_gain * score:
+            if ok2 and sc2 > cfg.search_gain * score:
                 matched, base = mt2, b2
         return base, matched
 
@@ -236,7 +239,7 @@ class LidarOdometry:
         first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
         self._integrate(ranges[first], poses[first])
         period = float(np.median(np.abs(np.diff(timestamps)))) if N > 1 else 0.1
-        track = _Track(deque(maxlen=max(1, round(self.cfg.lidar_odometry.velocity_window_s / period))))
+        track = _Track(deque(maxlen=max(1, round(self.cfg.velocity_window_s / period))))
         step = max(1, N // 100)
         for k in range(first + 1, N):
             # logger clocks jitter (CARMEN's step back): no gap counts as shorter than the usual one
@@ -253,9 +256,9 @@ class LidarOdometry:
         """The base pose of scan k, taken `dt` seconds after the pose `prev`: matched from the
         constant-velocity prediction, along a direction the scan leaves unfixed held to the
         recent steps' velocity."""
-        cfg = self.cfg
-        reach = cfg.lidar_odometry.max_speed * dt + 2 * self.res
-        turn = math.radians(cfg.lidar_odometry.max_turn_rate_deg) * dt + math.radians(1.0)
+        cfg, matching = self.cfg, self.matching
+        reach = cfg.max_speed * dt + 2 * self.res
+        turn = math.radians(cfg.max_turn_rate_deg) * dt + math.radians(1.0)
         if math.hypot(track.velocity[0], track.velocity[1]) > reach or abs(track.velocity[2]) > turn:
             track.velocity = np.zeros(3)
         pred = se2.compose(prev, track.velocity)
@@ -265,13 +268,13 @@ class LidarOdometry:
             return pred
         base, matched = self._match(beams, prev, pred, reach, turn)
         w = scan_weak_direction(scan, self.cos_all, self.sin_all, self.idx, self.max_free) \
-            if cfg.lidar_odometry.weak_axis_from_prediction else None
-        weak = w is not None and w.information < cfg.matching.weak_information
-        if w is not None and weak and len(track.recent) >= cfg.lidar_odometry.hold_min_scans:
+            if cfg.weak_axis_from_prediction else None
+        weak = w is not None and w.information < matching.weak_information
+        if w is not None and weak and len(track.recent) >= cfg.hold_min_scans:
             v = moving_velocity(track.recent)
             if v is not None:
                 base = self._hold_weak_axis(base, se2.compose(prev, v), w.direction)
-        good = matched >= cfg.matching.min_matched_fraction * valid
+        good = matched >= matching.min_matched_fraction * valid
         return self._step_taken(k, scan, prev, base, good, None if w is None or weak else w.information, track)
 
     def _step_taken(self, k: int, scan: np.ndarray, prev: np.ndarray, base: np.ndarray, good: bool,
@@ -283,7 +286,7 @@ class LidarOdometry:
         Returns the scan's pose."""
         cfg = self.cfg
         track.lost = 0 if good else track.lost + 1
-        if track.lost > cfg.lidar_odometry.restart_after:
+        if track.lost > cfg.restart_after:
             # from the pose the last good velocity predicts, and from standing still: a
             # velocity carried over a restart, matched against one scan, can feed itself
             base = se2.compose(prev, track.good_velocity)
@@ -297,7 +300,7 @@ class LidarOdometry:
         if good:
             track.good_velocity = track.velocity
             d = se2.between(track.last_integrated, base)
-            if math.hypot(d[0], d[1]) >= cfg.lidar_odometry.integrate_translation or abs(d[2]) >= self.min_rot:
+            if math.hypot(d[0], d[1]) >= cfg.integrate_translation or abs(d[2]) >= self.min_rot:
                 self._integrate(scan, base)
                 track.last_integrated = base
         return base

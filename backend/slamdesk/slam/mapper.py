@@ -29,7 +29,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     its scan matches better, rbpf.ParticleFilter.update), LiDAR odometry alone otherwise."""
     report = progress or (lambda f, m: None)
     if cfg.slam.method == "odometry-passthrough":
-        res = odometry_passthrough(rec, cfg.slam)
+        res = odometry_passthrough(rec, cfg.slam.keyframes)
         res.submaps = build_submaps(rec.horizontal, res.nodes, cfg.map, lambda f, m: report(0.5 + 0.5 * f, m))
         return res
     h = rec.horizontal
@@ -46,8 +46,11 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     if odo is None or cfg.slam.motion == "auto":
         # with wheels, they hold along the axes the scans leave unfixed (filter.weak_axis_from_odometry);
         # LiDAR odometry's own hold is for when it is the motion source
-        lo_cfg = cfg.slam if odo is None else cfg.slam.updated({"lidar_odometry.weak_axis_from_prediction": False})
-        lidar_odo = LidarOdometry(angles, mount, h.range_max, lo_cfg, cfg.map, beams)
+        lo_cfg = cfg.slam.lidar_odometry
+        if odo is not None:
+            lo_cfg = lo_cfg.updated({"weak_axis_from_prediction": False})
+        lidar_odo = LidarOdometry(angles, mount, h.range_max, lo_cfg, cfg.slam.matching, cfg.map, beams,
+                                  cfg.slam.filter.tile_size)
         lo = lidar_odo.run(h.timestamps, h.ranges, lambda f, m: report(0.3 * f, m), live=live)
         run_stats["lidar_odometry_weak_axis_held"] = lidar_odo.held
         span = (0.3, 0.85)
@@ -60,10 +63,11 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
                            wheels=motion != "lidar-odometry", live=live)
     max_free, doubts, filter_stats = pf.max_free, pf.doubts, pf.stats
     del pf  # the particles' maps (slam.filter.memory_mib and more) are not needed past here
-    nodes = select_nodes(h.timestamps, poses, cfg.slam)
+    nodes = select_nodes(h.timestamps, poses, cfg.slam.keyframes)
     report(0.85, "finding where the scans leave the map unsure")
     weakness = scan_weakness(h.ranges, angles, beams, max_free)
-    weak_axes = weak_axes_of_edges([n.scan_index for n in nodes], poses, mount, weakness, cfg.slam)
+    weak_axes = weak_axes_of_edges([n.scan_index for n in nodes], poses, mount, weakness,
+                                   cfg.slam.matching.weak_information)
     # The edges between consecutive nodes. Where LiDAR odometry drives the filter, the mean of
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
     # and is locally more accurate than the filter, whose maps hold every earlier pass
@@ -77,7 +81,7 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     run_stats["edge_source"] = source
     agree = None
     if source == "mean":
-        agree = motion_agrees(nodes, odo, cfg.slam)
+        agree = motion_agrees(nodes, odo, cfg.slam.keyframes)
         run_stats["edges_from_the_filter"] = int((~agree).sum())
     # Along an axis the scans left unfixed the filter's edge says little (keyframes.weak_edge_sigma_per_m),
     # so that a loop or a control point can stretch it; wheels that measured the motion there
@@ -87,14 +91,16 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # the 20 generated worlds with wheels 0.018-0.115 of its variance; FR079's 1.17, Intel's 2.22.
     wheels = None
     if cfg.slam.keyframes.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
-        run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam), 4)
+        run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam.filter), 4)
         if run_stats["wheel_disagreement"] <= cfg.slam.keyframes.wheels_max_disagreement:
             wheels = odo
-    edges = odometry_edges(nodes, cfg.slam, None if source == "filter" else odo, agree, weak_axes, wheels)
+    edges = odometry_edges(nodes, cfg.slam.keyframes, None if source == "filter" else odo, agree, weak_axes, wheels,
+                           cfg.slam.filter)
     run_stats["edges_fused_with_wheels"] = 0 if wheels is None else sum(a is not None for a in weak_axes)
     run_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
-    res.weak_stretches = weak_stretches(poses, mount, weakness, doubts, cfg.slam)
+    res.weak_stretches = weak_stretches(poses, mount, weakness, doubts, cfg.slam.uncertainty,
+                                        cfg.slam.matching.weak_information)
     res.submaps = build_submaps(h, nodes, cfg.map, lambda f, m: report(0.86 + 0.14 * f, m))
     res.stats = {"particles": cfg.slam.filter.particles, "motion": motion, **run_stats, **filter_stats.__dict__,
                  "weak_stretches": len(res.weak_stretches),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..config import MapConfig, SlamConfig
+from ..config import FilterConfig, MapConfig, MatchConfig
 from .. import se2
 from . import kernels
 from .rbpf import ParticleFilter
@@ -32,11 +32,13 @@ class MatchResult:
 class ScanMatcher:
     """A map made of scans at known poses, to match other scans against."""
 
-    def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, slam: SlamConfig | None = None,
+    def __init__(self, angles: np.ndarray, mount: np.ndarray, range_max: float, matching: MatchConfig | None = None,
                  map_cfg: MapConfig | None = None, search_sigma: float = 0.1, beams: np.ndarray | None = None):
-        self.slam = (slam or SlamConfig()).updated({"filter.particles": 1})
-        self._pf = ParticleFilter(self.slam, map_cfg or MapConfig(), angles, mount, range_max, beams=beams,
-                                  all_in_memory=True)
+        self.matching = matching or MatchConfig()
+        # the filter's map machinery with one particle: its tiles only store the map, each
+        # read the same whatever their size
+        self._pf = ParticleFilter(FilterConfig(particles=1), self.matching, map_cfg or MapConfig(), angles, mount,
+                                  range_max, beams=beams, all_in_memory=True)
         self.search_sigma = search_sigma
         self._points: list[np.ndarray] = []
         self._field: tuple[np.ndarray, float, float] | None = None  # (field, x0, y0), made on demand
@@ -77,7 +79,7 @@ class ScanMatcher:
     def match(self, ranges: np.ndarray, initial: np.ndarray, window_xy: float = 0.0,
               window_theta_deg: float = 0.0) -> MatchResult:
         """The best pose of the scan near `initial`; with a window, searched in it first."""
-        pf, cfg = self._pf, self.slam
+        pf, matching = self._pf, self.matching
         m = pf.maps
         r = pf.matchable(kernels.as_ranges(ranges)[pf.match_idx])
         tm, beams, lik = pf.tile_map(m.TAB[0]), pf.beam_set(r), pf.likelihood()
@@ -91,9 +93,9 @@ class ScanMatcher:
                 math.radians(window_theta_deg), math.radians(1.0))
             # from the search's grid into the fine basin: a wider scoring window first
             x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, pf.likelihood(3), step / 2, math.radians(0.5),
-                                             cfg.matching.iterations, 0)
-        x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, cfg.matching.linear_step,
-                                             cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations, finished_map=True))
+                                             matching.iterations, 0)
+        x, y, th, score = kernels.hill_climb(tm, x, y, th, beams, lik, matching.linear_step,
+                                             matching.angular_step, *matching.climb(matching.iterations, finished_map=True))
         _, _, matched = kernels.score_pose(tm, x, y, th, beams, lik)
         base = se2.compose(np.array([x, y, th]), se2.inverse(pf.mount))
         # the likelihood's own spread: no motion prior (zero inverse variances)
@@ -115,6 +117,6 @@ class ScanMatcher:
         r = np.ascontiguousarray(pf.matchable(kernels.as_ranges(ranges)[:, pf.match_idx]))
         sensor = se2.compose(base_poses, pf.mount)
         out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(),
-                                            linear_step, angular_step, *self.slam.matching.climb(iterations, finished_map=True))
+                                            linear_step, angular_step, *self.matching.climb(iterations, finished_map=True))
         valid = np.maximum(np.isfinite(r).sum(1), 1)
         return se2.compose(out, se2.inverse(pf.mount)), matched / valid

@@ -8,7 +8,7 @@ reproduces the published raw-odometry error (7.37 m), which checks the reader an
 from __future__ import annotations
 
 
-from ..config import SlamConfig
+from ..config import KeyframeConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from .. import se2
@@ -18,11 +18,11 @@ from .result import SlamResult
 METHOD = "odometry-passthrough"
 
 
-def odometry_passthrough(rec: Recording, cfg: SlamConfig) -> SlamResult:
+def odometry_passthrough(rec: Recording, cfg: KeyframeConfig) -> SlamResult:
     odo = odometry_at_scans(rec)
     if odo is None:
         raise InputError(rec.name, "has no odometry: the odometry pass-through slam stage needs it "
-                                   "(the particle filter that works without odometry is not built yet)")
+                                   "(the default method, rbpf, maps without odometry)")
     # The map frame is the first pose's frame.
     poses = se2.compose(se2.inverse(odo[0]), odo)
     t = rec.horizontal.timestamps

@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..config import MapConfig, SlamConfig
+from ..config import FilterConfig, MapConfig, MatchConfig, SlamConfig, UncertaintyConfig
 from .. import se2
 from . import kernels
 from .grid import GridSpec, occupancy
@@ -308,31 +308,33 @@ class TileMaps:
         return g
 
 
-def motion_sigmas(d: np.ndarray, cfg: SlamConfig) -> tuple[float, float, float]:
+def motion_sigmas(d: np.ndarray, cfg: FilterConfig) -> tuple[float, float, float]:
     """GMapping's odometry noise in the frame of the previous pose (srr, srt, str, stt), plus a floor."""
     dx, dy, dth = abs(d[0]), abs(d[1]), abs(d[2])
-    sxy = 0.3 * cfg.filter.srr
-    sx = cfg.filter.srr * dx + cfg.filter.str_ * dth + sxy * dy + cfg.filter.motion_floor_xy
-    sy = cfg.filter.srr * dy + cfg.filter.str_ * dth + sxy * dx + cfg.filter.motion_floor_xy
-    sth = cfg.filter.stt * dth + cfg.filter.srt * math.hypot(dx, dy) + math.radians(cfg.filter.motion_floor_theta_deg)
+    sxy = 0.3 * cfg.srr
+    sx = cfg.srr * dx + cfg.str_ * dth + sxy * dy + cfg.motion_floor_xy
+    sy = cfg.srr * dy + cfg.str_ * dth + sxy * dx + cfg.motion_floor_xy
+    sth = cfg.stt * dth + cfg.srt * math.hypot(dx, dy) + math.radians(cfg.motion_floor_theta_deg)
     return sx, sy, sth
 
 
 class ParticleFilter:
-    def __init__(self, cfg: SlamConfig, map_cfg: MapConfig, angles: np.ndarray, mount: np.ndarray,
-                 range_max: float, seed: int = 0, beams: np.ndarray | None = None, wheels: bool = False,
-                 all_in_memory: bool = False):
+    def __init__(self, cfg: FilterConfig, matching: MatchConfig, map_cfg: MapConfig, angles: np.ndarray,
+                 mount: np.ndarray, range_max: float, seed: int = 0, beams: np.ndarray | None = None,
+                 wheels: bool = False, all_in_memory: bool = False, spread_window_m: float | None = None):
         """`beams`: the beams to match (ScanStream.match_beams); None: every beam, evenly
-        subsampled to cfg.matching.max_beams. `wheels`: the motion is wheel odometry.
+        subsampled to matching.max_beams. `wheels`: the motion is wheel odometry.
         `all_in_memory`: keep every tile in memory (maps read anywhere: ScanMatcher's), not only
-        cfg.filter.memory_mib."""
-        self.cfg = cfg
+        cfg.memory_mib. `spread_window_m`: the particles' spread is that of their motion over
+        this much of the walk (slam.uncertainty's; None: its default)."""
+        self.cfg, self.matching = cfg, matching
+        self.spread_window_m = UncertaintyConfig().spread_window_m if spread_window_m is None else spread_window_m
         self.res = map_cfg.resolution
         self.max_free = min(map_cfg.max_free_range, range_max)
-        self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.filter.tile_size)
-        self.P = cfg.filter.particles
-        tile_bytes = cfg.filter.tile_size ** 2 * 16
-        budget = None if all_in_memory else max(int(cfg.filter.memory_mib * 2 ** 20 / tile_bytes), 1)
+        self.spec = GridSpec(map_cfg.resolution, map_cfg.grid_size, cfg.tile_size)
+        self.P = cfg.particles
+        tile_bytes = cfg.tile_size ** 2 * 16
+        budget = None if all_in_memory else max(int(cfg.memory_mib * 2 ** 20 / tile_bytes), 1)
         self.maps = TileMaps(self.P, self.spec, memory_slots=budget)
         self._spill_at = 0  # the pool's size that the next spill waits for (past the budget)
         self.rng = np.random.default_rng(seed)
@@ -340,7 +342,7 @@ class ParticleFilter:
         self.angles = angles
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
         if beams is None:
-            beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / cfg.matching.max_beams))))
+            beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / matching.max_beams))))
         self.match_idx = np.asarray(beams, np.int64)
         self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
         self.X = np.zeros((self.P, 3))
@@ -360,10 +362,10 @@ class ParticleFilter:
         self.wheels = wheels
         self.kernel = 1
         r = self.res
-        self.sig2_score = (cfg.matching.score_sigma_cells * r) ** 2
-        self.sig2_lik = cfg.matching.likelihood_sigma ** 2 * 2.0
-        self.null_lik = -cfg.matching.null_distance ** 2 / self.sig2_lik
-        self.gain = 1.0 / (cfg.filter.observation_gain * self.P)
+        self.sig2_score = (matching.score_sigma_cells * r) ** 2
+        self.sig2_lik = matching.likelihood_sigma ** 2 * 2.0
+        self.null_lik = -matching.null_distance ** 2 / self.sig2_lik
+        self.gain = 1.0 / (cfg.observation_gain * self.P)
 
     def matchable(self, r: np.ndarray) -> np.ndarray:
         """The ranges to match: those beyond the range the maps hold hits to are no return (they
@@ -376,7 +378,7 @@ class ParticleFilter:
         max_free around every sensor, the rescue window, and two tiles for a climb's steps and the
         proposal's draw (plus margin_tiles)."""
         xy = np.concatenate([se2.compose(X, self.mount)[:, :2] for X in poses])
-        m = self.max_free + self.cfg.filter.rescue_window_m + (2 + margin_tiles) * self.maps.n * self.res
+        m = self.max_free + self.cfg.rescue_window_m + (2 + margin_tiles) * self.maps.n * self.res
         lo = (np.floor((xy.min(axis=0) - m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
         hi = (np.floor((xy.max(axis=0) + m) / self.res).astype(np.int64) + self.maps.half) >> self.maps.shift
         return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
@@ -440,10 +442,10 @@ class ParticleFilter:
 
     def _match(self, pred: np.ndarray, r_m: np.ndarray, which: np.ndarray | None = None):
         """Hill-climb the particles `which` (all: None) from their predictions pred."""
-        cfg, maps = self.cfg, self.maps
+        matching, maps = self.matching, self.maps
         tables = maps.TAB if which is None else maps.TAB[which]
         return kernels.match_particles(self.tile_map(tables), pred, self.beam_set(r_m), self.mount, self.likelihood(),
-                                       cfg.matching.linear_step, cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations))
+                                       matching.linear_step, matching.angular_step, *matching.climb(matching.iterations))
 
     def tile_map(self, tables: np.ndarray) -> kernels.TileMap:
         maps = self.maps
@@ -455,15 +457,15 @@ class ParticleFilter:
     def likelihood(self, kernel: int | None = None) -> kernels.Likelihood:
         """The matching likelihood; with `kernel`, a coarser window of that many cells."""
         if kernel is None:
-            return kernels.Likelihood(self.cfg.matching.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik,
+            return kernels.Likelihood(self.matching.occupied_threshold, self.kernel, self.sig2_score, self.sig2_lik,
                                       self.null_lik)
-        return kernels.Likelihood(self.cfg.matching.occupied_threshold, kernel, (kernel * self.res) ** 2, self.sig2_lik,
+        return kernels.Likelihood(self.matching.occupied_threshold, kernel, (kernel * self.res) ** 2, self.sig2_lik,
                                   self.null_lik)
 
     def _differ(self, u: np.ndarray, v: np.ndarray) -> bool:
         """Would a climb from u and one from v start in different basins?"""
         d = se2.between(u, v)
-        return bool(math.hypot(d[0], d[1]) > self.cfg.matching.linear_step or abs(d[2]) > self.cfg.matching.angular_step)
+        return bool(math.hypot(d[0], d[1]) > self.matching.linear_step or abs(d[2]) > self.matching.angular_step)
 
     def update(self, scan_index: int, ranges: np.ndarray, u: np.ndarray, u_check: np.ndarray | None = None,
                weak: np.ndarray | None = None) -> None:
@@ -478,7 +480,7 @@ class ParticleFilter:
         odometry. Along it the scan cannot say where the rig is, and a match there slides
         towards where the map's scans were taken (docs/slam.md): u_check and every particle's
         match keep the prediction's component along it, the scan corrects the rest."""
-        cfg = self.cfg
+        cfg, matching = self.cfg, self.matching
         maps = self.maps
         ranges = kernels.as_ranges(ranges)
         if weak is not None:
@@ -496,15 +498,15 @@ class ParticleFilter:
         if u_check is not None and self._differ(u, u_check):
             pred2 = se2.compose(self.X, u_check)
             pose2, score2, matched2 = self._match(pred2, r_m)
-            checked = (score2 > score) & (matched2 >= cfg.matching.min_matched_fraction * valid)
+            checked = (score2 > score) & (matched2 >= matching.min_matched_fraction * valid)
             U[checked], pred[checked] = u_check, pred2[checked]
             matched_pose[checked], matched[checked] = pose2[checked], matched2[checked]
             self.stats.checked_motion_chosen += int(checked.sum())
         sig = np.array([motion_sigmas(U[p], cfg) for p in range(self.P)]) if checked.any() else \
             np.repeat(np.array(motion_sigmas(u, cfg))[None], self.P, axis=0)
         sx, sy, sth = sig[:, 0], sig[:, 1], sig[:, 2]
-        failed = matched < cfg.matching.min_matched_fraction * max(valid, 1)
-        if valid > 0 and failed.any() and cfg.filter.rescue_window_m > 0:
+        failed = matched < matching.min_matched_fraction * max(valid, 1)
+        if valid > 0 and failed.any() and cfg.rescue_window_m > 0:
             pred, matched_pose, matched = self._rescue(pred, matched_pose, matched, failed, r_m, valid)
         if weak is not None:
             a = matched_pose[:, 2] + self.mount[2] + math.atan2(weak[1], weak[0])  # each match's map frame
@@ -519,13 +521,13 @@ class ParticleFilter:
         prior_ivar = np.stack([1 / var_x, 1 / var_y, np.full(self.P, 1 / (sth * sth))], axis=1)
         mu, cov, log_eta = kernels.propose_particles(
             self.tile_map(maps.TAB), matched_pose, pred, prior_ivar, self.beam_set(r_m), self.likelihood(),
-            cfg.filter.proposal_step_xy, math.radians(cfg.filter.proposal_step_theta_deg), self.mount)
+            cfg.proposal_step_xy, math.radians(cfg.proposal_step_theta_deg), self.mount)
         newX = np.empty_like(self.X)
         noise_sd = np.stack([sx, sy, sth], axis=1)
-        draw = cfg.filter.proposal_spread_wheels if self.wheels else 1.0
+        draw = cfg.proposal_spread_wheels if self.wheels else 1.0
         n_failed = 0
         for p in range(self.P):
-            if valid > 0 and matched[p] >= cfg.matching.min_matched_fraction * valid:
+            if valid > 0 and matched[p] >= matching.min_matched_fraction * valid:
                 L = np.linalg.cholesky(cov[p] + np.diag([1e-8, 1e-8, 1e-10]))
                 newX[p] = mu[p] + draw * (L @ self.rng.standard_normal(3))
                 self.logw[p] += self.gain * log_eta[p]
@@ -544,11 +546,11 @@ class ParticleFilter:
         w = self._normalised()
         self._walked += float(math.hypot(u[0], u[1]))
         recent = self._recent
-        while len(recent) > 1 and self._walked - recent[1][0] >= cfg.uncertainty.spread_window_m:
+        while len(recent) > 1 and self._walked - recent[1][0] >= self.spread_window_m:
             recent.popleft()
         moved = se2.between(recent[0][1], self.X)  # each particle's motion since then
         self.doubts.append((scan_index, n_failed / self.P, _spread(moved[:, :2], w)))
-        if 1.0 / np.sum(w * w) < cfg.filter.resample_threshold * self.P:
+        if 1.0 / np.sum(w * w) < cfg.resample_threshold * self.P:
             parents = self._low_variance(w)
             maps.TAB, maps.nfree = kernels.adopt_tables(maps.TAB, parents, maps.REF, maps.FREE, maps.nfree)
             self.X = self.X[parents]
@@ -566,21 +568,21 @@ class ParticleFilter:
         failed particle, and start every failed particle's climb again from its prediction moved by
         the correction found. A particle whose new match holds takes the corrected prediction as its
         motion prior: the odometry was wrong there, not the scan."""
-        cfg, maps = self.cfg, self.maps
+        cfg, matching, maps = self.cfg, self.matching, self.maps
         bad = np.flatnonzero(failed)
         p0 = bad[np.argmax(self.logw[bad])]
         sensor = se2.compose(pred[p0], self.mount)
-        tm, beams, k = self.tile_map(maps.TAB[p0]), self.beam_set(r_m), cfg.filter.rescue_kernel
+        tm, beams, k = self.tile_map(maps.TAB[p0]), self.beam_set(r_m), cfg.rescue_kernel
         x, y, th, _ = kernels.correlative_search(tm, sensor[0], sensor[1], sensor[2], beams, self.likelihood(k),
-                                                 cfg.filter.rescue_window_m, k * self.res,
-                                                 math.radians(cfg.filter.rescue_window_deg), math.radians(1.0))
-        x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), cfg.matching.linear_step,
-                                         cfg.matching.angular_step, *cfg.matching.climb(cfg.matching.iterations))
+                                                 cfg.rescue_window_m, k * self.res,
+                                                 math.radians(cfg.rescue_window_deg), math.radians(1.0))
+        x, y, th, _ = kernels.hill_climb(tm, x, y, th, beams, self.likelihood(), matching.linear_step,
+                                         matching.angular_step, *matching.climb(matching.iterations))
         found = se2.compose(np.array([x, y, th]), se2.inverse(self.mount))
         delta = se2.between(pred[p0], found)
         moved = se2.compose(pred[bad], delta)
         m_pose, _, m_count = self._match(moved, r_m, bad)
-        held = m_count >= cfg.matching.min_matched_fraction * valid
+        held = m_count >= matching.min_matched_fraction * valid
         pred, matched_pose, matched = pred.copy(), matched_pose.copy(), matched.copy()
         pred[bad[held]] = moved[held]
         matched_pose[bad[held]] = m_pose[held]
@@ -671,7 +673,8 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     `live(tile maps, particle, path, scan, N, phase)` (path: a function giving the base poses so
     far), with each progress report: a look at the best particle's map and path so far.
     Returns (pose for every scan [N, 3], the filter)."""
-    pf = ParticleFilter(cfg, map_cfg, angles, mount, range_max, seed, beams, wheels)
+    pf = ParticleFilter(cfg.filter, cfg.matching, map_cfg, angles, mount, range_max, seed, beams, wheels,
+                        spread_window_m=cfg.uncertainty.spread_window_m)
     N = ranges.shape[0]
     first = next((i for i in range(N) if np.isfinite(ranges[i]).sum() >= 3), 0)
     pf.start(first, ranges[first])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import MapConfig, SlamConfig
+from ..config import MapConfig, MatchConfig, RefinementConfig
 from ..recording.model import ScanStream
 from .. import se2
 from .matcher import ScanMatcher
@@ -33,16 +33,17 @@ class RefineStats:
     median_turn_deg: float
 
 
-def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, slam: SlamConfig,
-                      map_cfg: MapConfig, only: np.ndarray | None = None) -> tuple[np.ndarray, RefineStats]:
+def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, cfg: RefinementConfig,
+                      matching: MatchConfig, map_cfg: MapConfig,
+                      only: np.ndarray | None = None) -> tuple[np.ndarray, RefineStats]:
     """`only`: the indices of the scans to refine (None: every scan); the others keep their poses."""
     which = np.arange(len(poses)) if only is None else np.asarray(only, np.int64)
     out = poses.copy()
     if len(which) == 0:
         return out, RefineStats(len(poses), 0, 0.0, 0.0)
     mount = se2.from_matrix(scans.T_base_sensor)
-    matcher = ScanMatcher(scans.angles(), mount, scans.range_max, slam, map_cfg,
-                          beams=scans.match_beams(slam.matching.max_beams))
+    matcher = ScanMatcher(scans.angles(), mount, scans.range_max, matching, map_cfg,
+                          beams=scans.match_beams(matching.max_beams))
     for n in nodes:
         matcher.add_scan(n.pose, scans.ranges[n.scan_index])
     start = poses[which]
@@ -53,8 +54,8 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, s
     d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])
-    ok = ((matched >= slam.refinement.min_matched) & (shift <= slam.refinement.max_shift)
-          & (turn <= math.radians(slam.refinement.max_turn_deg)))
+    ok = ((matched >= cfg.min_matched) & (shift <= cfg.max_shift)
+          & (turn <= math.radians(cfg.max_turn_deg)))
     out[which[ok]] = refined[ok]
     stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
                         float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SlamConfig
+from ..config import UncertaintyConfig
 from .information import WeakDirection, scan_information, weakest_direction
 
 REASONS = {
@@ -72,20 +72,21 @@ def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
 
 
 def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
-                   doubts: list[tuple[int, float, float]], cfg: SlamConfig) -> list[WeakStretch]:
+                   doubts: list[tuple[int, float, float]], cfg: UncertaintyConfig,
+                   weak_information: float) -> list[WeakStretch]:
     """The weak stretches of a trajectory `poses` [N, 3] (base, map frame): runs of scans that
-    are unconstrained (weakness[:, 0] under `cfg.matching.weak_information`), or that lie between two
-    filter updates the later of which had failed matches (at least `cfg.uncertainty.failed_fraction`
-    of the particles) or particles spread over more than `cfg.uncertainty.spread_m`. Runs closer than
-    `cfg.uncertainty.merge_gap_m` along the path are one stretch; an unconstrained run shorter than
-    `cfg.uncertainty.min_length_m` is dropped (a scan or two with a door opening in front of a wall)."""
+    are unconstrained (weakness[:, 0] under `weak_information`: slam.matching's), or that lie between
+    two filter updates the later of which had failed matches (at least `cfg.failed_fraction` of the
+    particles) or particles spread over more than `cfg.spread_m`. Runs closer than `cfg.merge_gap_m`
+    along the path are one stretch; an unconstrained run shorter than `cfg.min_length_m` is dropped
+    (a scan or two with a door opening in front of a wall)."""
     N = poses.shape[0]
     if N == 0:
         return []
     step = np.concatenate([[0.0], np.hypot(*np.diff(poses[:, :2], axis=0).T)])
     travelled = np.cumsum(step)
     info = weakness[:, 0]
-    unconstrained = np.isfinite(info) & (info < cfg.matching.weak_information)
+    unconstrained = np.isfinite(info) & (info < weak_information)
     failed = np.zeros(N)
     spread = np.zeros(N)
     last = 0
@@ -93,11 +94,11 @@ def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
         failed[last + 1:k + 1] = np.maximum(failed[last + 1:k + 1], frac)
         spread[last + 1:k + 1] = np.maximum(spread[last + 1:k + 1], sp)
         last = k
-    doubtful = (failed >= cfg.uncertainty.failed_fraction) | (spread > cfg.uncertainty.spread_m)
+    doubtful = (failed >= cfg.failed_fraction) | (spread > cfg.spread_m)
     runs = _runs(unconstrained | doubtful)
     merged: list[list[int]] = []
     for a, b in runs:
-        if merged and travelled[a] - travelled[merged[-1][1]] < cfg.uncertainty.merge_gap_m:
+        if merged and travelled[a] - travelled[merged[-1][1]] < cfg.merge_gap_m:
             merged[-1][1] = b
         else:
             merged.append([a, b])
@@ -111,11 +112,11 @@ def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
         u = unconstrained[sl]
         if u.any():
             reasons.append("unconstrained")
-        if (failed[sl] >= cfg.uncertainty.failed_fraction).any():
+        if (failed[sl] >= cfg.failed_fraction).any():
             reasons.append("failed_match")
-        if (spread[sl] > cfg.uncertainty.spread_m).any():
+        if (spread[sl] > cfg.spread_m).any():
             reasons.append("particles_disagree")
-        if reasons == ["unconstrained"] and length < cfg.uncertainty.min_length_m:
+        if reasons == ["unconstrained"] and length < cfg.min_length_m:
             continue
         direction = least = None
         if u.any():
@@ -129,17 +130,17 @@ def weak_stretches(poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
 
 
 def weak_axes_of_edges(scan_of_nodes: list[int], poses: np.ndarray, mount: np.ndarray, weakness: np.ndarray,
-                       cfg: SlamConfig) -> list[np.ndarray | None]:
+                       weak_information: float) -> list[np.ndarray | None]:
     """For the edge between each pair of consecutive nodes (their scans `scan_of_nodes`): the
     axis (a unit vector in the first node's frame) along which most of its scans were
-    unconstrained, or None. The edge then says little along that axis (keyframes.odometry_edges),
+    unconstrained (under `weak_information`), or None. The edge then says little along that axis (keyframes.odometry_edges),
     so a landmark, a control point or a loop can move its nodes along a corridor without
     fighting odometry that was never measured there."""
     out: list[np.ndarray | None] = []
     info = weakness[:, 0]
     for a, b in zip(scan_of_nodes[:-1], scan_of_nodes[1:]):
         ks = np.arange(a + 1, b + 1)
-        weak = ks[np.isfinite(info[ks]) & (info[ks] < cfg.matching.weak_information)]
+        weak = ks[np.isfinite(info[ks]) & (info[ks] < weak_information)]
         if len(ks) == 0 or len(weak) < 0.5 * len(ks):
             out.append(None)
             continue
