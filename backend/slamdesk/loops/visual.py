@@ -14,9 +14,10 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -27,6 +28,8 @@ from .verify import LoopCandidate, LoopVerifier
 from .vocabulary import ImageDatabase, Vocabulary, l1_score, orb_features
 
 Progress = Callable[[float, str], None]
+# images described ahead of the one consumed (iter_descriptors): enough to keep every core busy
+AHEAD = 32
 
 
 def image_band(image: np.ndarray, kind: str) -> np.ndarray:
@@ -37,8 +40,11 @@ def image_band(image: np.ndarray, kind: str) -> np.ndarray:
     return image
 
 
-def describe_camera(camera: Camera, cfg: LoopConfig, progress: Progress | None = None) -> list[np.ndarray]:
-    """Every image's ORB descriptors, in order. Decoding and ORB release the GIL: one thread a core."""
+def iter_descriptors(camera: Camera, cfg: LoopConfig, progress: Progress | None = None) -> Iterator[np.ndarray]:
+    """Every image's ORB descriptors, in order, each as soon as it and those before it are done.
+    Decoding and ORB release the GIL: one thread a core, at most AHEAD images ahead of the
+    consumer, so that what is held does not grow with the survey (an hour's descriptors are
+    290 MB)."""
     n = len(camera.image_paths)
 
     def describe(p) -> np.ndarray:
@@ -46,13 +52,20 @@ def describe_camera(camera: Camera, cfg: LoopConfig, progress: Progress | None =
         return np.zeros((0, 32), np.uint8) if img is None else orb_features(image_band(img, camera.model.kind),
                                                                             cfg.orb_features)
 
-    out = []
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for k, desc in enumerate(pool.map(describe, camera.image_paths)):
-            out.append(desc)
+        pending: deque[Future] = deque()
+        paths = iter(camera.image_paths)
+        for k in range(n):
+            while len(pending) < AHEAD and (p := next(paths, None)) is not None:
+                pending.append(pool.submit(describe, p))
             if progress and k % 20 == 0:
                 progress(k / max(n, 1), f"ORB features: image {k}/{n}")
-    return out
+            yield pending.popleft().result()
+
+
+def describe_camera(camera: Camera, cfg: LoopConfig, progress: Progress | None = None) -> list[np.ndarray]:
+    """Every image's ORB descriptors, in order (iter_descriptors, held)."""
+    return list(iter_descriptors(camera, cfg, progress))
 
 
 @dataclass
@@ -126,9 +139,9 @@ def min_distance_pair(poses: np.ndarray, wa: np.ndarray, wb: np.ndarray) -> tupl
 
 
 def camera_vectors(camera: Camera, voc: Vocabulary, cfg: LoopConfig, progress: Progress | None = None) -> list:
-    """The BoW vector of every image of the camera."""
-    descs = describe_camera(camera, cfg, progress)
-    return [voc.bow(d) for d in descs]
+    """The BoW vector of every image of the camera; each image's descriptors are let go once its
+    vector is made."""
+    return [voc.bow(d) for d in iter_descriptors(camera, cfg, progress)]
 
 
 def image_agreement(vectors: list, times: np.ndarray, t_a: float, t_b: float, spread: int = 3) -> float:
