@@ -46,15 +46,22 @@ def run_step(folder: Path, step: str) -> dict:
         status = run_job(store, create_job(store, pid, recording_id=rid, stages_=[step], config=cfg))
         if status != "done":
             raise SystemExit(f"{step}: the job {status}")
-    elif step == "optimise":  # the first optimisation: every scan refined
+    elif step == "optimise":  # the first optimisation: every scan refined, read as the stage reads them
+        import numpy as np
+
         from slamdesk.graph import reoptimise
-        from slamdesk.recording.folder import read_recording_folder
+        from slamdesk.recording.folder import read_recording_folder, read_scan_windows
         with store.session() as s:
             nodes, edges, obs, controls = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma,
                                                                  cfg.graph.control_sigma)
             _, _, poses = repo.latest_trajectory(s, rid)
-        rec = read_recording_folder(store.path(rel), vertical_scans=False)
-        reoptimise(rec.horizontal, nodes, edges, obs, controls, poses, cfg, first=True)
+        held = np.unique([n.scan_index for n in nodes])
+        rec = read_recording_folder(store.path(rel), vertical_scans=False, held_scans=held)
+        windows = read_scan_windows(store.path(rel))
+        try:
+            reoptimise(rec.horizontal, nodes, edges, obs, controls, poses, cfg, first=True, windows=windows)
+        finally:
+            windows.close()
     elif step == "export":
         from slamdesk.jobs.products import export_products
         export_products(store, rid, folder / "export", cfg, only=("trajectory", "graph", "map"))

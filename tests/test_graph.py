@@ -309,3 +309,45 @@ def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_da
     # refined again from where it was, a scan moves by the climb's steps (0.6 mm, 1.2 mm, ...)
     gap = np.hypot(*(part.poses[:, :2] - full.poses[:, :2]).T)
     assert np.median(gap) < 1e-4 and np.percentile(gap, 95) < 0.005
+
+
+def test_the_optimise_stage_holding_only_the_nodes_scans_gives_the_same_map(office_data):
+    """The optimise stage holds only the nodes' scans (ScanStream.held) and reads every scan a
+    window at a time for the refinement: the first optimisation and a re-optimisation that
+    refines only the scans its graph moved give the poses and sub-maps, bit for bit, of the same
+    runs on the whole stream; a scan that is not held is refused by name."""
+    from slamdesk import edits
+    from slamdesk.graph.reoptimise import reoptimise
+    from slamdesk.jobs.context import load_recording_of
+    from slamdesk.store.recordings import load_scan_windows_of
+
+    store = Store(office_data)
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
+                         .order_by(m.LoopCandidate.id)).first()
+        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")  # scans move
+        cfg = repo.config_of_recording(s, rid)
+        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
+        _, t, before = repo.latest_trajectory(s, rid)
+    whole = load_recording_of(store, rid, vertical_scans=False).horizontal
+    node_scans = np.array(sorted({n.scan_index for n in inputs[0]}))
+    held = load_recording_of(store, rid, vertical_scans=False, held_scans=node_scans).horizontal
+    assert held.num_scans == whole.num_scans and len(held.ranges) == len(node_scans) < whole.num_scans / 3
+    assert np.array_equal(held.scans(node_scans), whole.ranges[node_scans], equal_nan=True)
+    with pytest.raises(KeyError, match=f"scan {node_scans[0] + 1}'s ranges are not held"):
+        held.scan(int(node_scans[0]) + 1)
+    for first in (True, False):
+        runs = []
+        for scans, windows in ((whole, None), (held, load_scan_windows_of(store, rid))):
+            nodes = [n.__class__(**n.__dict__) for n in inputs[0]]
+            try:
+                runs.append(reoptimise(scans, nodes, *inputs[1:], before, cfg, first=first, windows=windows))
+            finally:
+                if windows is not None:
+                    windows.close()
+        a, b = runs
+        assert a.refine.refined == b.refine.refined > (0.9 if first else 0) * len(before), first
+        assert np.array_equal(a.poses, b.poses), first
+        assert [sm.grid.tiles.blobs for sm in a.submaps] == [sm.grid.tiles.blobs for sm in b.submaps]
+    store.close()

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import se2
 from ..config import PipelineConfig
-from ..recording.model import ScanStream
+from ..recording.model import ScanStream, ScanWindows
 from ..slam.refine import RefineStats, refine_scan_poses
 from ..slam.result import Node, Submap
 from ..slam.submaps import build_submaps
@@ -56,10 +56,11 @@ def moved_scans(before: np.ndarray, after: np.ndarray, min_shift: float, min_tur
 
 def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], observations: list[LandmarkObservation],
                controls: list[ControlPoint], scan_poses: np.ndarray, cfg: PipelineConfig, first: bool = True,
-               progress: Progress | None = None) -> Reoptimised:
+               progress: Progress | None = None, windows: ScanWindows | None = None) -> Reoptimised:
     """`first`: the graph's first optimisation, from the SLAM estimate: graduated robustness. A
     re-optimisation starts at the last optimum, where the accepted loops already hold (and a loop
-    the reviewer approved is trusted in full). The nodes are moved in place."""
+    the reviewer approved is trusted in full). The nodes are moved in place. `windows`: where
+    `scans` holds only the nodes' scans, every scan read a window at a time for the refinement."""
     report = progress or (lambda f, m: None)
     g = cfg.graph
     # a re-optimisation starts at an optimum that a review changed locally: GTSAM's own tolerance
@@ -82,7 +83,8 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
                                               math.radians(cfg.slam.refinement.rerefine_min_turn_deg))
         report(0.3, "refining every scan against the optimised map" if only is None else
                f"refining the {len(only)} scans the graph moved against the optimised map")
-        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam.refinement, cfg.slam.matching, cfg.map, only)
+        poses, refine = refine_scan_poses(scans, nodes, poses, cfg.slam.refinement, cfg.slam.matching, cfg.map, only,
+                                          windows)
     report(0.6, "rendering the sub-maps")
     for n in nodes:
         n.submap_index = None

@@ -67,9 +67,12 @@ class StageContext:
     def recording_id(self, value: int) -> None:
         self._recording_id = value
 
-    def recording(self, vertical_scans: bool = True):
+    def recording(self, vertical_scans: bool = True, held_scans=None):
         """The job's recording, read once per stage; vertical_scans=False: without the vertical
-        LiDAR's scans, which only the cloud stage uses (the 2D stages need not hold them)."""
+        LiDAR's scans, which only the cloud stage uses (the 2D stages need not hold them).
+        `held_scans`: only these horizontal scans' ranges (ScanStream.held), read anew."""
+        if held_scans is not None:
+            return load_recording_of(self.store, self.recording_id, vertical_scans, held_scans)
         if self._recording is None or (vertical_scans and not self._with_vertical):
             self._recording = load_recording_of(self.store, self.recording_id, vertical_scans)
             self._with_vertical = vertical_scans

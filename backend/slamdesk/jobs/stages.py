@@ -8,6 +8,7 @@ import shutil
 import uuid
 from pathlib import Path
 
+import numpy as np
 
 from ..errors import InputError
 from ..cloud.build import build_cloud_file
@@ -21,7 +22,7 @@ from ..slam.mapper import run_slam
 from ..slam.submaps import build_submaps
 from ..store import models as m
 from ..store import repo
-from ..store.recordings import load_cloud_source_of
+from ..store.recordings import load_cloud_source_of, load_scan_windows_of
 from .context import StageContext
 from .preview import MapPreview
 
@@ -98,12 +99,12 @@ def stage_slam(ctx: StageContext) -> None:
 
 def stage_loops(ctx: StageContext) -> None:
     """Loop candidates, verified by scan matching and ICP; the confident ones accepted."""
-    rec = ctx.recording(vertical_scans=False)
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
         weak = [(w.first_scan, w.last_scan) for w in repo.load_weak_stretches(s, ctx.recording_id)]
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
+    rec = ctx.recording(vertical_scans=False, held_scans=_node_scans(nodes))  # all it matches
     found = find_loops(rec, nodes, weak, ctx.config, ctx.progress)
     cands = found.candidates
 
@@ -120,8 +121,8 @@ def stage_loops(ctx: StageContext) -> None:
 
 def stage_optimise(ctx: StageContext) -> None:
     """The pose graph with the accepted loops and the landmarks, optimised; every scan's pose
-    corrected and refined against the new map; the sub-maps re-rendered; a new graph version."""
-    rec = ctx.recording(vertical_scans=False)
+    corrected and refined against the new map; the sub-maps re-rendered; a new graph version.
+    Only the nodes' scans are held; the refinement reads every scan a window at a time."""
     cfg = ctx.config
     with ctx.store.session() as s:
         nodes, edges, observations, controls = repo.load_graph_inputs(
@@ -130,10 +131,15 @@ def stage_optimise(ctx: StageContext) -> None:
         version = traj.version + 1
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
+    rec = ctx.recording(vertical_scans=False, held_scans=_node_scans(nodes))
     n_loops = sum(e.kind == "loop" for e in edges)
     ctx.progress(0.05, f"optimising {len(nodes)} nodes, {n_loops} loops, {len(observations)} landmark observations")
-    out = reoptimise(rec.horizontal, nodes, edges, observations, controls, poses, cfg, first=version == 1,
-                     progress=ctx.progress)
+    windows = load_scan_windows_of(ctx.store, ctx.recording_id)
+    try:
+        out = reoptimise(rec.horizontal, nodes, edges, observations, controls, poses, cfg, first=version == 1,
+                         progress=ctx.progress, windows=windows)
+    finally:
+        windows.close()
 
     def commit(s):
         repo.save_optimisation(s, ctx.recording_id, version, timestamps, out.poses, out.nodes, out.graph, edges,
@@ -148,13 +154,13 @@ def stage_optimise(ctx: StageContext) -> None:
 
 def stage_render(ctx: StageContext) -> None:
     """(Re-)render the sub-maps from the node scans at the current node poses."""
-    rec = ctx.recording(vertical_scans=False)
     with ctx.store.session() as s:
         nodes = repo.load_nodes(s, ctx.recording_id)
         traj, _, _ = repo.latest_trajectory(s, ctx.recording_id)
         version = traj.version
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
+    rec = ctx.recording(vertical_scans=False, held_scans=_node_scans(nodes))
     for n in nodes:
         n.submap_index = None
     submaps = build_submaps(rec.horizontal, nodes, ctx.config.map,
@@ -165,6 +171,12 @@ def stage_render(ctx: StageContext) -> None:
         return {"submaps": len(submaps), "tiles": sum(len(sm.grid.tiles) for sm in submaps)}
 
     ctx.finish(commit)
+
+
+def _node_scans(nodes) -> np.ndarray:
+    """The scans of the nodes: all that the loops and render stages read, and all that the
+    optimise stage holds (a fifth of the scans at walking pace)."""
+    return np.unique(np.array([n.scan_index for n in nodes], np.int64))
 
 
 def stage_cloud(ctx: StageContext) -> None:

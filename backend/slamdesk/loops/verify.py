@@ -110,7 +110,7 @@ class LoopVerifier:
         self._map_nodes = len(sel)
         for i in sel:
             n = self.nodes[i]
-            r = self.scans.ranges[n.scan_index]
+            r = self.scans.scan(n.scan_index)
             self.matcher.add_scan(n.pose, r)
             own = self.scans.own_beams(n.scan_index)
             p, q = scan_points(r[own].astype(np.float64), self.cos_a[own], self.sin_a[own],
@@ -135,7 +135,7 @@ class LoopVerifier:
         if hits[0] is not None and hits[1] is not None:
             return (f"both ends lie in weak stretches of the map (scans {hits[0][0]}-{hits[0][1]} and "
                     f"{hits[1][0]}-{hits[1][1]})")
-        w = scan_weak_direction(self.scans.ranges[self.nodes[b].scan_index], self.cos_a, self.sin_a,
+        w = scan_weak_direction(self.scans.scan(self.nodes[b].scan_index), self.cos_a, self.sin_a,
                                 self.match_beams, self.max_free)
         if w is None:
             return "node b's scan has almost no returns"
@@ -175,7 +175,7 @@ class LoopVerifier:
         na, nb = self.nodes[a], self.nodes[b]
         # the local map is the earlier pass only: never the stretch that leads up to b
         self._build(a, exclude_after=self.travelled[b] - cfg.min_travel_m / 2)
-        rb = self.scans.ranges[nb.scan_index]
+        rb = self.scans.scan(nb.scan_index)
         m = self.matcher.match(rb, nb.pose if initial is None else initial, window_xy, window_theta_deg)
         if m.matched_fraction < cfg.candidate_min_matched:
             return None

@@ -174,10 +174,40 @@ def _layouts(path: Path, meta: dict, scan_layout, shape: tuple[int, ...]) -> dic
     return {"layouts": table, "scan_layout": scan_layout.astype(np.int64)}
 
 
-def _load_stream(folder: Path, name: str, meta) -> ScanStream:
+def _load_stream(folder: Path, name: str, meta, held: np.ndarray | None = None) -> ScanStream:
+    """The stream; given `held` (sorted scan indices), only those scans' ranges (ScanStream.held)."""
     path = folder / f"{name}.npz"
-    a = _load_npz(path, ("timestamps", "ranges"))
-    return _stream(folder, name, meta, a, a["ranges"], a["ranges"].shape)
+    if held is None:
+        a = _load_npz(path, ("timestamps", "ranges"))
+        return _stream(folder, name, meta, a, a["ranges"], a["ranges"].shape)
+    windows = _stream_windows(folder, name, meta)
+    try:
+        n = windows.num_scans
+        held = np.unique(np.asarray(held, np.int64))
+        if len(held) and (held[0] < 0 or held[-1] >= n):
+            raise InputError(path, f"has {n} scans; scan {int(held[-1] if held[-1] >= n else held[0])} was asked for")
+        ranges = np.empty((len(held), windows.header.num_beams), windows.header.ranges.dtype)
+        step = 4096  # scans decompressed at a time, whichever of them are kept
+        for j0 in range(0, int(held[-1]) + 1 if len(held) else 0, step):
+            sel = np.flatnonzero((held >= j0) & (held < j0 + step))
+            if len(sel):
+                ranges[sel] = windows.read(j0, int(held[sel[-1]]) + 1)[held[sel] - j0]
+    finally:
+        windows.close()
+    a = _load_npz(path, ("timestamps", "ranges"), skip=("ranges",))
+    stream = _stream(folder, name, meta, a, np.empty((0, ranges.shape[1]), ranges.dtype), (n, ranges.shape[1]))
+    return replace(stream, ranges=ranges, held=held)
+
+
+def read_scan_windows(folder: str | Path, name: str = "horizontal") -> ScanWindows:
+    """A scan stream of a recording folder read a window at a time (ScanWindows); close() it."""
+    folder = Path(folder)
+    mpath, meta = _read_meta(folder)
+    with _wrong_fields(mpath):
+        _check_format(mpath, meta)
+        if not meta.get(name):
+            raise InputError(mpath, f"has no {name} scan stream", field=name)
+        return _stream_windows(folder, name, meta[name])
 
 
 def _stream_windows(folder: Path, name: str, meta) -> ScanWindows:
@@ -228,13 +258,16 @@ def _stream(folder: Path, name: str, meta, a: dict, ranges: np.ndarray, shape: t
         raise InputError(folder / "recording.json", f"has a value of the wrong kind: {e}", field=name) from None
 
 
-def read_recording_folder(folder: str | Path, vertical_scans: bool = True) -> Recording:
+def read_recording_folder(folder: str | Path, vertical_scans: bool = True,
+                          held_scans: np.ndarray | None = None) -> Recording:
     """The recording in a folder; with vertical_scans=False, without its vertical LiDAR (for the
-    work that does not use it: the 2D stages of an hour's survey hold 0.47 GiB less)."""
+    work that does not use it: the 2D stages of an hour's survey hold 0.47 GiB less). Given
+    `held_scans` (scan indices), only those horizontal scans' ranges are read (ScanStream.held:
+    the stages that use only the nodes' scans hold a fifth of an hour's 0.44 GiB)."""
     folder = Path(folder)
     mpath, meta = _read_meta(folder)
     with _wrong_fields(mpath):
-        return _recording_from_meta(folder, mpath, meta, vertical_scans)
+        return _recording_from_meta(folder, mpath, meta, vertical_scans, held_scans)
 
 
 def read_cloud_source(folder: str | Path) -> CloudSource:
@@ -324,11 +357,12 @@ def _read_cameras(folder: Path, mpath: Path, meta) -> list[Camera]:
     return cameras
 
 
-def _recording_from_meta(folder: Path, mpath: Path, meta, vertical_scans: bool = True) -> Recording:
+def _recording_from_meta(folder: Path, mpath: Path, meta, vertical_scans: bool = True,
+                         held_scans: np.ndarray | None = None) -> Recording:
     _check_format(mpath, meta)
     if not meta.get("horizontal"):
         raise InputError(mpath, "has no horizontal scan stream", field="horizontal")
-    horizontal = _load_stream(folder, "horizontal", meta["horizontal"])
+    horizontal = _load_stream(folder, "horizontal", meta["horizontal"], held_scans)
     vertical = _load_stream(folder, "vertical", meta["vertical"]) if meta.get("vertical") and vertical_scans else None
     odometry = None
     if meta.get("odometry"):

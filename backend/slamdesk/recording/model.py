@@ -37,10 +37,30 @@ class ScanStream:
     # (first beam, beam step, count) and each scan's layout [N]; None: every beam of one layout.
     layouts: np.ndarray | None = None
     scan_layout: np.ndarray | None = None
+    # Where only some scans' ranges are held (the stages that read only the nodes' scans): their
+    # indices [K], sorted, ranges[j] being scan held[j]'s; None: every scan's, ranges[i] scan i's.
+    held: np.ndarray | None = None
 
     @property
     def num_scans(self) -> int:
-        return int(self.ranges.shape[0])
+        return int(self.timestamps.shape[0])
+
+    def scan(self, i: int) -> np.ndarray:
+        """Scan i's ranges [B]."""
+        return self.ranges[self._rows(np.array([i]))[0]]
+
+    def scans(self, idx: np.ndarray) -> np.ndarray:
+        """The ranges [len(idx), B] of the scans idx."""
+        return self.ranges[self._rows(np.asarray(idx, np.int64))]
+
+    def _rows(self, idx: np.ndarray) -> np.ndarray:
+        if self.held is None:
+            return idx
+        j = np.minimum(np.searchsorted(self.held, idx), len(self.held) - 1)
+        missing = self.held[j] != idx if len(self.held) else np.ones(len(idx), bool)
+        if missing.any():
+            raise KeyError(f"scan {int(idx[missing][0])}'s ranges are not held (only {len(self.held)} scans' are)")
+        return j
 
     @property
     def num_beams(self) -> int:
@@ -67,7 +87,7 @@ class ScanStream:
 
     def points(self, i: int) -> np.ndarray:
         """Scan i as [K, 2] points in the sensor frame (no-return beams dropped)."""
-        r = self.ranges[i].astype(np.float64)
+        r = self.scan(i).astype(np.float64)
         a = self.angles()
         ok = np.isfinite(r)
         return np.stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])], axis=1)

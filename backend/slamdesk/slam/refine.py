@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import MapConfig, MatchConfig, RefinementConfig
-from ..recording.model import ScanStream
+from ..recording.model import ScanStream, ScanWindows
 from .. import se2
 from .matcher import ScanMatcher
 from .result import Node
@@ -34,9 +34,11 @@ class RefineStats:
 
 
 def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, cfg: RefinementConfig,
-                      matching: MatchConfig, map_cfg: MapConfig,
-                      only: np.ndarray | None = None) -> tuple[np.ndarray, RefineStats]:
-    """`only`: the indices of the scans to refine (None: every scan); the others keep their poses."""
+                      matching: MatchConfig, map_cfg: MapConfig, only: np.ndarray | None = None,
+                      windows: ScanWindows | None = None) -> tuple[np.ndarray, RefineStats]:
+    """`only`: the indices of the scans to refine (None: every scan); the others keep their poses.
+    `windows`: where `scans` holds only the nodes' scans (ScanStream.held), the stream's scans
+    read a window at a time for the others."""
     which = np.arange(len(poses)) if only is None else np.asarray(only, np.int64)
     out = poses.copy()
     if len(which) == 0:
@@ -45,12 +47,12 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, c
     matcher = ScanMatcher(scans.angles(), mount, scans.range_max, matching, map_cfg,
                           beams=scans.match_beams(matching.max_beams))
     for n in nodes:
-        matcher.add_scan(n.pose, scans.ranges[n.scan_index])
+        matcher.add_scan(n.pose, scans.scan(n.scan_index))
     start = poses[which]
     refined, matched = np.empty_like(start), np.empty(len(which))
     for a in range(0, len(which), REFINE_CHUNK):  # each scan alone: a chunk's ranges at a time
         c = slice(a, a + REFINE_CHUNK)
-        refined[c], matched[c] = matcher.refine(scans.ranges[which[c]], start[c])
+        refined[c], matched[c] = matcher.refine(_chunk(scans, windows, which[c]), start[c])
     d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])
@@ -60,3 +62,19 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, c
     stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
                         float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)
     return out, stats
+
+
+def _chunk(scans: ScanStream, windows: ScanWindows | None, idx: np.ndarray) -> np.ndarray:
+    """The ranges of the scans idx (in order): from `scans` where it holds them all, else read
+    from the stream's windows, REFINE_CHUNK scans at a time (scans a re-optimisation moved can
+    lie anywhere along the survey)."""
+    if windows is None or scans.held is None:
+        return scans.scans(idx)
+    if not (np.diff(idx) > 0).all():
+        raise ValueError("refine_scan_poses: the scans to refine must be in order to be read a window at a time")
+    out = np.empty((len(idx), scans.num_beams), scans.ranges.dtype)
+    for j0 in range(int(idx[0]), int(idx[-1]) + 1, REFINE_CHUNK):
+        sel = np.flatnonzero((idx >= j0) & (idx < j0 + REFINE_CHUNK))
+        if len(sel):
+            out[sel] = windows.read(j0, int(idx[sel[-1]]) + 1)[idx[sel] - j0]
+    return out

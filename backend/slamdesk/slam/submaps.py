@@ -47,7 +47,7 @@ def build_submaps(scans: ScanStream, nodes: list[Node], cfg: MapConfig,
         idx = np.array([n.scan_index for n in group])
         base = np.stack([n.pose for n in group])
         sensor = se2.compose(base, mount)
-        grid = integrate_scans(spec, sensor, scans.ranges[idx], angles, cfg.max_free_range, CountGrid(spec))
+        grid = integrate_scans(spec, sensor, scans.scans(idx), angles, cfg.max_free_range, CountGrid(spec))
         for n in group:
             if n.submap_index is None:
                 n.submap_index = k

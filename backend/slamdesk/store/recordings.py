@@ -5,23 +5,28 @@ from __future__ import annotations
 
 import threading
 
-from ..recording.folder import read_cloud_source, read_recording_folder
+from ..recording.folder import read_cloud_source, read_recording_folder, read_scan_windows
 from . import models as m
 from . import repo
 
 
-def load_recording_of(store, recording_id: int, vertical_scans: bool = True):
+def load_recording_of(store, recording_id: int, vertical_scans: bool = True, held_scans=None):
+    return read_recording_folder(_folder(store, recording_id), vertical_scans, held_scans)
+
+
+def load_scan_windows_of(store, recording_id: int):
+    """The recording's horizontal scans, read a window at a time (recording.folder.read_scan_windows)."""
+    return read_scan_windows(_folder(store, recording_id))
+
+
+def _folder(store, recording_id: int):
     with store.session() as s:
-        row = repo.get_or_404(s, m.Recording, recording_id)
-        folder = store.local(row.folder)
-    return read_recording_folder(folder, vertical_scans)
+        return store.local(repo.get_or_404(s, m.Recording, recording_id).folder)
 
 
 def load_cloud_source_of(store, recording_id: int):
     """What the cloud stage reads of the recording (recording.folder.read_cloud_source)."""
-    with store.session() as s:
-        folder = store.local(repo.get_or_404(s, m.Recording, recording_id).folder)
-    return read_cloud_source(folder)
+    return read_cloud_source(_folder(store, recording_id))
 
 
 _recordings: dict[tuple[str, float], object] = {}
