@@ -351,3 +351,31 @@ def test_the_optimise_stage_holding_only_the_nodes_scans_gives_the_same_map(offi
         assert np.array_equal(a.poses, b.poses), first
         assert [sm.grid.tiles.blobs for sm in a.submaps] == [sm.grid.tiles.blobs for sm in b.submaps]
     store.close()
+
+
+def test_refining_a_few_scans_maps_only_the_nodes_in_reach_with_the_same_result(office_data):
+    """A re-optimisation refines the few scans its graph moved against a map of only the nodes
+    within twice the free range of them (refine.nodes_in_reach): around those scans that map is
+    the map of every node, count for count, so each scan ends where a refinement of every scan
+    against the whole map puts it, bit for bit. With the free range cut to 3 m the office loop's
+    stretch of 40 scans needs a part of its nodes."""
+    from slamdesk.jobs.context import load_recording_of
+    from slamdesk.slam.refine import nodes_in_reach, refine_scan_poses
+
+    store = Store(office_data)
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        cfg = repo.config_of_recording(s, rid).updated({"map.max_free_range": 3.0})
+        nodes = repo.load_nodes(s, rid)
+        _, _, poses = repo.latest_trajectory(s, rid)
+    store.close()
+    scans = load_recording_of(store, rid, vertical_scans=False).horizontal
+    which = np.arange(600, 640)
+    mount = se2.from_matrix(scans.T_base_sensor)
+    near = nodes_in_reach(nodes, poses[which], mount, 2 * 3.0 + 2.0)
+    assert 0 < len(near) < 0.8 * len(nodes)
+    r = cfg.slam.refinement
+    every, _ = refine_scan_poses(scans, nodes, poses, r, cfg.slam.matching, cfg.map)
+    few, stats = refine_scan_poses(scans, nodes, poses, r, cfg.slam.matching, cfg.map, only=which)
+    assert stats.refined > 20 and np.array_equal(few[which], every[which])
+    assert np.array_equal(np.delete(few, which, 0), np.delete(poses, which, 0))  # the others keep theirs
