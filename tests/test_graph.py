@@ -379,3 +379,48 @@ def test_refining_a_few_scans_maps_only_the_nodes_in_reach_with_the_same_result(
     few, stats = refine_scan_poses(scans, nodes, poses, r, cfg.slam.matching, cfg.map, only=which)
     assert stats.refined > 20 and np.array_equal(few[which], every[which])
     assert np.array_equal(np.delete(few, which, 0), np.delete(poses, which, 0))  # the others keep theirs
+
+
+def test_a_reoptimisation_renders_again_only_the_submaps_whose_nodes_moved(office_data):
+    """A reviewer rejects an accepted loop: the re-optimisation keeps the sub-maps whose nodes the
+    graph moved less than the rerefine limits (2 mm, 0.05 degrees) and renders the others again,
+    each the same bytes as when every sub-map is rendered again; the map they make differs from
+    that one in only a few cells."""
+    from slamdesk import edits
+    from slamdesk.export.occupancy import occupancy_image_of
+    from slamdesk.graph.reoptimise import reoptimise
+    from slamdesk.jobs.context import load_recording_of
+    from slamdesk.slam.submaps import grid_spec
+
+    store = Store(office_data)
+    with store.session() as s:
+        rid = s.scalars(select(m.Recording.id)).one()
+        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
+                         .order_by(m.LoopCandidate.id)).first()
+        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
+        cfg = repo.config_of_recording(s, rid)
+        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
+        _, _, before = repo.latest_trajectory(s, rid)
+        previous = repo.load_submaps(s, rid)
+    store.close()
+    scans = load_recording_of(store, rid, vertical_scans=False).horizontal
+    runs = []
+    for prev in (previous, None):
+        nodes = [n.__class__(**n.__dict__) for n in inputs[0]]
+        runs.append(reoptimise(scans, nodes, *inputs[1:], before, cfg, first=False, previous=prev))
+    part, full = runs
+    assert full.submaps_kept == 0 and 0 < part.submaps_kept < len(part.submaps) == len(full.submaps)
+    old = {(sm.first_scan, sm.last_scan): sm.grid for sm in previous}
+    for a, b in zip(part.submaps, full.submaps):
+        assert (a.first_scan, a.last_scan) == (b.first_scan, b.last_scan)
+        if a.grid is old.get((a.first_scan, a.last_scan)):
+            moved = [np.hypot(*(p.pose[:2] - q.pose[:2])) for p, q in zip(part.nodes, inputs[0])
+                     if a.first_scan <= q.scan_index <= a.last_scan]
+            assert max(moved) <= 0.002
+        else:
+            assert a.grid.tiles.blobs == b.grid.tiles.blobs
+    spec = grid_spec(cfg.map)
+    img_part, _ = occupancy_image_of([sm.grid for sm in part.submaps], spec, cfg.map.occupied_threshold)
+    img_full, _ = occupancy_image_of([sm.grid for sm in full.submaps], spec, cfg.map.occupied_threshold)
+    assert img_part.shape == img_full.shape
+    assert (img_part != img_full).mean() < 0.002, (img_part != img_full).sum()

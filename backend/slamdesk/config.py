@@ -221,7 +221,8 @@ class RefinementConfig(_Section):
     max_turn_deg: float = Field(3.0, gt=0)
     rerefine_min_shift: float = Field(0.002, ge=0, description="m: a re-optimisation (after a review) refines "
                                       "again only the scans its graph moved further than this, or turned more "
-                                      "than rerefine_min_turn_deg; the others keep their refined poses (0: every scan)")
+                                      "than rerefine_min_turn_deg; the others keep their refined poses, and a sub-map whose "
+                                      "nodes all moved less keeps its rendering (0: every scan and sub-map)")
     rerefine_min_turn_deg: float = Field(0.05, ge=0)
 
 

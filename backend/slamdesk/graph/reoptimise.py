@@ -29,6 +29,7 @@ class Reoptimised:
     submaps: list[Submap]
     node_shift_m: np.ndarray  # [len(nodes)] how far each node moved
     refine: RefineStats | None = None
+    submaps_kept: int = 0  # of `submaps`, those kept as they were (their nodes did not move)
 
     def stats(self) -> dict:
         moved = self.node_shift_m
@@ -37,7 +38,7 @@ class Reoptimised:
                "max_node_shift_m": float(moved.max(initial=0.0)),
                "mean_node_shift_m": float(moved.mean()) if len(moved) else 0.0,
                "loops_down_weighted": sum(1 for r in self.graph.residuals if r.kind == "loop" and r.weight < 0.5),
-               "submaps": len(self.submaps)}
+               "submaps": len(self.submaps), "submaps_kept": self.submaps_kept}
         if self.refine is not None:
             out.update(refined_scans=self.refine.refined, refine_median_shift_m=self.refine.median_shift_m,
                        refine_median_turn_deg=self.refine.median_turn_deg)
@@ -56,11 +57,14 @@ def moved_scans(before: np.ndarray, after: np.ndarray, min_shift: float, min_tur
 
 def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], observations: list[LandmarkObservation],
                controls: list[ControlPoint], scan_poses: np.ndarray, cfg: PipelineConfig, first: bool = True,
-               progress: Progress | None = None, windows: ScanWindows | None = None) -> Reoptimised:
+               progress: Progress | None = None, windows: ScanWindows | None = None,
+               previous: list[Submap] | None = None) -> Reoptimised:
     """`first`: the graph's first optimisation, from the SLAM estimate: graduated robustness. A
     re-optimisation starts at the last optimum, where the accepted loops already hold (and a loop
     the reviewer approved is trusted in full). The nodes are moved in place. `windows`: where
-    `scans` holds only the nodes' scans, every scan read a window at a time for the refinement."""
+    `scans` holds only the nodes' scans, every scan read a window at a time for the refinement.
+    `previous`: the sub-maps as rendered at the nodes' poses before; those whose nodes the graph
+    moved less than the refinement's rerefine limits are kept, not rendered again."""
     report = progress or (lambda f, m: None)
     g = cfg.graph
     # a re-optimisation starts at an optimum that a review changed locally: GTSAM's own tolerance
@@ -88,5 +92,10 @@ def reoptimise(scans: ScanStream, nodes: list[Node], edges: list[GraphEdge], obs
     report(0.6, "rendering the sub-maps")
     for n in nodes:
         n.submap_index = None
-    submaps = build_submaps(scans, nodes, cfg.map, lambda f, msg: report(0.6 + 0.35 * f, msg))
-    return Reoptimised(nodes, poses, result, submaps, np.hypot(*(after[:, :2] - before[:, :2]).T), refine)
+    r = cfg.slam.refinement
+    moved = moved_scans(before, after, r.rerefine_min_shift, math.radians(r.rerefine_min_turn_deg))
+    unmoved = set() if moved is None else {n.index for n in nodes} - {nodes[i].index for i in moved}
+    submaps = build_submaps(scans, nodes, cfg.map, lambda f, msg: report(0.6 + 0.35 * f, msg), previous, unmoved)
+    old = {id(sm.grid) for sm in previous or []}
+    return Reoptimised(nodes, poses, result, submaps, np.hypot(*(after[:, :2] - before[:, :2]).T), refine,
+                       sum(id(sm.grid) in old for sm in submaps))

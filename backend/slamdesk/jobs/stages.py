@@ -129,6 +129,7 @@ def stage_optimise(ctx: StageContext) -> None:
             s, ctx.recording_id, cfg.graph.click_sigma, cfg.graph.control_sigma)
         traj, timestamps, poses = repo.latest_trajectory(s, ctx.recording_id)
         version = traj.version + 1
+        previous = repo.load_submaps(s, ctx.recording_id)  # packed: 33 MiB an hour
     if not nodes:
         raise InputError(f"recording {ctx.recording_id}", "has no nodes: run the slam stage first")
     rec = ctx.recording(vertical_scans=False, held_scans=_node_scans(nodes))
@@ -137,7 +138,7 @@ def stage_optimise(ctx: StageContext) -> None:
     windows = load_scan_windows_of(ctx.store, ctx.recording_id)
     try:
         out = reoptimise(rec.horizontal, nodes, edges, observations, controls, poses, cfg, first=version == 1,
-                         progress=ctx.progress, windows=windows)
+                         progress=ctx.progress, windows=windows, previous=previous)
     finally:
         windows.close()
 
