@@ -261,20 +261,27 @@ def test_the_residuals_are_each_edges_error_and_kernel_weight():
             assert r.rotation_deg == pytest.approx(math.degrees(abs(err[2])), abs=1e-9)
 
 
+def _reject_first_loop(s) -> int:
+    """A reviewer rejects the first automatically accepted loop (in session s): the graph moves
+    the scans near it. Returns the recording's id."""
+    from slamdesk import edits
+
+    cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
+                     .order_by(m.LoopCandidate.id)).first()
+    edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
+    return s.scalars(select(m.Recording.id)).one()
+
+
 def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_data):
     """A reviewer rejects an accepted loop: the re-optimisation refines the scans its graph moved
     and leaves the others where their last refinement put them; refining every scan again gives
     the same map (the bench: bench/review_latency.py)."""
-    from slamdesk import edits
     from slamdesk.graph.reoptimise import moved_scans, reoptimise
     from slamdesk.jobs.context import load_recording_of
 
     store = Store(office_data)
     with store.session() as s:
-        rid = s.scalars(select(m.Recording.id)).one()
-        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
-                         .order_by(m.LoopCandidate.id)).first()
-        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
+        rid = _reject_first_loop(s)
         cfg = repo.config_of_recording(s, rid)
         inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
         _, t, before = repo.latest_trajectory(s, rid)
@@ -316,17 +323,13 @@ def test_the_optimise_stage_holding_only_the_nodes_scans_gives_the_same_map(offi
     window at a time for the refinement: the first optimisation and a re-optimisation that
     refines only the scans its graph moved give the poses and sub-maps, bit for bit, of the same
     runs on the whole stream; a scan that is not held is refused by name."""
-    from slamdesk import edits
     from slamdesk.graph.reoptimise import reoptimise
     from slamdesk.jobs.context import load_recording_of
     from slamdesk.store.recordings import load_scan_windows_of
 
     store = Store(office_data)
     with store.session() as s:
-        rid = s.scalars(select(m.Recording.id)).one()
-        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
-                         .order_by(m.LoopCandidate.id)).first()
-        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")  # scans move
+        rid = _reject_first_loop(s)
         cfg = repo.config_of_recording(s, rid)
         inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
         _, t, before = repo.latest_trajectory(s, rid)
@@ -386,7 +389,6 @@ def test_a_reoptimisation_renders_again_only_the_submaps_whose_nodes_moved(offic
     graph moved less than the rerefine limits (2 mm, 0.05 degrees) and renders the others again,
     each the same bytes as when every sub-map is rendered again; the map they make differs from
     that one in only a few cells."""
-    from slamdesk import edits
     from slamdesk.export.occupancy import occupancy_image_of
     from slamdesk.graph.reoptimise import reoptimise
     from slamdesk.jobs.context import load_recording_of
@@ -394,10 +396,7 @@ def test_a_reoptimisation_renders_again_only_the_submaps_whose_nodes_moved(offic
 
     store = Store(office_data)
     with store.session() as s:
-        rid = s.scalars(select(m.Recording.id)).one()
-        cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
-                         .order_by(m.LoopCandidate.id)).first()
-        edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
+        rid = _reject_first_loop(s)
         cfg = repo.config_of_recording(s, rid)
         inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
         _, _, before = repo.latest_trajectory(s, rid)

@@ -24,7 +24,7 @@ import zlib
 from pathlib import Path
 from contextlib import contextmanager
 from dataclasses import replace
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -175,28 +175,26 @@ def _layouts(path: Path, meta: dict, scan_layout, shape: tuple[int, ...]) -> dic
 
 
 def _load_stream(folder: Path, name: str, meta, held: np.ndarray | None = None) -> ScanStream:
-    """The stream; given `held` (sorted scan indices), only those scans' ranges (ScanStream.held)."""
+    """The stream; given `held` (scan indices), only those scans' ranges (ScanStream.held)."""
     path = folder / f"{name}.npz"
     if held is None:
         a = _load_npz(path, ("timestamps", "ranges"))
         return _stream(folder, name, meta, a, a["ranges"], a["ranges"].shape)
-    windows = _stream_windows(folder, name, meta)
+    header, read, close = _stream_rows(folder, name, meta)
     try:
-        n = windows.num_scans
+        n = header.num_scans
         held = np.unique(np.asarray(held, np.int64))
         if len(held) and (held[0] < 0 or held[-1] >= n):
             raise InputError(path, f"has {n} scans; scan {int(held[-1] if held[-1] >= n else held[0])} was asked for")
-        ranges = np.empty((len(held), windows.header.num_beams), windows.header.ranges.dtype)
+        ranges = np.empty((len(held), header.num_beams), header.ranges.dtype)
         step = 4096  # scans decompressed at a time, whichever of them are kept
         for j0 in range(0, int(held[-1]) + 1 if len(held) else 0, step):
             sel = np.flatnonzero((held >= j0) & (held < j0 + step))
             if len(sel):
-                ranges[sel] = windows.read(j0, int(held[sel[-1]]) + 1)[held[sel] - j0]
+                ranges[sel] = read(j0, int(held[sel[-1]]) + 1)[held[sel] - j0]
     finally:
-        windows.close()
-    a = _load_npz(path, ("timestamps", "ranges"), skip=("ranges",))
-    stream = _stream(folder, name, meta, a, np.empty((0, ranges.shape[1]), ranges.dtype), (n, ranges.shape[1]))
-    return replace(stream, ranges=ranges, held=held)
+        close()
+    return replace(header, ranges=ranges, held=held)
 
 
 def read_scan_windows(folder: str | Path, name: str = "horizontal") -> ScanWindows:
@@ -213,13 +211,26 @@ def read_scan_windows(folder: str | Path, name: str = "horizontal") -> ScanWindo
 def _stream_windows(folder: Path, name: str, meta) -> ScanWindows:
     """A stream of the folder as windows read from its file (ScanWindows): only the ranges' header
     is read here; the file is opened once and read forward as the windows move."""
+    header, read, close = _stream_rows(folder, name, meta)
+    return ScanWindows(replace(header, timestamps=header.timestamps[:0], odom_poses=None, scan_layout=None),
+                       header.timestamps, read, close)
+
+
+def _stream_rows(folder: Path, name: str, meta) -> tuple[ScanStream, Callable[[int, int], np.ndarray],
+                                                          Callable[[], None]]:
+    """(the stream checked, every field read but its ranges, which hold no scans; read(j0, j1):
+    scans j0..j1's ranges from the file, read forward; close())."""
     path = folder / f"{name}.npz"
     a = _load_npz(path, ("timestamps", "ranges"), skip=("ranges",))
     try:
         rows = NpzRowWindow(path, "ranges")
     except (ValueError, OSError, EOFError, zlib.error, zipfile.BadZipFile, NotImplementedError) as e:
         raise InputError(path, f"is not a readable .npz file: {e}") from e
-    header = _stream(folder, name, meta, a, np.empty((0, rows.shape[1]), rows.dtype), rows.shape)
+    try:
+        header = _stream(folder, name, meta, a, np.empty((0, rows.shape[1]), rows.dtype), rows.shape)
+    except BaseException:
+        rows.close()
+        raise
 
     def read(j0: int, j1: int) -> np.ndarray:
         try:
@@ -227,8 +238,7 @@ def _stream_windows(folder: Path, name: str, meta) -> ScanWindows:
         except (ValueError, OSError, EOFError, zlib.error) as e:
             raise InputError(path, f"is not a readable .npz file: {e}") from e
 
-    return ScanWindows(replace(header, timestamps=a["timestamps"][:0], odom_poses=None, scan_layout=None),
-                       a["timestamps"], read, rows.close)
+    return header, read, rows.close
 
 
 def _stream(folder: Path, name: str, meta, a: dict, ranges: np.ndarray, shape: tuple[int, ...]) -> ScanStream:
