@@ -261,15 +261,20 @@ def test_the_residuals_are_each_edges_error_and_kernel_weight():
             assert r.rotation_deg == pytest.approx(math.degrees(abs(err[2])), abs=1e-9)
 
 
-def _reject_first_loop(s) -> int:
+def _reject_first_loop(s):
     """A reviewer rejects the first automatically accepted loop (in session s): the graph moves
-    the scans near it. Returns the recording's id."""
+    the scans near it. Returns (the recording's id, its config, the graph's inputs, the latest
+    trajectory's times and poses)."""
     from slamdesk import edits
 
     cand = s.scalars(select(m.LoopCandidate).where(m.LoopCandidate.status == "accepted")
                      .order_by(m.LoopCandidate.id)).first()
     edits.decide_loop(s, cand.id, "reject", "qa-lee", "accepted", "the walls are doubled")
-    return s.scalars(select(m.Recording.id)).one()
+    rid = s.scalars(select(m.Recording.id)).one()
+    cfg = repo.config_of_recording(s, rid)
+    inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
+    _, t, before = repo.latest_trajectory(s, rid)
+    return rid, cfg, inputs, t, before
 
 
 def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_data):
@@ -281,10 +286,7 @@ def test_a_reoptimisation_refines_again_only_the_scans_its_graph_moved(office_da
 
     store = Store(office_data)
     with store.session() as s:
-        rid = _reject_first_loop(s)
-        cfg = repo.config_of_recording(s, rid)
-        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
-        _, t, before = repo.latest_trajectory(s, rid)
+        rid, cfg, inputs, t, before = _reject_first_loop(s)
     rec = load_recording_of(store, rid)
     store.close()
     every = cfg.updated({"slam.refinement.rerefine_min_shift": 0.0, "slam.refinement.rerefine_min_turn_deg": 0.0})
@@ -329,10 +331,7 @@ def test_the_optimise_stage_holding_only_the_nodes_scans_gives_the_same_map(offi
 
     store = Store(office_data)
     with store.session() as s:
-        rid = _reject_first_loop(s)
-        cfg = repo.config_of_recording(s, rid)
-        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
-        _, t, before = repo.latest_trajectory(s, rid)
+        rid, cfg, inputs, t, before = _reject_first_loop(s)
     whole = load_recording_of(store, rid, vertical_scans=False).horizontal
     node_scans = np.array(sorted({n.scan_index for n in inputs[0]}))
     held = load_recording_of(store, rid, vertical_scans=False, held_scans=node_scans).horizontal
@@ -396,10 +395,7 @@ def test_a_reoptimisation_renders_again_only_the_submaps_whose_nodes_moved(offic
 
     store = Store(office_data)
     with store.session() as s:
-        rid = _reject_first_loop(s)
-        cfg = repo.config_of_recording(s, rid)
-        inputs = repo.load_graph_inputs(s, rid, cfg.graph.click_sigma, cfg.graph.control_sigma)
-        _, _, before = repo.latest_trajectory(s, rid)
+        rid, cfg, inputs, _, before = _reject_first_loop(s)
         previous = repo.load_submaps(s, rid)
     store.close()
     scans = load_recording_of(store, rid, vertical_scans=False).horizontal

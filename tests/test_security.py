@@ -92,6 +92,35 @@ def test_1_an_image_link_to_a_file_elsewhere_is_refused(tmp_path):
         read_recording_folder(folder)
 
 
+def test_1_scan_files_linked_elsewhere_are_refused_by_every_reader(tmp_path):
+    """The readers that take a stream a window at a time or only some of its scans (the cloud,
+    loops, optimise and render stages') refuse a scan file that links out of the folder, and an
+    image index naming a file outside it, as the whole reader does."""
+    from dataclasses import replace
+
+    from slamdesk.recording.folder import read_cloud_source, read_scan_windows
+
+    rec = _tiny_recording(tmp_path)
+    folder = write_recording_folder(replace(rec, vertical=rec.horizontal), tmp_path / "rec")
+    secret = tmp_path / "secret.npz"
+    for name in ("horizontal", "vertical"):
+        (folder / f"{name}.npz").rename(secret)
+        (folder / f"{name}.npz").symlink_to(secret)
+        readers = [lambda: read_scan_windows(folder, name)]
+        readers += [lambda: read_recording_folder(folder, held_scans=np.array([0, 3]))] if name == "horizontal" \
+            else [lambda: read_cloud_source(folder)]
+        for read in readers:
+            with pytest.raises(InputError, match="leads outside"):
+                read()
+        (folder / f"{name}.npz").unlink()
+        secret.rename(folder / f"{name}.npz")
+    index = folder / "cameras" / "pano" / "index.csv"
+    index.write_text("timestamp,file\n100.0,img0.png\n101.0,../../secret.txt\n")
+    with pytest.raises(InputError) as e:
+        read_cloud_source(folder)
+    assert e.value.path == str(index) and e.value.line == 3
+
+
 def test_1_a_recording_naming_etc_passwd_never_reaches_the_image_endpoint(client, store, tmp_path):
     folder = write_recording_folder(_tiny_recording(tmp_path), store.path("incoming/rec"))
     (folder / "cameras" / "pano" / "index.csv").write_text("timestamp,file\n100.0,/etc/passwd\n101.0,img1.png\n")

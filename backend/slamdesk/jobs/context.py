@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from typing import Callable, cast
 
+import numpy as np
 from sqlalchemy import CursorResult, update
 
 from ..config import PipelineConfig
@@ -67,7 +68,7 @@ class StageContext:
     def recording_id(self, value: int) -> None:
         self._recording_id = value
 
-    def recording(self, vertical_scans: bool = True, held_scans=None):
+    def recording(self, vertical_scans: bool = True, held_scans: np.ndarray | None = None):
         """The job's recording, read once per stage; vertical_scans=False: without the vertical
         LiDAR's scans, which only the cloud stage uses (the 2D stages need not hold them).
         `held_scans`: only these horizontal scans' ranges (ScanStream.held), read anew."""

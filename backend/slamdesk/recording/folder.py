@@ -186,12 +186,8 @@ def _load_stream(folder: Path, name: str, meta, held: np.ndarray | None = None) 
         held = np.unique(np.asarray(held, np.int64))
         if len(held) and (held[0] < 0 or held[-1] >= n):
             raise InputError(path, f"has {n} scans; scan {int(held[-1] if held[-1] >= n else held[0])} was asked for")
-        ranges = np.empty((len(held), header.num_beams), header.ranges.dtype)
-        step = 4096  # scans decompressed at a time, whichever of them are kept
-        for j0 in range(0, int(held[-1]) + 1 if len(held) else 0, step):
-            sel = np.flatnonzero((held >= j0) & (held < j0 + step))
-            if len(sel):
-                ranges[sel] = read(j0, int(held[sel[-1]]) + 1)[held[sel] - j0]
+        # decompressed 4,096 scans at a time, whichever of them are kept
+        ranges = ScanWindows(header, header.timestamps, read).rows_of(held, 4096)
     finally:
         close()
     return replace(header, ranges=ranges, held=held)

@@ -124,6 +124,19 @@ class ScanWindows:
     def whole(self) -> ScanStream:
         return self.window(0, self.num_scans)
 
+    def rows_of(self, idx: np.ndarray, step: int = 8192) -> np.ndarray:
+        """The ranges [len(idx), B] of the scans idx (ascending), read `step` scans at a time
+        (the scans wanted can lie anywhere along a long stream)."""
+        idx = np.asarray(idx, np.int64)
+        if not (np.diff(idx) > 0).all():
+            raise ValueError("ScanWindows.rows_of: the scans must be in ascending order, each once")
+        out = np.empty((len(idx), self.header.num_beams), self.header.ranges.dtype)
+        for j0 in range(int(idx[0]), int(idx[-1]) + 1, step) if len(idx) else ():
+            sel = np.flatnonzero((idx >= j0) & (idx < j0 + step))
+            if len(sel):
+                out[sel] = self.read(j0, int(idx[sel[-1]]) + 1)[idx[sel] - j0]
+        return out
+
 
 @dataclass
 class Odometry:

@@ -89,15 +89,7 @@ def nodes_in_reach(nodes: list[Node], scan_poses: np.ndarray, mount: np.ndarray,
 
 def _chunk(scans: ScanStream, windows: ScanWindows | None, idx: np.ndarray) -> np.ndarray:
     """The ranges of the scans idx (in order): from `scans` where it holds them all, else read
-    from the stream's windows, REFINE_CHUNK scans at a time (scans a re-optimisation moved can
-    lie anywhere along the survey)."""
+    from the stream's windows, REFINE_CHUNK scans at a time."""
     if windows is None or scans.held is None:
         return scans.scans(idx)
-    if not (np.diff(idx) > 0).all():
-        raise ValueError("refine_scan_poses: the scans to refine must be in order to be read a window at a time")
-    out = np.empty((len(idx), scans.num_beams), scans.ranges.dtype)
-    for j0 in range(int(idx[0]), int(idx[-1]) + 1, REFINE_CHUNK):
-        sel = np.flatnonzero((idx >= j0) & (idx < j0 + REFINE_CHUNK))
-        if len(sel):
-            out[sel] = windows.read(j0, int(idx[sel[-1]]) + 1)[idx[sel] - j0]
-    return out
+    return windows.rows_of(idx, REFINE_CHUNK)
