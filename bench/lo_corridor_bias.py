@@ -1,7 +1,7 @@
 """Why LiDAR odometry stands still in a corridor longer than the range: the scan-to-map match's
 pull back along the corridor, measured with a local map integrated at the *true* poses.
 
-    .venv/bin/python bench/lo_corridor_bias.py [--kernel K] [--symmetric] [--no-extra-beams]
+    .venv/bin/python bench/lo_corridor_bias.py [--kernel K] [--symmetric] [--no-extra-beams] [--chords DEG]
 
 A simulated 100 m corridor (2.4 m wide, three 15 cm door recesses in its first 20 m, 3 cm range
 noise) walked at 1 m/s. At 11 scans between 13 and 33 m: the local map is the scans of the 3 s
@@ -40,6 +40,9 @@ def main() -> None:
     ap.add_argument("--no-turn", action="store_true", help="the climb keeps the true heading")
     ap.add_argument("--noise", type=float, default=0.03, help="m: the laser's range noise")
     ap.add_argument("--every", type=int, default=60, help="scans between the scans tried")
+    ap.add_argument("--chords", type=float, default=90.0, metavar="DEG",
+                    help="the local map joins neighbouring hits along their chord where it meets the beams at more "
+                         "than DEG degrees (matching.chord_min_incidence_deg; default 90: hits alone)")
     a = ap.parse_args()
     L = 100.0
     lower = [(0.0, 0.0)]
@@ -75,7 +78,8 @@ def main() -> None:
             maps.ensure_free(4096)
             maps.FREE, maps.nfree, _ = kernels.integrate_particles(
                 maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift, res, maps.half, s[None],
-                h.ranges[k], ca, sa, 30.0)
+                h.ranges[k], ca, sa, 30.0, 30.0,
+                2.0 if a.chords >= 90 else math.sin(math.radians(a.chords)))
             last = k
         r = h.ranges[K]
         sin_inc, direction = kernels.surface_at_hits(r, ca, sa, GRAZING_CHORD_M, GRAZING_MAX_STEP)

@@ -100,7 +100,7 @@ def test_particles_share_tiles_until_they_write(intel):
     sensors = np.array([[0.3, 0.0, 0.0]])
     maps.FREE, maps.nfree, _ = kernels.integrate_particles(
         maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 256, maps.shift, pf.res, maps.half, sensors,
-        h.ranges[50], pf.cos_all, pf.sin_all, pf.max_free)
+        h.ranges[50], pf.cos_all, pf.sin_all, pf.max_free, pf.max_free, 2.0)
     changed = maps.TAB[0] != maps.TAB[1]
     assert all((maps.TAB[p] == maps.TAB[1]).all() for p in (2, 3))
     assert 0 < changed.sum() and maps.slots - maps.nfree == tiles_of_0 + int(changed.sum())
@@ -576,6 +576,66 @@ def test_a_door_frame_is_more_than_the_noise_of_a_plain_wall():
     assert info["plain"] < 0.3 and info["door"] > 3 * info["plain"]
 
 
+def test_a_far_end_wall_seen_by_beams_far_apart_fixes_the_corridor():
+    """A 2.4 m corridor seen by a 1-degree laser: the end wall 18 m ahead is hit by 7 beams 0.3 m
+    apart, too few for the 0.25 m neighbourhood a surface is fitted to; fitted to the 5 nearest
+    hits within 2 m it is a surface across the corridor, and the scan fixes the motion along
+    it. Without the end wall the corridor is as unconstrained as before."""
+    from slamdesk.slam.information import scan_information, weakest_direction
+
+    a = np.radians(np.linspace(-90, 90, 181))
+    c, s = np.cos(a), np.sin(a)
+    sides = [(-40, 0, 40, 0), (-40, 2.4, 40, 2.4)]
+    info = {}
+    for name, segs in (("end wall", sides + [(18, 0, 18, 2.4)]), ("open", sides)):
+        r = _raycast(segs, (0.0, 1.2), c, s) + np.random.default_rng(5).normal(0, 0.02, len(a))
+        w = weakest_direction(scan_information(np.where(r <= 30, r, np.nan), c, s, np.arange(len(a))))
+        info[name] = (w.information, abs(w.direction[0]))
+    assert info["open"][0] < CFG.slam.matching.weak_information and info["open"][1] > 0.99
+    assert info["end wall"][0] > 3
+
+
+def test_the_maps_join_neighbouring_hits_along_a_surface_and_not_across_an_edge():
+    """A 1-degree scan of a wall 20 m ahead with a gap onto a wall 28 m ahead: the cells between
+    neighbouring hits on each wall are hits too (the chords), the cells between the near wall's
+    last hit and the far wall's first (an edge and what lies behind it) are not; without chords
+    (90 degrees) only the beams' own cells are."""
+    from slamdesk.slam.grid import GridSpec
+    from slamdesk.slam.rbpf import TileMaps
+
+    a = np.radians(np.linspace(-20, 20, 41))
+    c, s = np.cos(a), np.sin(a)
+    r = _raycast([(20, -8, 20, 1.0), (28, 2.0, 28, 12)], (0.0, 0.0), c, s)
+    r = np.where(np.isfinite(r), r, np.nan)
+    hits = {}
+    for deg in (8.0, 90.0):
+        maps = TileMaps(1, GridSpec(0.05, CFG.map.grid_size, 64), slots=512)
+        maps.ensure_covers(-100, -400, 800, 400)
+        maps.ensure_free(2048)
+        sin_ = 2.0 if deg >= 90 else math.sin(math.radians(deg))
+        maps.FREE, maps.nfree, _ = kernels.integrate_particles(
+            maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift, 0.05, maps.half,
+            np.zeros((1, 3)), r, c, s, 30.0, 30.0, sin_)
+        grid = np.zeros((900, 800))
+        for (u, v), sl in np.ndenumerate(maps.TAB[0]):
+            if sl >= 0:
+                ti, tj = u + maps.t0[0], v + maps.t0[1]
+                i0, j0 = ti * maps.n - maps.half + 100, tj * maps.n - maps.half + 400
+                blk = maps.C[sl, :, :, 0]
+                ok = (i0 >= 0) & (j0 >= 0) & (i0 + maps.n <= 900) & (j0 + maps.n <= 800)
+                if ok:
+                    grid[i0:i0 + maps.n, j0:j0 + maps.n] = blk
+        hits[deg] = grid
+    cell = lambda x, y: (int(np.floor(x / 0.05)) + 100, int(np.floor(y / 0.05)) + 400)  # noqa: E731
+    near = [cell(20.0, y) for y in np.arange(-6.9, 0.6, 0.05)]  # along the near wall, between its hits
+    along = np.mean([hits[8.0][i - 1:i + 2, j].max() > 0 for i, j in near])
+    assert along > 0.95, along
+    assert np.mean([hits[90.0][i - 1:i + 2, j].max() > 0 for i, j in near]) < 0.3
+    # the edge: from the near wall's last hit (y < 1) to the far wall's first (y > 2), x 20.5-27.5
+    gap = [cell(x, 1.0 + (x - 20) / 8 * 1.2) for x in np.arange(20.5, 27.5, 0.05)]
+    assert not any(hits[8.0][i - 1:i + 2, j - 1:j + 2].max() > 0 for i, j in gap)
+
+
 def test_weak_stretches_are_runs_of_unfixed_scans_and_failed_updates():
     from slamdesk.config import SlamConfig
     from slamdesk.slam.uncertainty import weak_stretches
@@ -620,14 +680,39 @@ def test_the_odometry_check_keeps_the_wheels_along_a_weak_axis():
     assert (held[:2] - lo[:2]) @ np.array([-d[1], d[0]]) == pytest.approx(0.0, abs=1e-12)
 
 
-def _corridor(L: float, odometry: bool):
-    from slamdesk.recording.simulator.world import Rig, RigPath, Wall, World
+def _corridor(L: float, odometry: bool, laser=None):
+    from slamdesk.recording.simulator.world import LidarModel, Rig, RigPath, Wall, World
 
     lower = [(0.0, 0.0), (4.0, 0.0), (4.0, -0.15), (5.0, -0.15), (5.0, 0.0), (L, 0.0)]  # a door near the start
     return World(name="corridor", walls=[Wall(points=lower), Wall(points=[(L, 0), (L, 2.4)]),
                                          Wall(points=[(L, 2.4), (0, 2.4)]), Wall(points=[(0, 2.4), (0, 0)])],
                  path=RigPath(waypoints=[(2.0, 1.2), (L - 2.0, 1.2)], speed=1.5),
-                 rig=Rig(vertical=None, camera=None, odometry=odometry))
+                 rig=Rig(horizontal=laser or LidarModel(), vertical=None, camera=None, odometry=odometry))
+
+
+def test_a_walk_that_starts_with_the_end_wall_beyond_the_free_range_keeps_its_length():
+    """A plain 40 m corridor walked without odometry with a SICK-like laser (181 beams, 1 degree,
+    80 m): from the start the end wall is 38 m ahead, past the maps' 30 m of free space, and its
+    hits are 0.65 m apart. LiDAR odometry's local maps keep those hits, joined along the wall,
+    so the walk is measured from the first step; matched against hits alone it stood still
+    until the wall came within 30 m (8 m of the walk lost; generated worlds 17 and 38 diverged
+    so). LiDAR odometry keeps the length within 1% (measured 0.05%), the whole slam stage within
+    2% (1.4%: the filter's own maps keep hits to 30 m only, and for the first 8 m see nothing
+    along the corridor)."""
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.recording.simulator.world import LidarModel
+    from slamdesk.slam.mapper import run_slam
+
+    sick = LidarModel(fov_deg=180.0, beams=181, rate_hz=15.0, range_max=80.0, range_noise=0.02)
+    rec = simulate(_corridor(40.0, odometry=False, laser=sick), seed=0)
+    h = rec.horizontal
+    walked = rec.ground_truth.poses[-1, 0] - rec.ground_truth.poses[0, 0]
+    lo = lidar_odometry(h.timestamps, h.ranges, h.angles(), se2.from_matrix(h.T_base_sensor), h.range_max, CFG.slam,
+                        CFG.map, beams=h.match_beams(CFG.slam.matching.max_beams))
+    assert abs(float(np.hypot(*(lo[-1, :2] - lo[0, :2]))) - walked) < 0.01 * walked
+    res = run_slam(rec, CFG)
+    est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
+    assert abs(est - walked) < 0.02 * walked, (est, walked)
 
 
 def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():

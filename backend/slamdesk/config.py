@@ -147,6 +147,10 @@ class MatchConfig(_Section):
     likelihood_sigma: float = Field(0.19, gt=0, description="m; per-beam likelihood exp(-d^2 / 2 sigma^2)")
     null_distance: float = Field(0.7, gt=0, description="an unmatched beam counts as this far off")
     min_matched_fraction: float = Field(0.3, ge=0, le=1, description="below: the match failed, sample odometry")
+    chord_min_incidence_deg: float = Field(
+        8.0, ge=0, le=90, description="the maps the filter and LiDAR odometry match against join two neighbouring "
+        "beams' hits along their chord where it meets the beams at more than this angle (a surface, not an edge "
+        "and what lies behind it); 90: hits alone")
     weak_information: float = Field(
         0.35, ge=0, description="beams: a scan that fixes a direction of motion less than this leaves it "
         "unconstrained (slam/information.py; a plain corridor with 3 cm range noise: ~0.1, a door frame in view: 0.5+)")
@@ -175,6 +179,10 @@ class LidarOdometryConfig(_Section):
     search_gain: float = Field(1.2, description="a searched match replaces the hill climb's if this much better")
     restart_after: int = Field(5, ge=1, description="LiDAR odometry starts its local maps again after this "
                                "many poorly matched scans in a row")
+    max_hit_range: float | None = Field(
+        40.0, gt=0, description="m: LiDAR odometry's local maps keep the hits up to this range or the laser's, "
+        "the lesser (free space up to map.max_free_range's); None: the laser's range. Further off, the local "
+        "map's heading error, weighed by the range, outweighs what a hit fixes (the hospital's halls)")
     max_speed: float = Field(3.0, gt=0, description="m/s: the rig's top speed (walking, pushed, driven slowly)")
     max_turn_rate_deg: float = Field(180.0, gt=0, description="deg/s")
     min_incidence_deg: float = Field(8.0, ge=0, lt=90, description="LiDAR odometry leaves out beams "

@@ -25,6 +25,10 @@ NORMAL_MIN_POINTS = 5
 # a fit whose minor variance is under this fraction of its major one is a line (a wall); a
 # corner or a post spreads both ways
 LINE_FLATNESS = 0.25
+# where the beams are further apart than that neighbourhood allows (1 degree beyond ~6 m), the
+# NORMAL_MIN_POINTS nearest hits within this, if they lie on a line: a far end wall is what fixes
+# how far along a corridor the rig is, and LiDAR odometry matches it
+SPARSE_RADIUS_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,8 @@ def scan_information(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, bea
     in the sensor frame. `ranges`: every beam of the scan (NaN: no return), so that the
     surfaces are fitted to all of its hits; `beams`: the ones matched."""
     ranges = kernels.as_ranges(ranges)
-    normals, flatness = kernels.scan_normals(ranges, cosa, sina, NORMAL_RADIUS_M, NORMAL_MAX_STEP, NORMAL_MIN_POINTS)
+    normals, flatness = kernels.scan_normals(ranges, cosa, sina, NORMAL_RADIUS_M, NORMAL_MAX_STEP, NORMAL_MIN_POINTS,
+                                             SPARSE_RADIUS_M, LINE_FLATNESS)
     beams = np.asarray(beams)
     beams = beams[np.isfinite(flatness[beams])]
     px, py = ranges[beams] * cosa[beams], ranges[beams] * sina[beams]

@@ -656,8 +656,15 @@ def _own_slot(T, ti0, tj0, ti, tj, C, REF, FREE, j, first, stride, block):
 
 @njit(cache=True, fastmath=FASTMATH)
 def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, half, sx, sy, sth, ranges, cosa,
-                   sina, max_free):
-    """One scan ray-cast into one particle's map; returns how many new slots it took (_own_slot)."""
+                   sina, max_free, max_hit, chord_sin):
+    """One scan ray-cast into one particle's map: free space up to `max_free`, the hits up to
+    `max_hit` (>= max_free), and the cells between two neighbouring beams' hits marked along
+    their chord where it meets the beams at an angle whose sine is at least `chord_sin` (> 1:
+    never): a surface, not the gap between an edge and what lies behind it. Hits alone are as
+    far apart as the beams (1 degree: 0.5 m at 30 m), and a later scan's hits, at other points
+    of the same wall, find nothing there but near where an earlier scan's beams fell, i.e. at
+    the earlier pose: the match slides back along the wall. Returns how many new slots it took
+    (_own_slot)."""
     j = 0
     mask = (1 << shift) - 1
     inv_res = 1.0 / res
@@ -665,6 +672,7 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, 
     s = math.sin(sth)
     i0 = int(math.floor(sx * inv_res)) + half
     j0 = int(math.floor(sy * inv_res)) + half
+    last_hit, fx, fy = -2, 0.0, 0.0  # the last beam whose hit was marked, and that hit
     for k in range(ranges.shape[0]):
         r = ranges[k]
         if not (r == r):
@@ -704,7 +712,7 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, 
             if e2 < di:
                 err += di
                 cj += sj
-        if r <= max_free:
+        if r <= max_hit:
             sl, j = _own_slot(T, ti0, tj0, hi >> shift, hj >> shift, C, REF, FREE, j, first, stride, block)
             if sl >= 0:
                 a = hi & mask
@@ -712,13 +720,66 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, 
                 C[sl, a, b, 0] += 1
                 C[sl, a, b, 2] += hx - (hi - half) * res
                 C[sl, a, b, 3] += hy - (hj - half) * res
+        if r <= max_hit:
+            if last_hit == k - 1 and chord_sin <= 1.0:
+                # the beams' angle apart, and the chord between their hits
+                dth = abs(math.atan2(sina[k] * cosa[k - 1] - cosa[k] * sina[k - 1],
+                                     cosa[k] * cosa[k - 1] + sina[k] * sina[k - 1]))
+                chord = math.hypot(hx - fx, hy - fy)
+                if chord * chord_sin <= min(r, ranges[k - 1]) * dth:
+                    j = _mark_chord(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, half, fx, fy, hx,
+                                    hy, j)
+            last_hit, fx, fy = k, hx, hy
+    return j
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _mark_chord(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, half, ax, ay, bx, by, j):
+    """The cells strictly between hits a and b marked as hits, each at the chord's point nearest
+    its centre; returns j (_own_slot)."""
+    mask = (1 << shift) - 1
+    inv_res = 1.0 / res
+    i0 = int(math.floor(ax * inv_res)) + half
+    j0 = int(math.floor(ay * inv_res)) + half
+    i1 = int(math.floor(bx * inv_res)) + half
+    j1 = int(math.floor(by * inv_res)) + half
+    dx, dy = bx - ax, by - ay
+    L2 = dx * dx + dy * dy
+    di = abs(i1 - i0)
+    dj = abs(j1 - j0)
+    si = 1 if i1 > i0 else -1
+    sj = 1 if j1 > j0 else -1
+    err = di - dj
+    ci, cj = i0, j0
+    while True:
+        e2 = 2 * err
+        if e2 > -dj:
+            err -= dj
+            ci += si
+        if e2 < di:
+            err += di
+            cj += sj
+        if ci == i1 and cj == j1:
+            break
+        cx = (ci - half + 0.5) * res
+        cy = (cj - half + 0.5) * res
+        t = min(max(((cx - ax) * dx + (cy - ay) * dy) / L2, 0.0), 1.0) if L2 > 0 else 0.0
+        sl, j = _own_slot(T, ti0, tj0, ci >> shift, cj >> shift, C, REF, FREE, j, first, stride, block)
+        if sl >= 0:
+            a = ci & mask
+            b = cj & mask
+            C[sl, a, b, 0] += 1
+            C[sl, a, b, 2] += ax + t * dx - (ci - half) * res
+            C[sl, a, b, 3] += ay + t * dy - (cj - half) * res
     return j
 
 
 @njit(cache=True, parallel=True)
 def integrate_particles(TAB, ti0, tj0, C, REF, FREE, nfree, block, shift, res, half, sensors, ranges, cosa,
-                        sina, max_free):
-    """Ray-cast one scan into every particle's map, in parallel (each particle p at sensors[p]).
+                        sina, max_free, max_hit, chord_sin):
+    """Ray-cast one scan into every particle's map, in parallel (each particle p at sensors[p]):
+    free space up to `max_free`, the hits up to `max_hit`, neighbouring hits joined where their
+    chord is a surface (`chord_sin`, _integrate_one).
 
     Particle p draws new tiles from its own share of the free list's last P * block entries
     (every P-th, _own_slot); shared tiles are copied by every particle that writes to them. Afterwards the reference counts are recounted from the
@@ -730,7 +791,7 @@ def integrate_particles(TAB, ti0, tj0, C, REF, FREE, nfree, block, shift, res, h
     for p in prange(P):
         # FREE ends with the lowest free slots (recount): particle p's j-th is FREE[nfree - 1 - p - P j]
         taken = _integrate_one(TAB[p], ti0, tj0, C, REF, FREE, nfree - 1 - p, P, block, shift, res, half,
-                               sensors[p, 0], sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free)
+                               sensors[p, 0], sensors[p, 1], sensors[p, 2], ranges, cosa, sina, max_free, max_hit, chord_sin)
         exhausted[p] = taken == block
     FREE, nfree = recount(TAB, REF, C.shape[0])
     return FREE, nfree, exhausted.any()
@@ -965,11 +1026,13 @@ def surface_at_hits(ranges, cosa, sina, min_chord, max_step):
 
 
 @njit(cache=True)
-def scan_normals(ranges, cosa, sina, radius, max_step, min_points):
+def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius, sparse_max_flatness):
     """The surface at each hit from the scan's own hits around it: the principal axes of the
     hits within `radius` (consecutive beams, at most `max_step` either side, the run stopping
-    at the first hit further away). Returns (normals [n, 2], the minor over the major variance
-    [n]) in the sensor frame; NaN where no return or fewer than `min_points` hits.
+    at the first hit further away); where fewer than `min_points` lie within it, the nearest
+    within `sparse_radius` if they lie on a line (flatness under `sparse_max_flatness`). Returns
+    (normals [n, 2], the minor over the major variance [n]) in the sensor frame; NaN where no
+    return or no fit.
 
     A fit over all the hits within ~0.25 m averages out the range noise that tilts a chord
     between two hits (surface_at_hits): along a plain wall the chords' tilts add up to as much
@@ -1008,8 +1071,40 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points):
                 sxy += x * y
                 syy += y * y
                 m += 1
-        if m < min_points:
-            continue
+        sparse = m < min_points
+        if sparse:
+            # too few hits within `radius` (beams far apart at this range): the `min_points` nearest
+            # by beam within `sparse_radius`, taken as a surface only if they lie on a line (fewer, a
+            # wall's last beams, would let one or two beams decide that a far wall fixes the pose)
+            sx = px
+            sy = py
+            sxx = px * px
+            sxy = px * py
+            syy = py * py
+            m = 1
+            half = min_points // 2
+            for side in (-1, 1):
+                got = 0
+                for j in range(1, max_step + 1):
+                    q = k + side * j
+                    if q < 0 or q >= n or got == half:
+                        break
+                    rq = ranges[q]
+                    if not (rq == rq):
+                        continue
+                    x = rq * cosa[q]
+                    y = rq * sina[q]
+                    if (x - px) * (x - px) + (y - py) * (y - py) > sparse_radius * sparse_radius:
+                        break
+                    sx += x
+                    sy += y
+                    sxx += x * x
+                    sxy += x * y
+                    syy += y * y
+                    m += 1
+                    got += 1
+            if m < min_points:
+                continue
         cx = sx / m
         cy = sy / m
         vxx = sxx / m - cx * cx
@@ -1028,8 +1123,11 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points):
         else:
             ux = 0.0
             uy = 1.0
+        f = max(l2, 0.0) / max(l1, 1e-12)
+        if sparse and f >= sparse_max_flatness:
+            continue
         nn = math.sqrt(ux * ux + uy * uy)
         normals[k, 0] = ux / nn
         normals[k, 1] = uy / nn
-        flatness[k] = max(l2, 0.0) / max(l1, 1e-12)
+        flatness[k] = f
     return normals, flatness

@@ -17,7 +17,7 @@ from ..config import FilterConfig, LidarOdometryConfig, MapConfig, MatchConfig, 
 from .. import se2
 from . import kernels
 from .grid import GridSpec
-from .rbpf import TileMaps
+from .rbpf import TileMaps, chord_sine
 from .uncertainty import scan_weak_direction
 
 # a surface's direction at a hit: the chord to a neighbouring hit this far away (3 cm range
@@ -99,6 +99,11 @@ class LidarOdometry:
         self.spec = GridSpec(res, map_cfg.grid_size, FilterConfig().tile_size if tile_size is None else tile_size)
         self.maps = TileMaps(2, self.spec, slots=1024)
         self.max_free = min(map_cfg.max_free_range, range_max)
+        # Its local maps keep the hits beyond the free range too (lidar_odometry.max_hit_range): a
+        # corridor's end wall 32 m ahead is what fixes how far along the rig walks, and a walk
+        # that starts there, without it, stands still in the local map until the corridor ends.
+        self.max_hit = max(self.max_free, range_max if cfg.max_hit_range is None else min(cfg.max_hit_range, range_max))
+        self.chord_sin = chord_sine(matching)
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
         self.idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / matching.max_beams)))) \
             if beams is None else np.asarray(beams, np.int64)
@@ -123,14 +128,14 @@ class LidarOdometry:
         maps, res = self.maps, self.res
         sensor = se2.compose(pose, self.mount)
         c = self.spec.cell_of(sensor[None, :2])[0]
-        reach = int(self.max_free / res) + 2
+        reach = int(self.max_hit / res) + 2
         maps.ensure_covers(c[0] - reach, c[1] - reach, c[0] + reach, c[1] + reach)
         maps.ensure_free(2 * 2048)
         live = 2 if self.started[1] else 1  # integrate into map 0, and into map 1 once it has started
         sensors = np.repeat(sensor[None], live, axis=0)
         maps.FREE, maps.nfree, _ = kernels.integrate_particles(
             maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, 2048, maps.shift,
-            res, maps.half, sensors, ranges, self.cos_all, self.sin_all, self.max_free)
+            res, maps.half, sensors, ranges, self.cos_all, self.sin_all, self.max_free, self.max_hit, self.chord_sin)
         for m in range(live):
             self.scans_in[m] += 1
         if not self.started[1] and self.scans_in[0] >= self.cfg.local_map_scans // 2:
@@ -146,17 +151,17 @@ class LidarOdometry:
         maps = self.maps
         return kernels.TileMap(maps.TAB[self.active], *maps.t0, maps.C, maps.shift, self.res, maps.half)
 
-    def _matchable(self, ranges: np.ndarray) -> kernels.Beams:
-        """The beams to match and their ranges. Beams grazing their surface are left out: a wall
-        seen at a grazing angle is hit at points far apart, and matched against a map of earlier
-        scans' hits such beams score best where they repeat an earlier scan's beams, i.e. at the
-        earlier pose: along a long wall that pulls the match back and stalls the odometry."""
+    def _matchable(self, ranges: np.ndarray, reach: float) -> kernels.Beams:
+        """The beams to match and their ranges, up to `reach`. Beams grazing their surface are
+        left out: a wall seen at a grazing angle is hit at points far apart, and matched against a
+        map of earlier scans' hits such beams score best where they repeat an earlier scan's beams,
+        i.e. at the earlier pose: along a long wall that pulls the match back and stalls the odometry."""
         sin_inc, direction = kernels.surface_at_hits(ranges, self.cos_all, self.sin_all, GRAZING_CHORD_M,
                                                      GRAZING_MAX_STEP)
         direction[sin_inc < self.min_sin_inc] = np.nan
         use = with_weak_direction_held(self.idx, direction, self.cfg.weak_direction_ratio, len(self.idx))
         r = ranges[use]
-        r = np.where(r <= self.max_free, r, np.nan).astype(r.dtype)  # beyond the local map's hits: unmatchable
+        r = np.where(r <= reach, r, np.nan).astype(r.dtype)
         return kernels.Beams(r, self.cos_all[use], self.sin_all[use])
 
     def _climb(self, beams, prev, reach, turn, start, lstep=None, astep=None, coarse=False):
@@ -262,12 +267,12 @@ class LidarOdometry:
         if math.hypot(track.velocity[0], track.velocity[1]) > reach or abs(track.velocity[2]) > turn:
             track.velocity = np.zeros(3)
         pred = se2.compose(prev, track.velocity)
-        beams = self._matchable(scan)
+        beams = self._matchable(scan, self.max_hit)
         valid = int(np.isfinite(beams.ranges).sum())
         if valid < 3:
             return pred
         base, matched = self._match(beams, prev, pred, reach, turn)
-        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self.idx, self.max_free) \
+        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self.idx, self.max_hit) \
             if cfg.weak_axis_from_prediction else None
         weak = w is not None and w.information < matching.weak_information
         if w is not None and weak and len(track.recent) >= cfg.hold_min_scans:

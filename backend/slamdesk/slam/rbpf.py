@@ -416,7 +416,7 @@ class ParticleFilter:
         maps.ensure_free(self.P * block)
         maps.FREE, maps.nfree, exhausted = kernels.integrate_particles(
             maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, block, maps.shift,
-            self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free)
+            self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free, self.max_free, chord_sine(self.matching))
         if exhausted:
             self.stats.blocks_exhausted += 1
         self.stats.peak_slots_used = max(self.stats.peak_slots_used, maps.used)
@@ -647,6 +647,13 @@ def fused_motion(odo: np.ndarray, check: np.ndarray, update_idx: np.ndarray, fro
     for k in range(1, len(odo)):
         out[k] = se2.compose(out[k - 1], inc[k - 1])
     return out
+
+
+def chord_sine(matching: MatchConfig) -> float:
+    """The kernels' `chord_sin` for the maps matched against (matching.chord_min_incidence_deg;
+    2: no chords)."""
+    deg = matching.chord_min_incidence_deg
+    return 2.0 if deg >= 90 else math.sin(math.radians(deg))
 
 
 def hold_weak_axis(u_check: np.ndarray, u: np.ndarray, direction: np.ndarray) -> np.ndarray:
