@@ -1073,6 +1073,13 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius
                 m += 1
         sparse = m < min_points
         if sparse:
+            # only where the beams themselves are too far apart for `radius` (head on, fewer than
+            # min_points within it); hits far apart because the surface is seen at a grazing angle
+            # stay unfitted: they do not say where along it the rig is
+            q = k + 1 if k + 1 < n else k - 1
+            step = abs(math.atan2(sina[q] * cosa[k] - cosa[q] * sina[k], cosa[q] * cosa[k] + sina[q] * sina[k]))
+            if r * step * (min_points - 1) <= 2 * radius:
+                continue
             # too few hits within `radius` (beams far apart at this range): the `min_points` nearest
             # by beam within `sparse_radius`, taken as a surface only if they lie on a line (fewer, a
             # wall's last beams, would let one or two beams decide that a far wall fixes the pose)
