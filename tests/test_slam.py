@@ -736,13 +736,36 @@ def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
     assert res.stats["edges_fused_with_wheels"] > 10
 
 
+def test_lidar_odometry_keeps_walking_when_a_far_wall_comes_into_range():
+    """The 70 m plain corridor without odometry: LiDAR odometry holds the walker's velocity where
+    no end wall is in range, and where the end wall comes into range (30 m ahead) the scan looks
+    fixed along the corridor, but the wall is not yet in the local map. Counted as fixed, the
+    match there followed its own prediction and slid back 34 cm in four scans (generated world 5
+    did so in both of its corridors at each lap). The scan's information is now that of the
+    beams that found the local map: over every quarter of a second the rig moves on by more than
+    half of what it walked (measured: at least 0.73 of it; before, 0.16), and the length is
+    within 1% (measured 0.57%; 1.2% before)."""
+    from slamdesk.recording.model import interpolate_poses
+    from slamdesk.recording.simulator.sim import simulate
+
+    rec = simulate(_corridor(70.0, odometry=False), seed=0)
+    h = rec.horizontal
+    lo = lidar_odometry(h.timestamps, h.ranges, h.angles(), se2.from_matrix(h.T_base_sensor), h.range_max, CFG.slam,
+                        CFG.map, beams=h.match_beams(CFG.slam.matching.max_beams))
+    along = np.array([se2.between(lo[0], p)[0] for p in lo])
+    truth = interpolate_poses(rec.ground_truth.timestamps, rec.ground_truth.poses, h.timestamps)[:, 0]
+    w = int(round(0.25 / float(np.median(np.diff(h.timestamps)))))
+    ratio = (along[w:] - along[:-w]) / (truth[w:] - truth[:-w])
+    assert ratio.min() > 0.5, (ratio.argmin(), ratio.min())
+    walked = rec.ground_truth.poses[-1, 0] - rec.ground_truth.poses[0, 0]
+    assert abs(float(np.hypot(*(lo[-1, :2] - lo[0, :2]))) - walked) < 0.01 * walked
+
+
 def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     """A 70 m plain corridor walked without odometry (the laser's 30 m never reaches both ends):
     the slam stage flags the stretch where no end is in range, and only around there; and
-    LiDAR odometry keeps the walker's velocity along it (it used to stall there: 52% short).
-    Since the maps join neighbouring hits and sparse far hits are fitted (commit a81697a) the
-    walk comes out 2.5% short, under 2% before: bound 3% (issue 16's note; without the chords
-    34% short)."""
+    LiDAR odometry keeps the walker's velocity along it (it used to stall there: 52% short); the
+    slam stage's length within 2% (measured 1.3%)."""
     from slamdesk.config import PipelineConfig
     from slamdesk.recording.simulator.sim import simulate
     from slamdesk.slam.mapper import run_slam
@@ -763,7 +786,7 @@ def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     assert not flagged[x > L - 10].any()
     walked = x[-1] - x[0]
     est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
-    assert abs(est - walked) < 0.03 * walked, (est, walked)
+    assert abs(est - walked) < 0.02 * walked, (est, walked)
 
 
 def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():

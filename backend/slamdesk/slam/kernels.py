@@ -193,6 +193,21 @@ def score_pose(tm, px, py, pth, beams, lik):
     For each beam: its distance to the surface that the hits in the (2k+1)^2 window around
     its endpoint make (_surface_near). Returns (score, loglik, matched).
     """
+    return _score_beams(tm, px, py, pth, beams, lik, np.empty(0, np.bool_))
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def beams_on_surfaces(tm, px, py, pth, beams, lik):
+    """Which of a scan's beams, at a sensor pose, end near a surface of the map (bool per beam;
+    False for no return): the beams that count in its match."""
+    on = np.zeros(beams[0].shape[0], np.bool_)
+    _score_beams(tm, px, py, pth, beams, lik, on)
+    return on
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _score_beams(tm, px, py, pth, beams, lik, on):
+    """score_pose's loop; `on` (empty, or one per beam) gets whether each beam found a surface."""
     T, ti0, tj0, C, shift, res, half = tm
     ranges, cosa, sina = beams
     occ_thr, kernel, sigma2_score, sigma2_lik, null_lik = lik
@@ -207,6 +222,7 @@ def score_pose(tm, px, py, pth, beams, lik):
     lti = -1
     ltj = -1
     lsl = -1
+    keep = on.shape[0] > 0
     for k in range(ranges.shape[0]):
         r = ranges[k]
         if not (r == r):  # NaN: no return
@@ -219,6 +235,8 @@ def score_pose(tm, px, py, pth, beams, lik):
             score += math.exp(-best / sigma2_score)
             loglik += -best / sigma2_lik
             matched += 1
+            if keep:
+                on[k] = True
         else:
             loglik += null_lik
     return score, loglik, matched

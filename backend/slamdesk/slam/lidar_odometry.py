@@ -211,6 +211,18 @@ class LidarOdometry:
                 matched, base = mt2, b2
         return base, matched
 
+    def _on_map(self, scan: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """The beams (of `idx`) that end on a surface of the local map at `base`: what the scan
+        fixes is what it matched. A far wall that has just come into range is in the scan but not
+        yet in the local map; counted, it made the scan look fixed along a corridor while the
+        match there still followed the prediction, and a step that slid back fed the velocity."""
+        idx = self.idx
+        r = np.where(scan[idx] <= self.max_hit, scan[idx], np.nan).astype(scan.dtype)
+        sensor = se2.compose(base, self.mount)
+        on = kernels.beams_on_surfaces(self._tiles(), sensor[0], sensor[1], sensor[2],
+                                       kernels.Beams(r, self.cos_all[idx], self.sin_all[idx]), self.lik)
+        return idx[on]
+
     def _hold_weak_axis(self, base: np.ndarray, pred: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """`base` with its translation along `direction` (sensor frame; the one the scan does not
         fix) taken from `pred`: there the match has nothing to go by but the local map's own
@@ -272,7 +284,7 @@ class LidarOdometry:
         if valid < 3:
             return pred
         base, matched = self._match(beams, prev, pred, reach, turn)
-        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self.idx, self.max_hit) \
+        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self._on_map(scan, base), self.max_hit) \
             if cfg.weak_axis_from_prediction else None
         weak = w is not None and w.information < matching.weak_information
         if w is not None and weak and len(track.recent) >= cfg.hold_min_scans:
