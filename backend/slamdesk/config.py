@@ -120,9 +120,10 @@ class FilterConfig(_Section):
         0.2, ge=0, description="with wheel odometry as the motion, particles are drawn with this share of the "
         "proposal's standard deviation (docs/slam.md)")
     weak_axis_from_odometry: bool = Field(
-        True, description="with wheel odometry: along the direction a scan leaves unfixed (matching.weak_information), "
-        "the filter keeps the wheels' motion, in its check against LiDAR odometry and in every particle's "
-        "match (both slide there, towards where the map's scans were taken)")
+        True, description="along the direction a scan leaves unfixed (matching.weak_information) the filter keeps "
+        "the motion source's motion (the wheels', in its check against LiDAR odometry too; or LiDAR odometry's, "
+        "which holds the walk's velocity there) in every particle's match (a match slides there, towards where "
+        "the map's scans were taken)")
 
 
 class MatchConfig(_Section):

@@ -738,7 +738,6 @@ def _integrate_one(T, ti0, tj0, C, REF, FREE, first, stride, block, shift, res, 
                 C[sl, a, b, 0] += 1
                 C[sl, a, b, 2] += hx - (hi - half) * res
                 C[sl, a, b, 3] += hy - (hj - half) * res
-        if r <= max_hit:
             if last_hit == k - 1 and chord_sin <= 1.0:
                 # the beams' angle apart, and the chord between their hits
                 dth = abs(math.atan2(sina[k] * cosa[k - 1] - cosa[k] * sina[k - 1],

@@ -40,7 +40,7 @@ class FilterStats:
     match_failures: int = 0
     rescued: int = 0
     checked_motion_chosen: int = 0
-    weak_axis_held: int = 0  # updates whose LiDAR-odometry check took the wheels' motion along a weak axis
+    weak_axis_held: int = 0  # updates that kept the motion source along the axis their scan left unfixed
     pool_slots: int = 0
     peak_slots_used: int = 0
     blocks_exhausted: int = 0
@@ -476,10 +476,11 @@ class ParticleFilter:
         by the scans, and LiDAR odometry that slid where the scans say little is overruled by
         the wheels.
 
-        `weak`: the direction (sensor frame) that this scan leaves unfixed, where u is wheel
-        odometry. Along it the scan cannot say where the rig is, and a match there slides
-        towards where the map's scans were taken (docs/slam.md): u_check and every particle's
-        match keep the prediction's component along it, the scan corrects the rest."""
+        `weak`: the direction (sensor frame) that this scan leaves unfixed. Along it the scan
+        cannot say where the rig is, and a match there slides towards where the map's scans
+        were taken (docs/slam.md): u_check and every particle's match keep the prediction's
+        component along it (the wheels, or LiDAR odometry, which holds the walk's velocity
+        there), the scan corrects the rest."""
         cfg, matching = self.cfg, self.matching
         maps = self.maps
         ranges = kernels.as_ranges(ranges)
@@ -676,7 +677,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     """Run the filter over a recording. `odo` [N, 3] is the motion source (odometry or LiDAR
     odometry) at every scan; `check` [N, 3], optional, a second one (LiDAR odometry beside wheel
     odometry) tried wherever the two differ (ParticleFilter.update). `wheels`: odo is wheel
-    odometry, which holds along the directions a scan leaves unfixed (filter.weak_axis_from_odometry).
+    odometry. Along the directions a scan leaves unfixed odo holds (filter.weak_axis_from_odometry).
     `live(tile maps, particle, path, scan, N, phase)` (path: a function giving the base poses so
     far), with each progress report: a look at the best particle's map and path so far.
     Returns (pose for every scan [N, 3], the filter)."""
@@ -693,7 +694,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
         if math.hypot(u[0], u[1]) >= cfg.filter.update_min_translation or abs(u[2]) >= min_rot:
             if np.isfinite(ranges[k]).sum() >= 3:
                 weak = None
-                if wheels and cfg.filter.weak_axis_from_odometry:
+                if cfg.filter.weak_axis_from_odometry:
                     w = scan_weak_direction(ranges[k], pf.cos_all, pf.sin_all, pf.match_idx, pf.max_free)
                     if w is not None and w.information < cfg.matching.weak_information:
                         weak = w.direction
