@@ -26,8 +26,9 @@ NORMAL_MIN_POINTS = 5
 # corner or a post spreads both ways
 LINE_FLATNESS = 0.25
 # where the beams are further apart than that neighbourhood allows (1 degree beyond ~6 m), the
-# NORMAL_MIN_POINTS nearest hits within this, if they lie on a line: a far end wall is what fixes
-# how far along a corridor the rig is, and LiDAR odometry matches it
+# NORMAL_MIN_POINTS nearest hits within this, if they lie on a line (scan_information's `sparse`):
+# a far end wall is what fixes how far along a corridor the rig is, and LiDAR odometry, whose
+# local maps keep the hits to 40 m, matches it
 SPARSE_RADIUS_M = 2.0
 
 
@@ -38,13 +39,15 @@ class WeakDirection:
     direction: np.ndarray  # unit 2-vector in the frame the points were given in
 
 
-def scan_information(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, beams: np.ndarray) -> np.ndarray:
+def scan_information(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, beams: np.ndarray,
+                     sparse: bool = True) -> np.ndarray:
     """The 3x3 information over (x, y, theta) of the sensor pose that the hits of `beams` give,
     in the sensor frame. `ranges`: every beam of the scan (NaN: no return), so that the
-    surfaces are fitted to all of its hits; `beams`: the ones matched."""
+    surfaces are fitted to all of its hits; `beams`: the ones matched; `sparse`: surfaces fitted
+    to hits as far apart as SPARSE_RADIUS_M too."""
     ranges = kernels.as_ranges(ranges)
     normals, flatness = kernels.scan_normals(ranges, cosa, sina, NORMAL_RADIUS_M, NORMAL_MAX_STEP, NORMAL_MIN_POINTS,
-                                             SPARSE_RADIUS_M, LINE_FLATNESS)
+                                             SPARSE_RADIUS_M if sparse else 0.0, LINE_FLATNESS)
     beams = np.asarray(beams)
     beams = beams[np.isfinite(flatness[beams])]
     px, py = ranges[beams] * cosa[beams], ranges[beams] * sina[beams]

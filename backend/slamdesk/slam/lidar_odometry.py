@@ -284,8 +284,8 @@ class LidarOdometry:
         if valid < 3:
             return pred
         base, matched = self._match(beams, prev, pred, reach, turn)
-        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self._on_map(scan, base), self.max_hit) \
-            if cfg.weak_axis_from_prediction else None
+        w = scan_weak_direction(scan, self.cos_all, self.sin_all, self._on_map(scan, base), self.max_hit,
+                                sparse=True) if cfg.weak_axis_from_prediction else None
         weak = w is not None and w.information < matching.weak_information
         if w is not None and weak and len(track.recent) >= cfg.hold_min_scans:
             v = moving_velocity(track.recent)
