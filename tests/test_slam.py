@@ -766,7 +766,7 @@ def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     the slam stage flags the stretch where no end is in range, and only around there; and
     LiDAR odometry keeps the walker's velocity along it (it used to stall there: 52% short), and
     so does the filter (its matches keep LiDAR odometry's motion along the corridor where the
-    scan leaves it unfixed): the length within 1.5% (measured 0.92%; 1.3% with the filter's
+    scan leaves it unfixed): the length within 1% (measured 0.66%; 1.3% with the filter's
     matches free along it)."""
     from slamdesk.config import PipelineConfig
     from slamdesk.recording.simulator.sim import simulate
@@ -788,7 +788,7 @@ def test_a_corridor_longer_than_the_range_is_flagged(tmp_path):
     assert not flagged[x > L - 10].any()
     walked = x[-1] - x[0]
     est = float(np.hypot(*(res.poses[-1, :2] - res.poses[0, :2])))
-    assert abs(est - walked) < 0.015 * walked, (est, walked)
+    assert abs(est - walked) < 0.01 * walked, (est, walked)
 
 
 def test_the_parallel_climb_is_the_same_climb_and_the_tile_count_is_exact():
