@@ -416,7 +416,8 @@ class ParticleFilter:
         maps.ensure_free(self.P * block)
         maps.FREE, maps.nfree, exhausted = kernels.integrate_particles(
             maps.TAB, *maps.t0, maps.C, maps.REF, maps.FREE, maps.nfree, block, maps.shift,
-            self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free, self.max_free, chord_sine(self.matching))
+            self.res, maps.half, sensor, ranges, self.cos_all, self.sin_all, self.max_free, self.max_free,
+            2.0 if self.wheels and not self.cfg.chords_with_wheels else chord_sine(self.matching))
         if exhausted:
             self.stats.blocks_exhausted += 1
         self.stats.peak_slots_used = max(self.stats.peak_slots_used, maps.used)
