@@ -595,6 +595,27 @@ def test_a_far_end_wall_seen_by_beams_far_apart_fixes_the_corridor():
     assert info["end wall"][0] > 3
 
 
+def test_with_wheels_the_particles_maps_keep_the_hits_alone():
+    """With wheel odometry the filter's maps do not join neighbouring hits
+    (slam.filter.chords_with_wheels: the wheels hold the motion along a corridor, and the chords
+    cut corners: generated worlds 1006 and 1008 mapped better without them); without wheels
+    they do. A 1-degree scan of a wall 20 m ahead: its 41 hits alone, or the wall between them."""
+    from slamdesk.slam.rbpf import ParticleFilter
+
+    a = np.radians(np.linspace(-20, 20, 41))
+    r = _raycast([(20, -8, 20, 8)], (0.0, 0.0), np.cos(a), np.sin(a))
+    r = np.where(np.isfinite(r), r, np.nan)
+    cells = {}
+    for wheels in (False, True):
+        pf = ParticleFilter(CFG.slam.filter.model_copy(update={"particles": 1}), CFG.slam.matching, CFG.map, a,
+                            np.zeros(3), 30.0, 0, None, wheels)
+        pf.start(0, r)
+        C = pf.maps.C
+        cells[wheels] = sum(int((C[sl, :, :, 0] > 0).sum()) for sl in pf.maps.TAB[0].ravel() if sl >= 0)
+    assert cells[True] <= 41 + 2, cells
+    assert cells[False] > 4 * cells[True], cells
+
+
 def test_the_maps_join_neighbouring_hits_along_a_surface_and_not_across_an_edge():
     """A 1-degree scan of a wall 20 m ahead with a gap onto a wall 28 m ahead: the cells between
     neighbouring hits on each wall are hits too (the chords), the cells between the near wall's
