@@ -122,8 +122,8 @@ class FilterConfig(_Section):
     chords_with_wheels: bool = Field(
         False, description="with wheel odometry as the motion, the particles' maps join neighbouring hits along "
         "their chord too (matching.chord_min_incidence_deg). Off: the wheels hold the motion along a corridor where "
-        "the chords let a far, sparsely hit wall do it, and the chords cost accuracy elsewhere (they cut the "
-        "corners between two beams; generated worlds 1006 and 1008: docs/slam.md, \"Far walls\")")
+        "the chords let a far, sparsely hit wall do it, and the chords cost accuracy elsewhere (generated worlds "
+        "1006 and 1008: docs/slam.md, \"Far walls\")")
     weak_axis_from_odometry: bool = Field(
         True, description="along the direction a scan leaves unfixed (matching.weak_information) the filter keeps "
         "the motion source's motion (the wheels', in its check against LiDAR odometry too; or LiDAR odometry's, "
