@@ -597,9 +597,8 @@ def test_a_far_end_wall_seen_by_beams_far_apart_fixes_the_corridor():
 
 def test_with_wheels_the_particles_maps_keep_the_hits_alone():
     """With wheel odometry the filter's maps do not join neighbouring hits
-    (slam.filter.chords_with_wheels: the wheels hold the motion along a corridor, and the chords
-    cut corners: generated worlds 1006 and 1008 mapped better without them); without wheels
-    they do. A 1-degree scan of a wall 20 m ahead: its 41 hits alone, or the wall between them."""
+    (slam.filter.chords_with_wheels: the wheels hold the motion along a corridor, and generated
+    worlds 1006 and 1008 mapped better without the chords); without wheels they do. A 1-degree scan of a wall 20 m ahead: its 41 hits alone, or the wall between them."""
     from slamdesk.slam.rbpf import ParticleFilter
 
     a = np.radians(np.linspace(-20, 20, 41))

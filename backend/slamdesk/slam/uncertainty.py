@@ -43,9 +43,8 @@ def scan_weak_direction(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, 
     `max_free` left out as the matchers leave them; None with fewer than 3 returns. `sparse`:
     with surfaces fitted to hits far apart (information.SPARSE_RADIUS_M), for LiDAR odometry,
     whose local maps keep far walls. Not for the filter, the weak stretches or the loops: on
-    generated world 1008 (a SICK at 0.5 degrees, wheels) they left no scan weak, the filter's
-    matches slid where its wheels had held them (1-second error 1.06 -> 1.45 cm RMS) and its
-    spans went from 3.0 to 6.9 cm at worst."""
+    generated world 1008 (a SICK at 0.5 degrees, wheels) they left no scan weak and the filter's
+    matches slid where its wheels had held them (1-second error 1.06 -> 1.45 cm RMS)."""
     r = np.where(ranges <= max_free, ranges, np.nan)
     if np.isfinite(r[beams]).sum() < 3:
         return None
