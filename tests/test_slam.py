@@ -595,6 +595,27 @@ def test_a_far_end_wall_seen_by_beams_far_apart_fixes_the_corridor():
     assert info["end wall"][0] > 3
 
 
+def test_an_end_wall_hit_by_three_beams_fixes_the_corridor():
+    """A 1.8 m corridor seen by a 1-degree laser, the end wall 31 m ahead: 3 hits on it, 0.54 m
+    apart. The middle one, fitted to its two neighbours, fixes the motion along the corridor (one
+    beam's worth); its neighbours, the wall's last hits, fix nothing, nor does a wall 0.9 m wide
+    there (one hit). With 5 hits needed for a fit, as before, the 3 fixed nothing."""
+    from slamdesk.slam.information import scan_information, weakest_direction
+
+    a = np.radians(np.linspace(-90, 90, 181))
+    c, s = np.cos(a), np.sin(a)
+    sides = [(-40, 0, 40, 0), (-40, 1.8, 40, 1.8)]
+    info = {}
+    for name, segs in (("3 hits", sides + [(31, 0, 31, 1.8)]), ("1 hit", sides + [(31, 0.45, 31, 1.35)]),
+                       ("open", sides)):
+        r = _raycast(segs, (0.0, 0.9), c, s) + np.random.default_rng(5).normal(0, 0.02, len(a))
+        info[name] = weakest_direction(scan_information(np.where(r <= 80, r, np.nan), c, s, np.arange(len(a))))
+    weak = CFG.slam.matching.weak_information
+    assert info["open"].information < weak and abs(info["open"].direction[0]) > 0.99
+    assert info["1 hit"].information < weak
+    assert 0.8 < info["3 hits"].information < 1.5
+
+
 def test_with_wheels_the_particles_maps_keep_the_hits_alone():
     """With wheel odometry the filter's maps do not join neighbouring hits
     (slam.filter.chords_with_wheels: the wheels hold the motion along a corridor, and generated

@@ -26,10 +26,14 @@ NORMAL_MIN_POINTS = 5
 # corner or a post spreads both ways
 LINE_FLATNESS = 0.25
 # where the beams are further apart than that neighbourhood allows (1 degree beyond ~6 m), the
-# NORMAL_MIN_POINTS nearest hits within this, if they lie on a line (scan_information's `sparse`):
+# SPARSE_MIN_POINTS nearest hits within this, if they lie on a line (scan_information's `sparse`):
 # a far end wall is what fixes how far along a corridor the rig is, and LiDAR odometry, whose
-# local maps keep the hits to 40 m, matches it
+# local maps keep the hits to 40 m, matches it. Three, the fewest a line can be told by: a 1-degree
+# laser puts 3 hits on a 1.8 m end wall 31 m ahead, and with 5 needed the wall fixed nothing
+# (generated world 1014, a SICK at 1 degree: LiDAR odometry held the last second's mean velocity,
+# the start from standing still in it, and fell 35 cm a second short)
 SPARSE_RADIUS_M = 2.0
+SPARSE_MIN_POINTS = 3
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,8 @@ def scan_information(ranges: np.ndarray, cosa: np.ndarray, sina: np.ndarray, bea
     to hits as far apart as SPARSE_RADIUS_M too."""
     ranges = kernels.as_ranges(ranges)
     normals, flatness = kernels.scan_normals(ranges, cosa, sina, NORMAL_RADIUS_M, NORMAL_MAX_STEP, NORMAL_MIN_POINTS,
-                                             SPARSE_RADIUS_M if sparse else 0.0, LINE_FLATNESS)
+                                             SPARSE_RADIUS_M if sparse else 0.0, LINE_FLATNESS,
+                                             SPARSE_MIN_POINTS)
     beams = np.asarray(beams)
     beams = beams[np.isfinite(flatness[beams])]
     px, py = ranges[beams] * cosa[beams], ranges[beams] * sina[beams]

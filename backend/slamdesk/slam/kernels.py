@@ -1043,11 +1043,13 @@ def surface_at_hits(ranges, cosa, sina, min_chord, max_step):
 
 
 @njit(cache=True)
-def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius, sparse_max_flatness):
+def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius, sparse_max_flatness,
+                 sparse_min_points):
     """The surface at each hit from the scan's own hits around it: the principal axes of the
     hits within `radius` (consecutive beams, at most `max_step` either side, the run stopping
-    at the first hit further away); where fewer than `min_points` lie within it, the nearest
-    within `sparse_radius` if they lie on a line (flatness under `sparse_max_flatness`). Returns
+    at the first hit further away); where fewer than `min_points` lie within it, the
+    `sparse_min_points` nearest within `sparse_radius` (as many either side) if they lie on a
+    line (flatness under `sparse_max_flatness`). Returns
     (normals [n, 2], the minor over the major variance [n]) in the sensor frame; NaN where no
     return or no fit.
 
@@ -1097,16 +1099,16 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius
             step = abs(math.atan2(sina[q] * cosa[k] - cosa[q] * sina[k], cosa[q] * cosa[k] + sina[q] * sina[k]))
             if r * step * (min_points - 1) <= 2 * radius:
                 continue
-            # too few hits within `radius` (beams far apart at this range): the `min_points` nearest
-            # by beam within `sparse_radius`, taken as a surface only if they lie on a line (fewer, a
-            # wall's last beams, would let one or two beams decide that a far wall fixes the pose)
+            # too few hits within `radius` (beams far apart at this range): the `sparse_min_points`
+            # nearest by beam within `sparse_radius`, as many on either side, taken as a surface only
+            # if they lie on a line: a wall's last beam, with no neighbour on one side, stays unfitted
             sx = px
             sy = py
             sxx = px * px
             sxy = px * py
             syy = py * py
             m = 1
-            half = min_points // 2
+            half = sparse_min_points // 2
             for side in (-1, 1):
                 got = 0
                 for j in range(1, max_step + 1):
@@ -1127,7 +1129,7 @@ def scan_normals(ranges, cosa, sina, radius, max_step, min_points, sparse_radius
                     syy += y * y
                     m += 1
                     got += 1
-            if m < min_points:
+            if m < sparse_min_points:
                 continue
         cx = sx / m
         cy = sy / m
