@@ -986,32 +986,3 @@ def test_with_wheel_odometry_the_particles_are_drawn_narrower():
     ratio = spread[True] / spread[False]
     assert abs(ratio - cfg.slam.filter.proposal_spread_wheels) < 0.05, spread
     assert spread[False] > 0.004, spread  # the grid's own spread along the corridor
-
-
-def test_refinement_keeps_the_graph_along_a_corridor_the_scans_leave_unfixed():
-    """refinement.keep_weak_axis: in a plain 70 m corridor, scans started 4 cm along and 3 cm
-    across from their true poses are refined against the map of the true nodes. Across, the
-    walls bring them back; along, where the scans leave the motion unfixed (the end walls past
-    the 30 m free range), the climb's step is noise and is taken back out: those scans keep the
-    4 cm the graph gave them, within 2 mm (the weak direction's own tilt). Without it, a step
-    along the corridor goes up to the refinement's 15 cm limit (measured: 13.8 cm)."""
-    from slamdesk.recording.model import interpolate_poses
-    from slamdesk.recording.simulator.sim import simulate
-    from slamdesk.slam.refine import refine_scan_poses
-    from slamdesk.slam.result import Node
-
-    rec = simulate(_corridor(70.0, odometry=True), seed=0)
-    h = rec.horizontal
-    truth = interpolate_poses(rec.ground_truth.timestamps, rec.ground_truth.poses, h.timestamps)
-    nodes = [Node(i, k, float(h.timestamps[k]), truth[k]) for i, k in enumerate(range(0, len(truth), 10))]
-    start = truth.copy()
-    start[:, 0] += 0.04
-    start[:, 1] += 0.03
-    mid = np.abs(truth[:, 0] - 35.0) < 3.0  # end walls 32 m and more away
-    cfg = CFG.slam.refinement
-    kept, _ = refine_scan_poses(h, nodes, start, cfg, CFG.slam.matching, CFG.map)
-    free, _ = refine_scan_poses(h, nodes, start, cfg.updated({"keep_weak_axis": False}), CFG.slam.matching, CFG.map)
-    along = kept[mid, 0] - truth[mid, 0]
-    assert np.all(np.abs(along - 0.04) < 2e-3), along
-    assert np.abs(kept[mid, 1] - truth[mid, 1]).max() < 0.01
-    assert np.abs(free[mid, 0] - truth[mid, 0] - 0.04).max() > 0.05  # measured: 13.8 cm

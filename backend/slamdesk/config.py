@@ -233,10 +233,6 @@ class RefinementConfig(_Section):
     min_matched: float = Field(0.5, ge=0, le=1, description="below: the scan keeps its pose")
     max_shift: float = Field(0.15, gt=0, description="m: a refinement moving a scan further is refused")
     max_turn_deg: float = Field(3.0, gt=0)
-    keep_weak_axis: bool = Field(
-        True, description="along the direction a scan leaves unfixed (matching.weak_information) a refined scan "
-        "keeps the graph's position: the map's score is flat there, and the climb's step along it is noise "
-        "(generated world 1010's plain corridor: scans 5 cm apart along it, one to the next)")
     rerefine_min_shift: float = Field(0.002, ge=0, description="m: a re-optimisation (after a review) refines "
                                       "again only the scans its graph moved further than this, or turned more "
                                       "than rerefine_min_turn_deg; the others keep their refined poses, and a sub-map whose "

@@ -18,7 +18,6 @@ from ..recording.model import ScanStream, ScanWindows
 from .. import se2
 from .matcher import ScanMatcher
 from .result import Node
-from .uncertainty import scan_weak_direction
 
 
 # scans hill-climbed per call: enough for both cores, and an hour's ranges are never copied
@@ -56,10 +55,7 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, c
     refined, matched = np.empty_like(start), np.empty(len(which))
     for a in range(0, len(which), REFINE_CHUNK):  # each scan alone: a chunk's ranges at a time
         c = slice(a, a + REFINE_CHUNK)
-        chunk = _chunk(scans, windows, which[c])
-        refined[c], matched[c] = matcher.refine(chunk, start[c])
-        if cfg.keep_weak_axis:
-            refined[c] = _keep_weak_axis(start[c], refined[c], chunk, scans, mount, matching, map_cfg)
+        refined[c], matched[c] = matcher.refine(_chunk(scans, windows, which[c]), start[c])
     d = se2.between(start, refined)
     shift = np.hypot(d[:, 0], d[:, 1])
     turn = np.abs(d[:, 2])
@@ -69,26 +65,6 @@ def refine_scan_poses(scans: ScanStream, nodes: list[Node], poses: np.ndarray, c
     stats = RefineStats(len(poses), int(ok.sum()), float(np.median(shift[ok])) if ok.any() else 0.0,
                         float(np.degrees(np.median(turn[ok]))) if ok.any() else 0.0)
     return out, stats
-
-
-def _keep_weak_axis(start: np.ndarray, refined: np.ndarray, ranges: np.ndarray, scans: ScanStream,
-                    mount: np.ndarray, matching: MatchConfig, map_cfg: MapConfig) -> np.ndarray:
-    """`refined` with each scan's step along the direction it leaves unfixed taken back out
-    (refinement.keep_weak_axis)."""
-    out = refined.copy()
-    angles = scans.angles()
-    cosa, sina = np.cos(angles), np.sin(angles)
-    beams = scans.match_beams(matching.max_beams)
-    max_free = min(map_cfg.max_free_range, scans.range_max)
-    for k in range(len(start)):
-        w = scan_weak_direction(ranges[k], cosa, sina, beams, max_free)
-        if w is None or w.information >= matching.weak_information:
-            continue
-        a = start[k, 2] + mount[2]  # the weak direction is the sensor's
-        u = np.array([math.cos(a) * w.direction[0] - math.sin(a) * w.direction[1],
-                      math.sin(a) * w.direction[0] + math.cos(a) * w.direction[1]])
-        out[k, :2] -= np.dot(refined[k, :2] - start[k, :2], u) * u
-    return out
 
 
 def nodes_in_reach(nodes: list[Node], scan_poses: np.ndarray, mount: np.ndarray, reach: float) -> list[Node]:
