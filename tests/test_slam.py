@@ -391,6 +391,59 @@ def test_where_the_scans_left_an_axis_unfixed_the_edge_takes_the_wheels_length()
     assert np.all(np.linalg.eigvalsh(fused[1].information - alone[1].information) > 0)
 
 
+def test_where_the_filter_jumps_sideways_back_onto_its_map_the_edges_take_the_wheels_and_the_loop_spreads_it():
+    """keyframes.sideways_jumps: over a lap of a 10 m square the filter's estimate creeps 12 cm
+    north; coming back along the first side it sheds them sideways in three updates, where the
+    wheels went straight on (generated world 1010: 11 cm in a metre). Those edges, and none away
+    from the jump, take the wheels' motion across the heading (along it and in heading they stay
+    the filter's), and a loop between the two passes of the first side is spread over the lap.
+    With the jump kept in the edges the loop agrees with it and the graph has nothing to spread:
+    the nodes' worst error stays at 12.7 cm; without it, 7.3 cm (the edges' loose heading bends
+    the square a little)."""
+    from slamdesk.graph.pose_graph import GraphEdge, optimise
+    from slamdesk.slam.keyframes import odometry_edges, sideways_jumps, wheel_disagreement
+    from slamdesk.slam.result import Node
+
+    rng = np.random.default_rng(5)
+    side, lap = 40, 160  # 0.25 m a step, a quarter turn at each corner; then 3 m along the first side again
+    steps = np.array([[0.25, 0.0, (math.pi / 2 if (k + 1) % side == 0 and k < lap else 0.0)] for k in range(lap + 12)])
+
+    def chain(d):
+        p = np.zeros((len(d) + 1, 3))
+        for k in range(len(d)):
+            p[k + 1] = se2.compose(p[k], d[k])
+        return p
+
+    truth = chain(steps)
+    noise = np.c_[rng.normal(0, 0.001, len(steps)), rng.normal(0, 0.0005, len(steps)), rng.normal(0, 0.0003, len(steps))]
+    wheels = chain(steps + noise)
+    creep = np.r_[np.linspace(0.0, 0.12, lap + 2), [0.08, 0.04], np.zeros(len(truth) - lap - 4)]
+    filt = truth + np.c_[rng.normal(0, 0.001, len(truth)), creep + rng.normal(0, 0.001, len(truth)),
+                         rng.normal(0, 0.0003, len(truth))]
+    nodes = [Node(i, i, float(i), q) for i, q in enumerate(filt)]
+    spread = wheel_disagreement(nodes, wheels, CFG.slam.filter)
+    assert spread <= CFG.slam.keyframes.wheels_max_disagreement
+    jumps = sideways_jumps(nodes, wheels, CFG.slam.filter, spread)
+    assert jumps[lap + 1:lap + 4].all() and not jumps[:lap - 6].any() and not jumps[lap + 10:].any(), np.where(jumps)[0]
+    edges = odometry_edges(nodes, CFG.slam.keyframes, wheels=wheels, wheel_model=CFG.slam.filter, jumps=jumps)
+    kept = odometry_edges(nodes, CFG.slam.keyframes, wheels=wheels, wheel_model=CFG.slam.filter)
+    j = lap + 2
+    assert edges[j].delta[1] == pytest.approx(se2.between(wheels[j], wheels[j + 1])[1], abs=1e-12)
+    assert edges[j].delta[[0, 2]] == pytest.approx(kept[j].delta[[0, 2]], abs=1e-12)
+    assert edges[10].delta == pytest.approx(kept[10].delta, abs=1e-12)
+    a, b = 8, lap + 8
+    loop = GraphEdge(a, b, se2.between(truth[a], truth[b]), np.diag([1e4, 1e4, 1e4]), "loop")
+
+    def worst(es):
+        g = [GraphEdge(e.node_from, e.node_to, e.delta, e.information) for e in es] + [loop]
+        out = optimise({n.index: n.pose for n in nodes}, g)
+        p = np.array([out.poses[n.index] for n in nodes])
+        return float(np.max(np.hypot(*(p[:, :2] - truth[:, :2]).T)))
+
+    before, after = worst(kept), worst(edges)
+    assert before > 0.10 and after < 0.65 * before, (before, after)  # measured: 12.7 -> 7.3 cm
+
+
 def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     """keyframes.wheel_disagreement: wheels with millimetres of noise a step pass; wheels 2%
     long (a worn tyre: a metre apart they differ by 2 cm, ten metres apart by 20 cm) and

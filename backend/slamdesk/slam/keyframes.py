@@ -48,7 +48,8 @@ def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: KeyframeConfig) ->
 
 def odometry_edges(nodes: list[Node], cfg: KeyframeConfig, motion: np.ndarray | None = None,
                    mean_where: np.ndarray | None = None, weak_axes: list[np.ndarray | None] | None = None,
-                   wheels: np.ndarray | None = None, wheel_model: FilterConfig | None = None) -> list[OdometryEdge]:
+                   wheels: np.ndarray | None = None, wheel_model: FilterConfig | None = None,
+                   jumps: np.ndarray | None = None) -> list[OdometryEdge]:
     """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
     [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
     (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
@@ -59,12 +60,19 @@ def odometry_edges(nodes: list[Node], cfg: KeyframeConfig, motion: np.ndarray | 
     an edge is fused with the wheels' relative motion under the filter's motion model
     (`wheel_model`: fuse_with_wheels): along the axis the scans left unfixed, the wheels measured the motion.
     Elsewhere the edge stays the scans' own: there the filter is as often more precise than
-    the wheels as less (docs/slam.md)."""
+    the wheels as less (docs/slam.md). Where `jumps` [len(nodes) - 1] (sideways_jumps) holds, the
+    edge's motion across the rig's heading is the wheels': there the filter jumped sideways back
+    onto its map of an earlier pass, a loop's correction, which the graph spreads over the loop
+    only if the edge leaves it out."""
     if wheels is not None and wheel_model is None:
         raise ValueError("odometry_edges: the wheels need the motion model they are weighed by (wheel_model)")
+    if jumps is not None and wheels is None:
+        raise ValueError("odometry_edges: where the filter jumped the edges take the wheels' motion (wheels)")
     edges = []
     for i, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
         d = se2.between(a.pose, b.pose)
+        if jumps is not None and wheels is not None and jumps[i]:
+            d = np.array([d[0], se2.between(wheels[a.scan_index], wheels[b.scan_index])[1], d[2]])
         if motion is not None:
             m = se2.between(motion[a.scan_index], motion[b.scan_index])
             if mean_where is None:
@@ -110,6 +118,31 @@ def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, model: FilterConfi
                 z.append([(math.hypot(f[0], f[1]) - math.hypot(w[0], w[1])) ** 2 / v[0]])
         if z:
             out = max(out, float(np.max(np.median(np.array(z), axis=0))) / 0.455)
+    return out
+
+
+def sideways_jumps(nodes: list[Node], wheels: np.ndarray, model: FilterConfig, spread: float, window: int = 4,
+                   gate: float = 5.0) -> np.ndarray:
+    """The edges between consecutive nodes [len(nodes) - 1] inside a stretch of `window` edges
+    over which the nodes moved sideways (across the first one's heading) more than `gate` sigma
+    away from the wheels (`wheels` [N, 3], at every scan), sigma being the wheels' own spread
+    about the filter: `spread` (wheel_disagreement) times the motion model's variance (`model`).
+    Wheels do not slip sideways, so there it is the filter that jumped: coming back to a place it
+    mapped before, it matches its scans against that map, and the error it gathered since goes
+    into a few updates (world 1010: 11 cm sideways in a metre, where the wheels went straight).
+    Along the motion and in heading the two part for other reasons (a tyre's scale, the filter
+    catching up along a corridor: world 1000), so only across it."""
+    ks = [n.scan_index for n in nodes]
+    out = np.zeros(max(len(nodes) - 1, 0), bool)
+    if len(nodes) <= window or spread <= 0:
+        return out
+    var = np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), model)[1] ** 2 for a, b in zip(ks[:-1], ks[1:])])
+    cum = np.r_[0.0, np.cumsum(var)]
+    for i in range(len(nodes) - window):
+        f = se2.between(nodes[i].pose, nodes[i + window].pose)
+        w = se2.between(wheels[ks[i]], wheels[ks[i + window]])
+        if abs(se2.between(w, f)[1]) > gate * math.sqrt(spread * (cum[i + window] - cum[i])):
+            out[i:i + window] = True
     return out
 
 

@@ -8,7 +8,7 @@ from ..config import PipelineConfig
 from ..errors import InputError
 from ..recording.model import Recording, odometry_at_scans
 from .. import se2
-from .keyframes import motion_agrees, odometry_edges, select_nodes, wheel_disagreement
+from .keyframes import motion_agrees, odometry_edges, select_nodes, sideways_jumps, wheel_disagreement
 from .lidar_odometry import LidarOdometry
 from .passthrough import odometry_passthrough
 from .rbpf import run_filter
@@ -89,13 +89,17 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # a motion or mean edge holds the wheels already.
     # Only wheels that track the filter well inside their model's width are trusted with it:
     # the 20 generated worlds with wheels 0.018-0.115 of its variance; FR079's 1.17, Intel's 2.22.
-    wheels = None
+    wheels = jumps = None
     if cfg.slam.keyframes.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
         run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam.filter), 4)
         if run_stats["wheel_disagreement"] <= cfg.slam.keyframes.wheels_max_disagreement:
             wheels = odo
+            if cfg.slam.keyframes.jump_gate_sigma > 0:
+                jumps = sideways_jumps(nodes, odo, cfg.slam.filter, run_stats["wheel_disagreement"],
+                                       cfg.slam.keyframes.jump_window, cfg.slam.keyframes.jump_gate_sigma)
+                run_stats["edges_where_the_filter_jumped_sideways"] = int(jumps.sum())
     edges = odometry_edges(nodes, cfg.slam.keyframes, None if source == "filter" else odo, agree, weak_axes, wheels,
-                           cfg.slam.filter)
+                           cfg.slam.filter, jumps)
     run_stats["edges_fused_with_wheels"] = 0 if wheels is None else sum(a is not None for a in weak_axes)
     run_stats["edges_weak_along_an_axis"] = sum(a is not None for a in weak_axes)
     res = SlamResult(f"rbpf+{motion}", h.timestamps.copy(), poses, nodes, edges)
