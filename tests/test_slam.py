@@ -828,6 +828,8 @@ def test_a_corridor_longer_than_the_range_with_odometry_keeps_its_length():
     # the simulated wheels track the filter, so the graph's edges along the corridor carry them too
     assert res.stats["wheel_disagreement"] < CFG.slam.keyframes.wheels_max_disagreement
     assert res.stats["edges_fused_with_wheels"] > 10
+    # a straight walk has no jump back onto an earlier pass: no edge takes the wheels' sideways motion
+    assert res.stats["edges_where_the_filter_jumped_sideways"] == 0
 
 
 def test_lidar_odometry_keeps_walking_when_a_far_wall_comes_into_range():

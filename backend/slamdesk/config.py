@@ -261,11 +261,10 @@ class KeyframeConfig(_Section):
         "motion by at most this share of the motion model's variance (keyframes.wheel_disagreement; 1: as "
         "much as the model allows)")
     jump_gate_sigma: float = Field(
-        0.0, ge=0, description="with the wheels in the edges (wheels_max_disagreement): inside a stretch of "
+        5.0, ge=0, description="with the wheels in the edges (wheels_max_disagreement): inside a stretch of "
         "jump_window edges where the filter moved sideways more than this many of the wheels' own sigmas away from "
         "them, the edges take the wheels' motion across the heading: the filter jumped back onto its map of an "
-        "earlier pass, and the graph spreads that over the loop only without it (keyframes.sideways_jumps); 0: never, "
-        "the default until it is judged on every generated world with wheels (5 is the one measured: docs/slam.md)")
+        "earlier pass, and the graph spreads that over the loop only without it (keyframes.sideways_jumps); 0: never")
     jump_window: int = Field(4, ge=1, description="... edges (about a metre)")
     edge_window_m: float = Field(5.0, gt=0, description="mean edges: the stretch over which the two must agree")
     edge_max_disagreement: float = Field(0.01, ge=0, description="mean edges: more disagreement than this "

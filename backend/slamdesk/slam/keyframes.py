@@ -94,6 +94,15 @@ def odometry_edges(nodes: list[Node], cfg: KeyframeConfig, motion: np.ndarray | 
     return edges
 
 
+def _wheel_variance_so_far(nodes: list[Node], wheels: np.ndarray, model: FilterConfig) -> np.ndarray:
+    """The motion model's variance of the wheels' motion (along, across, heading) summed from the
+    first node to each [len(nodes), 3]: a window's variance is the difference of two rows."""
+    ks = [n.scan_index for n in nodes]
+    var = np.square(np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), model)
+                              for a, b in zip(ks[:-1], ks[1:])]).reshape(-1, 3))
+    return np.vstack([np.zeros(3), np.cumsum(var, axis=0)])
+
+
 def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, model: FilterConfig, short: int = 4,
                        long: int = 40) -> float:
     """How far the wheels' motion strays from the nodes', in units of the motion model's
@@ -103,8 +112,7 @@ def wheel_disagreement(nodes: list[Node], wheels: np.ndarray, model: FilterConfi
     model's variance, divided by the median of a unit chi-square (0.455), so that wheels erring
     as the model says give 1; returns the largest. 0 with fewer than `short` edges."""
     ks = [n.scan_index for n in nodes]
-    var = np.square(np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), model) for a, b in zip(ks[:-1], ks[1:])]))
-    cum = np.vstack([np.zeros(3), np.cumsum(var, axis=0)]) if len(ks) > 1 else np.zeros((1, 3))
+    cum = _wheel_variance_so_far(nodes, wheels, model)
     out = 0.0
     for window in (short, long):
         z = []
@@ -136,8 +144,7 @@ def sideways_jumps(nodes: list[Node], wheels: np.ndarray, model: FilterConfig, s
     out = np.zeros(max(len(nodes) - 1, 0), bool)
     if len(nodes) <= window or spread <= 0:
         return out
-    var = np.array([motion_sigmas(se2.between(wheels[a], wheels[b]), model)[1] ** 2 for a, b in zip(ks[:-1], ks[1:])])
-    cum = np.r_[0.0, np.cumsum(var)]
+    cum = _wheel_variance_so_far(nodes, wheels, model)[:, 1]
     for i in range(len(nodes) - window):
         f = se2.between(nodes[i].pose, nodes[i + window].pose)
         w = se2.between(wheels[ks[i]], wheels[ks[i + window]])

@@ -91,11 +91,12 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # the 20 generated worlds with wheels 0.018-0.115 of its variance; FR079's 1.17, Intel's 2.22.
     wheels = jumps = None
     if cfg.slam.keyframes.edges_with_wheels and motion != "lidar-odometry" and source == "filter":
-        run_stats["wheel_disagreement"] = round(wheel_disagreement(nodes, odo, cfg.slam.filter), 4)
-        if run_stats["wheel_disagreement"] <= cfg.slam.keyframes.wheels_max_disagreement:
+        spread = wheel_disagreement(nodes, odo, cfg.slam.filter)
+        run_stats["wheel_disagreement"] = round(spread, 4)
+        if spread <= cfg.slam.keyframes.wheels_max_disagreement:
             wheels = odo
             if cfg.slam.keyframes.jump_gate_sigma > 0:
-                jumps = sideways_jumps(nodes, odo, cfg.slam.filter, run_stats["wheel_disagreement"],
+                jumps = sideways_jumps(nodes, odo, cfg.slam.filter, spread,
                                        cfg.slam.keyframes.jump_window, cfg.slam.keyframes.jump_gate_sigma)
                 run_stats["edges_where_the_filter_jumped_sideways"] = int(jumps.sum())
     edges = odometry_edges(nodes, cfg.slam.keyframes, None if source == "filter" else odo, agree, weak_axes, wheels,
