@@ -444,6 +444,27 @@ def test_where_the_filter_jumps_sideways_back_onto_its_map_the_edges_take_the_wh
     assert before > 0.10 and after < 0.65 * before, (before, after)  # measured: 12.7 -> 7.3 cm
 
 
+def test_a_check_faster_than_the_rig_ever_moves_is_refused_and_wheels_that_lose_their_sign_are_not():
+    """rbpf.check_too_fast (filter.check_max_speed_ratio): tuning world 2's LiDAR odometry slid
+    53 cm in two scans while the wheels turned on the spot; its wheels' top speed is 8 cm a scan.
+    That check is refused; one that reverses the wheels' motion (FR079's wheels lose their sign),
+    one that moves while the wheels stall, and one at the walk's pace are kept."""
+    from slamdesk.slam.rbpf import check_too_fast, wheels_top_step
+
+    steps = np.r_[np.full(150, 0.081), np.zeros(30), np.full(150, 0.05)]  # 1.2 m/s at 15 Hz, a stop, slower
+    wheels = np.c_[np.cumsum(steps), np.zeros(len(steps)), np.zeros(len(steps))]
+    top = wheels_top_step(wheels)
+    assert top == pytest.approx(0.081, abs=1e-9)
+    turn, slid = np.array([0.0, 0.0, math.radians(16)]), np.array([0.399, 0.347, math.radians(16)])
+    assert check_too_fast(turn, slid, top, 2, 2.0)
+    assert not check_too_fast(turn, slid, top, 2, 0.0)  # 0: never refused
+    walk = np.array([0.5, 0.0, 0.0])
+    assert not check_too_fast(walk, -walk, top, 6, 2.0)  # the wheels' sign lost
+    assert not check_too_fast(np.zeros(3), np.array([0.16, 0.0, 0.0]), top, 2, 2.0)  # the wheels stalled
+    assert not check_too_fast(walk, np.array([0.55, 0.04, 0.0]), top, 6, 2.0)
+    assert wheels_top_step(wheels[:5]) == 0.0
+
+
 def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     """keyframes.wheel_disagreement: wheels with millimetres of noise a step pass; wheels 2%
     long (a worn tyre: a metre apart they differ by 2 cm, ten metres apart by 20 cm) and

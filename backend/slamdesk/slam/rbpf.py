@@ -40,6 +40,7 @@ class FilterStats:
     match_failures: int = 0
     rescued: int = 0
     checked_motion_chosen: int = 0
+    check_too_fast: int = 0  # updates whose LiDAR-odometry check moved faster than the rig (filter.check_max_speed_ratio)
     weak_axis_held: int = 0  # updates that kept the motion source along the axis their scan left unfixed
     pool_slots: int = 0
     peak_slots_used: int = 0
@@ -658,6 +659,25 @@ def chord_sine(matching: MatchConfig) -> float:
     return 2.0 if deg >= 90 else math.sin(math.radians(deg))
 
 
+def wheels_top_step(wheels: np.ndarray, window: int = 10) -> float:
+    """The wheels' top speed, in metres a scan: their largest translation over `window`
+    consecutive scans [N, 3], divided by it (a scan's own step would be noisy)."""
+    if len(wheels) <= window:
+        return 0.0
+    return float(np.max(np.hypot(*(wheels[window:, :2] - wheels[:-window, :2]).T))) / window
+
+
+def check_too_fast(u: np.ndarray, u_check: np.ndarray, top_step: float, scans: int, ratio: float) -> bool:
+    """Did the check `u_check` move more than `ratio` times the wheels' motion `u` or their top
+    speed over the same `scans` (wheels_top_step), whichever is more? Wheels that lose their
+    sign, slip or lag move no faster than the rig does, so their check stays within it; a
+    LiDAR odometry that slid along a wall does not (tuning world 2: 53 cm in two scans, where
+    the wheels' top is 8 cm a scan)."""
+    if ratio <= 0 or top_step <= 0:
+        return False
+    return math.hypot(u_check[0], u_check[1]) > ratio * max(top_step * scans, math.hypot(u[0], u[1]))
+
+
 def hold_weak_axis(u_check: np.ndarray, u: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """u_check with its translation along `direction` (a unit vector in the motions' frame)
     taken from u: where the scan does not fix the position along a direction, neither does
@@ -690,6 +710,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     last = first
     min_rot = math.radians(cfg.filter.update_min_rotation_deg)
     step = max(1, N // 200)
+    top_step = wheels_top_step(odo) if check is not None and wheels else 0.0
     for k in range(first + 1, N):
         u = se2.between(odo[last], odo[k])
         if math.hypot(u[0], u[1]) >= cfg.filter.update_min_translation or abs(u[2]) >= min_rot:
@@ -699,7 +720,12 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
                     w = scan_weak_direction(ranges[k], pf.cos_all, pf.sin_all, pf.match_idx, pf.max_free)
                     if w is not None and w.information < cfg.matching.weak_information:
                         weak = w.direction
-                pf.update(k, ranges[k], u, None if check is None else se2.between(check[last], check[k]), weak)
+                u_check = None if check is None else se2.between(check[last], check[k])
+                if u_check is not None and check_too_fast(u, u_check, top_step, k - last,
+                                                          cfg.filter.check_max_speed_ratio):
+                    pf.stats.check_too_fast += 1
+                    u_check = None
+                pf.update(k, ranges[k], u, u_check, weak)
                 last = k
         if k % step == 0:
             if progress:
