@@ -465,6 +465,33 @@ def test_a_check_faster_than_the_rig_ever_moves_is_refused_and_wheels_that_lose_
     assert wheels_top_step(wheels[:5]) == 0.0
 
 
+def test_the_filter_matches_from_the_wheels_alone_where_its_check_slid():
+    """A room walked with wheels, checked by a LiDAR odometry that slides 0.5 m in one scan as the
+    rig turns at the first corner: with the defaults (filter.check_max_speed_ratio = 2) that one
+    update is matched from the wheels alone and the path stays on the truth; every other update
+    of the walk keeps its check."""
+    from slamdesk.recording.simulator.sim import simulate
+    from slamdesk.recording.simulator.world import LidarModel, Rig, RigPath, Wall, World
+
+    sick = LidarModel(fov_deg=180.0, beams=181, rate_hz=15.0, range_max=30.0, range_noise=0.02)
+    world = World(name="room", walls=[Wall(points=[(0, 0), (12, 0), (12, 6), (0, 6), (0, 0)]),
+                                      Wall(points=[(4, 2), (4, 3)]), Wall(points=[(8, 4), (9, 4)])],
+                  path=RigPath(waypoints=[(2, 1.5), (10, 1.5), (10, 4.5), (2, 4.5), (2, 1.5)], speed=1.2),
+                  rig=Rig(horizontal=sick, vertical=None, camera=None, odometry=True))
+    rec = simulate(world, seed=0)
+    h, truth = rec.horizontal, rec.ground_truth.poses
+    turn = int(np.argmax(np.abs(np.diff(np.unwrap(truth[:, 2]))) > 0.02)) + 2
+    slid = truth.copy()
+    slid[turn:, 0] += 0.5
+    poses, pf = run_filter(h.ranges, h.angles(), se2.from_matrix(h.T_base_sensor), h.range_max,
+                           odometry_at_scans(rec), CFG.slam, CFG.map, seed=0, check=slid, wheels=True)
+    assert CFG.slam.filter.check_max_speed_ratio == 2.0
+    assert pf.stats.check_too_fast == 1
+    est = np.array([se2.between(poses[0], p) for p in poses])
+    ref = np.array([se2.between(truth[0], p) for p in truth])
+    assert float(np.max(np.hypot(*(est[:, :2] - ref[:, :2]).T))) < 0.06  # measured 3.9 cm
+
+
 def test_only_wheels_that_track_the_filter_well_inside_their_model_are_fused():
     """keyframes.wheel_disagreement: wheels with millimetres of noise a step pass; wheels 2%
     long (a worn tyre: a metre apart they differ by 2 cm, ten metres apart by 20 cm) and

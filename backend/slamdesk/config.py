@@ -115,11 +115,10 @@ class FilterConfig(_Section):
     rescue_window_deg: float = Field(10.0, gt=0)
     rescue_kernel: int = Field(2, ge=1, description="cells each side of the rescue search's coarse window")
     check_max_speed_ratio: float = Field(
-        0.0, ge=0, description="wheel odometry checked against LiDAR odometry: an update over which LiDAR "
+        2.0, ge=0, description="wheel odometry checked against LiDAR odometry: an update over which LiDAR "
         "odometry moved more than this many times the wheels' motion or their top speed, whichever is more "
         "(rbpf.wheels_top_step), is matched from the wheels alone: LiDAR odometry slid, faster than the rig ever "
-        "moves (tuning world 2: 53 cm in 0.13 s, turning on the spot, docs/slam.md); 0: never, the default "
-        "until it is judged on every recording with wheels")
+        "moves (tuning world 2: 53 cm in 0.13 s, turning on the spot, docs/slam.md); 0: never")
     proposal_step_xy: float = 0.01
     proposal_step_theta_deg: float = 0.3
     proposal_spread_wheels: float = Field(

@@ -710,7 +710,7 @@ def run_filter(ranges: np.ndarray, angles: np.ndarray, mount: np.ndarray, range_
     last = first
     min_rot = math.radians(cfg.filter.update_min_rotation_deg)
     step = max(1, N // 200)
-    top_step = wheels_top_step(odo) if check is not None and wheels else 0.0
+    top_step = wheels_top_step(odo) if check is not None and wheels and cfg.filter.check_max_speed_ratio > 0 else 0.0
     for k in range(first + 1, N):
         u = se2.between(odo[last], odo[k])
         if math.hypot(u[0], u[1]) >= cfg.filter.update_min_translation or abs(u[2]) >= min_rot:
