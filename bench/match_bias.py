@@ -5,7 +5,7 @@ the true pose moved START metres along the heading. Prints the mean and spread o
 end along and across the motion: an unbiased match ends near 0 whatever the start.
 
     .venv/bin/python bench/match_bias.py --recording DIR [--back 15] [--start 0.03] [--every 3]
-                                         [--gauss-newton 4]
+                                         [--gauss-newton 4] [--smooth-ranges]
 
 DIR is a `slamdesk simulate` output folder (tuning seeds are those below 1000)."""
 
@@ -30,6 +30,7 @@ def main() -> None:
     ap.add_argument("--start", type=float, default=0.0, help="m along the heading the climb starts from")
     ap.add_argument("--every", type=int, default=3, help="try every this many updates")
     ap.add_argument("--gauss-newton", type=int, help="slam.matching.gauss_newton (default: the default's)")
+    ap.add_argument("--smooth-ranges", action="store_true", help="slam.matching.smooth_ranges on")
     a = ap.parse_args()
     rec = read_recording(a.recording)
     if rec.ground_truth is None:
@@ -47,6 +48,8 @@ def main() -> None:
     slam = cfg.slam.updated({"filter.particles": 1})
     if a.gauss_newton is not None:
         slam = slam.updated({"matching.gauss_newton": a.gauss_newton})
+    if a.smooth_ranges:
+        slam = slam.updated({"matching.smooth_ranges": True})
     ends, heading = [], []
     for n in range(40, len(updates), a.every):
         K = updates[n]
@@ -59,7 +62,7 @@ def main() -> None:
                 pf._integrate(h.ranges[k])
         th = gt[K, 2]
         start = gt[K] + np.array([a.start * math.cos(th), a.start * math.sin(th), 0.0])
-        pose, _, _ = pf._match(start[None], pf.matchable(h.ranges[K][pf.match_idx]))
+        pose, _, _ = pf._match(start[None], pf.match_ranges(h.ranges[K]))
         e = pose[0, :2] - gt[K, :2]
         heading.append(math.degrees(se2.wrap(pose[0, 2] - gt[K, 2])))
         ends.append((e[0] * math.cos(th) + e[1] * math.sin(th), -e[0] * math.sin(th) + e[1] * math.cos(th)))

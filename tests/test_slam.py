@@ -660,6 +660,32 @@ def _raycast(segments, origin, c, s):
     return r
 
 
+def test_smoothed_ranges_average_the_noise_along_a_surface_and_not_across_an_edge():
+    """kernels.smooth_ranges, as the matchers use it for a 1,081-beam laser matched at every 7th
+    beam (matching.smooth_ranges): on walls met at every angle the matched beams' range noise
+    falls by more than half (sqrt(7): 2.6x for a fit of 7), with no bias; at the edge of a post
+    1 m in front of the wall no beam is averaged across the gap."""
+    from slamdesk.slam.kernels import smooth_ranges
+
+    a = np.radians(np.linspace(-135, 135, 1081))
+    c, s = np.cos(a), np.sin(a)
+    segs = [(-40, 2.4, 40, 2.4), (-40, 0, 40, 0), (2.0, 1.4, 2.6, 1.4)]  # a corridor; a post's face ahead
+    truth = _raycast(segs, (0.0, 1.2), c, s)
+    truth = np.where(truth <= 30, truth, np.nan)
+    r = (truth + np.random.default_rng(5).normal(0, 0.03, len(a))).astype(np.float32)
+    idx = np.arange(0, len(a), 7)
+    sm = smooth_ranges(r, c, s, idx, 3, 1 / math.tan(math.radians(CFG.slam.matching.chord_min_incidence_deg)))
+    ok = np.isfinite(truth[idx])
+    raw_err, sm_err = (r[idx] - truth[idx])[ok], (sm - truth[idx])[ok]
+    assert np.sqrt(np.mean(sm_err ** 2)) < 0.5 * np.sqrt(np.mean(raw_err ** 2))
+    assert abs(float(np.mean(sm_err))) < 0.003
+    # the beams either side of the post's edges: each stays on its own surface (within 4 noise sigmas)
+    edges = np.flatnonzero(np.abs(np.diff(truth)) > 0.5)
+    near = [i for i, k in enumerate(idx) if ok[i] and np.min(np.abs(edges - k)) <= 3]
+    assert near and np.max(np.abs(sm[near] - truth[idx][near])) < 0.12
+    assert np.array_equal(smooth_ranges(r, c, s, idx, 0, 7.1), r[idx], equal_nan=True)  # half 0: as they are
+
+
 def test_a_door_frame_is_more_than_the_noise_of_a_plain_wall():
     from slamdesk.slam.information import scan_information, weakest_direction
 

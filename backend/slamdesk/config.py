@@ -141,6 +141,10 @@ class MatchConfig(_Section):
     as the filter, LiDAR odometry, the refinement and the loops' checks do it."""
 
     max_beams: int = Field(180, gt=0, description="beams used for matching (evenly subsampled)")
+    smooth_ranges: bool = Field(
+        False, description="each matched beam's range read off the line fitted to it and its neighbours on "
+        "the same surface, as many each side as half the beams the subsampling to max_beams skips: the range "
+        "noise of the beams left out averaged in (kernels.smooth_ranges; no change where every beam is matched)")
     linear_step: float = 0.05
     angular_step: float = 0.05
     iterations: int = Field(5, ge=0, description="the hill climb halves its steps this many times")

@@ -991,6 +991,106 @@ def count_scans_dense(H, M, stamp_h, stamp_m, i0, j0, half, res, sensor_poses, r
 
 
 @njit(cache=True)
+def range_noise(ranges):
+    """The scan's range noise (standard deviation, m), from the median absolute second difference
+    of neighbouring ranges (on a surface the beams cross finely, r[j-1] - 2 r[j] + r[j+1] is
+    noise of variance 6 sigma^2); 0 with fewer than 10 such triples."""
+    n = ranges.shape[0]
+    d = np.empty(max(n - 2, 0))
+    m = 0
+    for j in range(1, n - 1):
+        v = ranges[j - 1] - 2.0 * ranges[j] + ranges[j + 1]
+        if v == v:
+            d[m] = abs(v)
+            m += 1
+    if m < 10:
+        return 0.0
+    return 1.4826 * np.median(d[:m]) / math.sqrt(6.0)
+
+
+@njit(cache=True, inline="always")
+def _line_at_beam(ranges, cosa, sina, k, a, b, keep):
+    """The least-squares line v = r + slope u of the coordinate along beam k (v) on the one
+    across it (u), of beams a..b with keep[j - a]: (r, slope)."""
+    su = 0.0
+    sv = 0.0
+    suu = 0.0
+    suv = 0.0
+    m = 0
+    for j in range(a, b + 1):
+        if not keep[j - a]:
+            continue
+        cd = cosa[j] * cosa[k] + sina[j] * sina[k]
+        sd = sina[j] * cosa[k] - cosa[j] * sina[k]
+        u = ranges[j] * sd
+        v = ranges[j] * cd
+        su += u
+        sv += v
+        suu += u * u
+        suv += u * v
+        m += 1
+    um = su / m
+    vm = sv / m
+    var = suu / m - um * um
+    slope = (suv / m - um * vm) / var if var > 1e-12 else 0.0
+    return vm - slope * um, slope
+
+
+@njit(cache=True, inline="always")
+def _continues(ranges, cosa, sina, j, cot_min, sigma):
+    """Is beam j + 1 on beam j's surface: both return, and their ranges differ by no more than a
+    surface met at the chord angle makes them (r dtheta cot_min), plus four noise sigmas?"""
+    r0 = ranges[j]
+    r1 = ranges[j + 1]
+    if not (r0 == r0) or not (r1 == r1):
+        return False
+    dth = abs(math.atan2(sina[j + 1] * cosa[j] - cosa[j + 1] * sina[j], cosa[j + 1] * cosa[j] + sina[j + 1] * sina[j]))
+    return abs(r1 - r0) <= min(r0, r1) * dth * cot_min + 4.0 * sigma
+
+
+@njit(cache=True)
+def smooth_ranges(ranges, cosa, sina, idx, half, cot_min):
+    """The ranges of beams `idx`, each read off the line fitted to it and its neighbours on the
+    same surface, up to `half` beams each side: the least-squares line of the coordinate along
+    the beam on the one across it, in the beam's own frame. Range noise lies along the beam, so
+    that is the fit that averages it, without bias on a flat surface at any angle.
+
+    Neighbours are on the same surface while each range differs from the next by no more than a
+    surface met at the maps' chord angle would make it (r dtheta cot_min) plus four noise sigmas
+    (range_noise); beams off the first fit by more than 2.5 sigmas (the far side of a door
+    frame's step) are left out of a second. Fewer than 3 beams: the range as it is."""
+    n = ranges.shape[0]
+    out = np.empty(idx.shape[0], ranges.dtype)
+    sigma = range_noise(ranges) if half > 0 else 0.0
+    keep = np.ones(2 * half + 1, np.bool_)
+    for i in range(idx.shape[0]):
+        k = idx[i]
+        out[i] = ranges[k]
+        if half <= 0 or not (ranges[k] == ranges[k]):
+            continue
+        a = k
+        while a > 0 and k - a < half and _continues(ranges, cosa, sina, a - 1, cot_min, sigma):
+            a -= 1
+        b = k
+        while b < n - 1 and b - k < half and _continues(ranges, cosa, sina, b, cot_min, sigma):
+            b += 1
+        if b - a + 1 < 3:
+            continue
+        keep[:] = True
+        r, slope = _line_at_beam(ranges, cosa, sina, k, a, b, keep)
+        kept = 0
+        for j in range(a, b + 1):
+            cd = cosa[j] * cosa[k] + sina[j] * sina[k]
+            sd = sina[j] * cosa[k] - cosa[j] * sina[k]
+            keep[j - a] = abs(ranges[j] * cd - r - slope * ranges[j] * sd) <= 2.5 * sigma
+            kept += keep[j - a]
+        if kept >= 3 and keep[k - a]:
+            r, slope = _line_at_beam(ranges, cosa, sina, k, a, b, keep)
+        out[i] = r
+    return out
+
+
+@njit(cache=True)
 def surface_at_hits(ranges, cosa, sina, min_chord, max_step):
     """The surface at each hit: |sin| of the angle at which the beam meets it, and its direction
     in the sensor frame (radians in [0, pi)); NaN where no return.

@@ -17,7 +17,7 @@ from ..config import FilterConfig, LidarOdometryConfig, MapConfig, MatchConfig, 
 from .. import se2
 from . import kernels
 from .grid import GridSpec
-from .rbpf import TileMaps, chord_sine
+from .rbpf import TileMaps, chord_sine, range_smoothing
 from .uncertainty import scan_weak_direction
 
 # a surface's direction at a hit: the chord to a neighbouring hit this far away (3 cm range
@@ -107,6 +107,7 @@ class LidarOdometry:
         self.cos_all, self.sin_all = np.cos(angles), np.sin(angles)
         self.idx = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / matching.max_beams)))) \
             if beams is None else np.asarray(beams, np.int64)
+        self.smooth_half, self.smooth_cot = range_smoothing(self.idx, matching)
         sig2_lik = 2 * matching.likelihood_sigma ** 2
         null_lik = -matching.null_distance ** 2 / sig2_lik
         self.lik = kernels.Likelihood(matching.occupied_threshold, 1, (matching.score_sigma_cells * res) ** 2, sig2_lik,
@@ -160,7 +161,8 @@ class LidarOdometry:
                                                      GRAZING_MAX_STEP)
         direction[sin_inc < self.min_sin_inc] = np.nan
         use = with_weak_direction_held(self.idx, direction, self.cfg.weak_direction_ratio, len(self.idx))
-        r = ranges[use]
+        r = ranges[use] if self.smooth_half == 0 else kernels.smooth_ranges(
+            kernels.as_ranges(ranges), self.cos_all, self.sin_all, use, self.smooth_half, self.smooth_cot)
         r = np.where(r <= reach, r, np.nan).astype(r.dtype)
         return kernels.Beams(r, self.cos_all[use], self.sin_all[use])
 

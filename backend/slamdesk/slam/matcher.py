@@ -81,7 +81,7 @@ class ScanMatcher:
         """The best pose of the scan near `initial`; with a window, searched in it first."""
         pf, matching = self._pf, self.matching
         m = pf.maps
-        r = pf.matchable(kernels.as_ranges(ranges)[pf.match_idx])
+        r = pf.match_ranges(ranges)
         tm, beams, lik = pf.tile_map(m.TAB[0]), pf.beam_set(r), pf.likelihood()
         x, y, th = se2.compose(initial, pf.mount)
         search_score = 0.0
@@ -114,7 +114,10 @@ class ScanMatcher:
         poses [N, 3], matched fraction [N])."""
         pf = self._pf
         m = pf.maps
-        r = np.ascontiguousarray(pf.matchable(kernels.as_ranges(ranges)[:, pf.match_idx]))
+        if pf.smooth_half == 0:
+            r = np.ascontiguousarray(pf.matchable(kernels.as_ranges(ranges)[:, pf.match_idx]))
+        else:
+            r = np.stack([pf.match_ranges(row) for row in ranges])
         sensor = se2.compose(base_poses, pf.mount)
         out, matched = kernels.refine_poses(pf.tile_map(m.TAB[0]), sensor, r, pf.cos_m, pf.sin_m, pf.likelihood(),
                                             linear_step, angular_step, *self.matching.climb(iterations, finished_map=True))

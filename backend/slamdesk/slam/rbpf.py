@@ -346,6 +346,7 @@ class ParticleFilter:
             beams = np.arange(0, len(angles), max(1, int(math.ceil(len(angles) / matching.max_beams))))
         self.match_idx = np.asarray(beams, np.int64)
         self.cos_m, self.sin_m = self.cos_all[self.match_idx], self.sin_all[self.match_idx]
+        self.smooth_half, self.smooth_cot = range_smoothing(self.match_idx, matching)
         self.X = np.zeros((self.P, 3))
         self.logw = np.zeros(self.P)
         # each update's (scan, particles, their parents, whose match was checked)
@@ -367,6 +368,14 @@ class ParticleFilter:
         self.sig2_lik = matching.likelihood_sigma ** 2 * 2.0
         self.null_lik = -matching.null_distance ** 2 / self.sig2_lik
         self.gain = 1.0 / (cfg.observation_gain * self.P)
+
+    def match_ranges(self, ranges: np.ndarray) -> np.ndarray:
+        """A scan's ranges [beams] at the matched beams, smoothed along their surfaces
+        (matching.smooth_ranges) and matchable."""
+        ranges = kernels.as_ranges(ranges)
+        r = ranges[self.match_idx] if self.smooth_half == 0 else kernels.smooth_ranges(
+            ranges, self.cos_all, self.sin_all, self.match_idx, self.smooth_half, self.smooth_cot)
+        return self.matchable(r)
 
     def matchable(self, r: np.ndarray) -> np.ndarray:
         """The ranges to match: those beyond the range the maps hold hits to are no return (they
@@ -494,7 +503,7 @@ class ParticleFilter:
         U = np.repeat(np.asarray(u, np.float64)[None], self.P, axis=0)  # each particle's motion
         pred = se2.compose(self.X, U)
         self._bring_back(self.X, pred, *(() if u_check is None else (se2.compose(self.X, u_check),)))
-        r_m = self.matchable(ranges[self.match_idx])
+        r_m = self.match_ranges(ranges)
         valid = int(np.isfinite(r_m).sum())
         matched_pose, score, matched = self._match(pred, r_m)
         checked = np.zeros(self.P, bool)
@@ -650,6 +659,14 @@ def fused_motion(odo: np.ndarray, check: np.ndarray, update_idx: np.ndarray, fro
     for k in range(1, len(odo)):
         out[k] = se2.compose(out[k - 1], inc[k - 1])
     return out
+
+
+def range_smoothing(idx: np.ndarray, matching: MatchConfig) -> tuple[int, float]:
+    """kernels.smooth_ranges' `half` and `cot_min` for the matched beams `idx`: half the beams
+    the subsampling skips between two of them (0: not smoothed, as where every beam is
+    matched), and the cotangent of the maps' chord angle (matching.chord_min_incidence_deg)."""
+    half = int(np.median(np.diff(idx))) // 2 if matching.smooth_ranges and len(idx) > 1 else 0
+    return half, 1.0 / math.tan(math.radians(min(max(matching.chord_min_incidence_deg, 0.5), 90.0)))
 
 
 def chord_sine(matching: MatchConfig) -> float:
