@@ -5,7 +5,7 @@
                                              [--keep] [--recordings FOLDER] [--config FILE]
 
 Seeds 1000-1019 are the benchmark's and are never used to choose a default; tune on seeds below
-1000 (e.g. --seeds 0-9). Per world: the rig, the trajectory's error after a rigid fit to the
+1000 (e.g. --seeds 0-9). Seeds 2000-2019 are a second held-out set: judged on, never looked into. Per world: the rig, the trajectory's error after a rigid fit to the
 truth (ATE RMSE / max), whether it diverged (ATE max > 1 m), the spans between every pair of
 targets (RMSE, max, how many within 5 cm), whether every span off by more than 5 cm is marked
 "not verified by the map" (the product warned), the flagged stretches, and the automatically

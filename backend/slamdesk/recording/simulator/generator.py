@@ -13,7 +13,7 @@ whether there is wheel odometry are drawn too.
 The walls are the boundary of the union of the free-space rectangles, so the building is
 closed and the path (which runs on the rectangles' centre lines) never crosses a wall. Seeds
 below 1000 are for tuning; 1000-1019 are bench/generalisation.py's and must not be used to
-choose a default."""
+choose a default; 2000-2019 are a second held-out set (docs/benchmarks.md), only ever judged on."""
 
 from __future__ import annotations
 
