@@ -23,16 +23,20 @@ from slamdesk.slam.mapper import run_slam
 
 
 def overrides(pairs: list[str]) -> dict:
-    """["slam.x=1", ...] as {"slam": {"x": 1}}; values read as JSON where they can be."""
+    """["slam.matching.x=1", ...] as {"slam": {"matching": {"x": 1}}}; values read as JSON where
+    they can be."""
     out: dict = {}
     for pair in pairs:
         key, _, raw = pair.partition("=")
-        section, _, name = key.partition(".")
+        *sections, name = key.split(".")
         try:
             value = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
-        out.setdefault(section, {})[name] = value
+        node = out
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[name] = value
     return out
 
 
