@@ -341,6 +341,8 @@ def test_slam_along_one_wall_with_posts_keeps_its_pace():
 
 
 def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
+    """The edges between nodes: the filter's, the motion source's or their mean; by default the
+    mean on every edge, and with keyframes.edge_max_disagreement the filter's where the two part."""
     from slamdesk.slam.keyframes import motion_agrees, odometry_edges
     from slamdesk.slam.result import Node
 
@@ -356,12 +358,18 @@ def test_odometry_edges_from_the_filter_the_motion_source_or_their_mean():
     assert m[0].delta == pytest.approx([0.25 * 1.005, 0, 0])  # in the first node's frame
     assert all(e.delta == pytest.approx((a.delta + b.delta) / 2) for e, a, b in zip(avg, f, m))
     assert motion_agrees(nodes, motion, CFG.slam.keyframes).all()
-    # the motion source slides 30 cm over the last metres: there the edges are the filter's
+    # the motion source jumps 30 cm over one edge: by default that edge is the mean as well, with
+    # a limit on the disagreement the edges around the jump are the filter's
     slid = motion.copy()
     slid[30:] = se2.compose(slid[30:], np.array([0.3, 0.0, 0.0]))
-    agree = motion_agrees(nodes, slid, CFG.slam.keyframes)
+    assert motion_agrees(nodes, slid, CFG.slam.keyframes).all()
+    jumped = odometry_edges(nodes, CFG.slam.keyframes, slid)[29].delta
+    assert odometry_edges(nodes, CFG.slam.keyframes, slid, motion_agrees(nodes, slid, CFG.slam.keyframes))[29].delta \
+        == pytest.approx((f[29].delta + jumped) / 2)
+    limited = CFG.slam.keyframes.updated({"edge_max_disagreement": 0.01})
+    agree = motion_agrees(nodes, slid, limited)
     assert agree[:15].all() and not agree[25:35].any()
-    avg = odometry_edges(nodes, CFG.slam.keyframes, slid, agree)
+    avg = odometry_edges(nodes, limited, slid, agree)
     assert avg[29].delta == pytest.approx(f[29].delta) and avg[5].delta == pytest.approx((f[5].delta + m[5].delta) / 2)
 
 

@@ -276,8 +276,12 @@ class KeyframeConfig(_Section):
         "earlier pass, and the graph spreads that over the loop only without it (keyframes.sideways_jumps); 0: never")
     jump_window: int = Field(4, ge=1, description="... edges (about a metre)")
     edge_window_m: float = Field(5.0, gt=0, description="mean edges: the stretch over which the two must agree")
-    edge_max_disagreement: float = Field(0.01, ge=0, description="mean edges: more disagreement than this "
-                                         "fraction of the stretch's length, and the edge is the filter's")
+    edge_max_disagreement: float | None = Field(
+        None, ge=0, description="mean edges: more disagreement than this fraction of the stretch's length, and "
+        "the edge is the filter's; none (the default): the mean on every edge. Where the two part, neither is "
+        "known to be right: LiDAR odometry's local map can slide, and the filter's best particle random-walks "
+        "along a corridor its scans barely fix, or closes its own loop with a jump the graph should spread "
+        "(docs/slam.md, \"The edges where the filter and LiDAR odometry part\")")
     # an edge's covariance: sigma = base + factor * |motion|, per axis
     odom_sigma_xy_base: float = 0.02
     odom_sigma_xy_per_m: float = 0.05

@@ -31,7 +31,9 @@ def select_nodes(timestamps: np.ndarray, poses: np.ndarray, cfg: KeyframeConfig)
 def motion_agrees(nodes: list[Node], motion: np.ndarray, cfg: KeyframeConfig) -> np.ndarray:
     """For each edge between consecutive nodes [len(nodes) - 1]: whether the nodes' poses and
     `motion` agree on the stretch around it (`edge_window_m`) within `edge_max_disagreement` of
-    its length."""
+    its length (all of them where that is None)."""
+    if cfg.edge_max_disagreement is None:
+        return np.ones(max(len(nodes) - 1, 0), bool)
     P = np.array([n.pose for n in nodes])
     M = motion[[n.scan_index for n in nodes]]
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P[:, :2], axis=0).T))]
@@ -53,8 +55,7 @@ def odometry_edges(nodes: list[Node], cfg: KeyframeConfig, motion: np.ndarray | 
     """Consecutive nodes joined by their relative pose: the nodes' own, or that of `motion`
     [N, 3] (a pose at every scan) between their scans, or, given `mean_where` [len(nodes) - 1]
     (motion_agrees), the mean of the two on the edges where it holds and the nodes' own
-    elsewhere (there one of them has failed: the filter holds the whole map, LiDAR odometry's
-    local map can slide). Covariance grows with the motion; along `weak_axes[i]` (a unit vector
+    elsewhere. Covariance grows with the motion; along `weak_axes[i]` (a unit vector
     in the first node's frame: the scans did not fix the motion along it) by
     `weak_edge_sigma_per_m` of it. Given `wheels` [N, 3] (wheel odometry at every scan), such
     an edge is fused with the wheels' relative motion under the filter's motion model

@@ -72,9 +72,9 @@ def run_slam(rec: Recording, cfg: PipelineConfig, seed: int = 0, progress: Progr
     # the two's relative motions: LiDAR odometry matches every scan against a fresh local map
     # and is locally more accurate than the filter, whose maps hold every earlier pass
     # and whose poses are samples (office-loop: 1.5 vs 2.6 cm per 10 m), but its local map can
-    # slide where little constrains it (walking-street's south alley, +8 cm per 10 m); where
-    # the two disagree, the filter's. Wheel odometry is locally worse than the filter (Intel):
-    # there the filter's own.
+    # slide where little constrains it, where the filter's best particle random-walks along the
+    # corridor as well (keyframes.edge_max_disagreement). Wheel odometry is locally worse than
+    # the filter (Intel): there the filter's own.
     source = cfg.slam.keyframes.edge_source
     if source == "auto":
         source = "mean" if motion == "lidar-odometry" else "filter"
