@@ -189,7 +189,7 @@ def test_map_on_simulated_recording_gives_back_the_ground_truth(office, office_m
         filt = unpack_array(slam.poses)
     err_filter = np.hypot(*(filt[:, :2] - truth[:, :2]).T)
     print(f"office-loop: map {err.mean():.4f} / {err.max():.4f} m, filter {err_filter.mean():.4f} / {err_filter.max():.4f} m")
-    assert err.mean() < 0.04 and err.max() < 0.13, (err.mean(), err.max())  # measured 0.0202 / 0.0647
+    assert err.mean() < 0.04 and err.max() < 0.10, (err.mean(), err.max())  # measured 0.0183 / 0.0462
     assert err.mean() < 0.6 * err_filter.mean(), (err.mean(), err_filter.mean())  # the filter: 0.0466
     assert np.degrees(np.abs(se2.wrap(est[:, 2] - truth[:, 2]))).mean() < 0.5
 

@@ -102,7 +102,7 @@ def test_the_office_loop_spans_are_within_the_tolerance(client, office):
     """The ground-truth targets imported as check points, clicked where the map puts them, every
     pair a span measured against the surveyed distances; the report counts them against the 5 cm
     bar (the paper's), and its CSV and HTML carry the same numbers. Measured on this map: RMSE
-    1.5 cm, the worst 3.7 cm, every span within 5 cm (docs/benchmarks.md)."""
+    1.3 cm, the worst 3.2 cm, every span within 5 cm (docs/benchmarks.md)."""
     rid = client.rid
     targets_csv = (office / "ground_truth" / "targets.csv").read_text()
     got = client.post(f"/api/recordings/{rid}/targets/import", json={"csv": targets_csv, "name": "targets.csv"})
@@ -217,7 +217,19 @@ def test_a_span_across_a_weak_stretch_is_not_verified_by_the_map(client):
     rid = client.rid
     with client.store.session() as s:
         _, _, poses = repo.latest_trajectory(s, rid)
-        i0, i1 = len(poses) // 2 - 40, len(poses) // 2 + 40
+        # 80 scans nearest the middle of the walk where the rig walked (3 m or more) through a place
+        # it passed only once: a target there is anchored to a node of that pass, not of another one
+        n = len(poses)
+        along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
+
+        def passed_once(c):
+            w = poses[c - 40:c + 41, :2]
+            others = poses[(along < along[c - 40] - 3.0) | (along > along[c + 40] + 3.0), :2]
+            return along[c + 40] - along[c - 40] > 3.0 and \
+                np.hypot(*(w[:, None] - others[None]).transpose(2, 0, 1)).min() > 1.5
+
+        mid = next(c for c in sorted(range(100, n - 100, 10), key=lambda c: abs(c - n // 2)) if passed_once(c))
+        i0, i1 = mid - 40, mid + 40
         length = float(np.hypot(*np.diff(poses[i0:i1 + 1, :2], axis=0).T).sum())
         repo.save_weak_stretches(s, rid, [WeakStretch(i0, i1, ["failed_match"], length, None, None, 0.8, 0.02)])
         s.commit()
