@@ -1,12 +1,13 @@
 """What one scan score and one hill climb cost, alone on one core: the scoring kernel every match
 is made of (the filter's climbs and proposal, LiDAR odometry, the refinement), timed against a real
-local map, and how close `kernels.exp_neg` is to libm's exp.
+local map.
 
     .venv/bin/python bench/score_speed.py [RECORDING] [--scans N]
 
 RECORDING (default Intel): LiDAR odometry over its first N scans (default 700) makes the local
 map; each of the last 50 scans is scored at 20,000 poses around its own (3 cm, 1 degree) and
-climbed from 400 of them. The best of 7 rounds is printed (this machine's clock wanders)."""
+climbed from 400 of them, the best of 7 rounds each (this machine's clock wanders). Run it with
+nothing else on the machine: a second process slows the kernels unevenly."""
 
 from __future__ import annotations
 
@@ -45,14 +46,6 @@ def _climb_all(tm, poses, beams, lik):
     return out
 
 
-@njit(cache=True)
-def _exp_error(xs):
-    worst = 0.0
-    for x in xs:
-        worst = max(worst, abs(kernels.exp_neg(x) - math.exp(-x)) / math.exp(-x))
-    return worst
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("recording", nargs="?", default=str(INTEL))
@@ -84,7 +77,6 @@ def main() -> None:
     print(f"{Path(args.recording).name}: local map of scans 0-{n - 1}, scans {n - 50}-{n - 1} ({np.mean(beams_n):.0f} "
           f"beams on average): a score {np.median(score_t) * 1e6:.2f} us, a climb {np.median(climb_t) * 1e3:.3f} ms "
           f"(medians over the scans, one core)")
-    print(f"exp_neg against libm's exp over [0, 80]: worst relative error {_exp_error(np.linspace(0, 80, 200001)):.1e}")
 
 
 if __name__ == "__main__":

@@ -73,22 +73,6 @@ class Likelihood(NamedTuple):
     null_lik: float
 
 
-# exp(-x) by a table at steps of 1 / _EXP_STEPS and a Taylor polynomial within the step
-_EXP_STEPS = 16
-_EXP_TABLE = np.exp(-np.arange(64 * _EXP_STEPS) / _EXP_STEPS)
-
-
-@njit(cache=True, inline="always", fastmath=FASTMATH)
-def exp_neg(x):
-    """exp(-x) for x >= 0, within 1e-10 of libm's: a score takes one or two a beam and cell, and
-    libm's exp made a score cost 37% more (bench/score_speed.py: 18.9 against 13.9 us)."""
-    if not x < 64.0:  # NaN too
-        return math.exp(-x)
-    i = int(x * _EXP_STEPS)
-    d = x - i * (1.0 / _EXP_STEPS)
-    return _EXP_TABLE[i] * (1.0 - d * (1.0 - d * (0.5 - d * (1.0 / 6.0 - d * (1.0 / 24.0 - d * (1.0 / 120.0))))))
-
-
 @njit(cache=True, inline="always")
 def _slot2(T, ti0, tj0, ti, tj):
     u = ti - ti0
@@ -142,7 +126,7 @@ def _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, h
             sw += h
             sm += C[lsl, a, b, 1]
             dd = (mx - ox) * (mx - ox) + (my - oy) * (my - oy)
-            wv = h * exp_neg(dd * inv_w2)
+            wv = h * math.exp(-dd * inv_w2)
             sv += wv
             sx += wv * mx
             sy += wv * my
@@ -248,7 +232,7 @@ def _score_beams(tm, px, py, pth, beams, lik, on):
         best, _, _, _, _, _, lti, ltj, lsl = _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy,
                                                          occ_thr, kernel, lti, ltj, lsl)
         if best < 1e29:
-            score += exp_neg(best / sigma2_score)
+            score += math.exp(-best / sigma2_score)
             loglik += -best / sigma2_lik
             matched += 1
             if keep:
@@ -349,7 +333,7 @@ def normal_equations(tm, px, py, pth, beams, lik, k0, k1, out):
                                                                   px + dx, py + dy, occ_thr, kernel, lti, ltj, lsl)
         if best > 1e29:
             continue
-        w = exp_neg(best / sigma2_score)
+        w = math.exp(-best / sigma2_score)
         out[9] += w
         if kind == 2:  # across the line: normal n, d(endpoint)/d(theta) = (-dy, dx)
             nn = 1.0 / math.sqrt(ux * ux + uy * uy)
