@@ -5,9 +5,9 @@ local map.
     .venv/bin/python bench/score_speed.py [RECORDING] [--scans N]
 
 RECORDING (default Intel): LiDAR odometry over its first N scans (default 700) makes the local
-map; each of the last 50 scans is scored at 20,000 poses around its own (3 cm, 1 degree) and
-climbed from 400 of them, the best of 7 rounds each (this machine's clock wanders). Run it with
-nothing else on the machine: a second process slows the kernels unevenly."""
+map; each of the last 50 scans is scored at 4,000 poses around its own (3 cm, 1 degree) and
+climbed from 100 of them, the best of 5 rounds each, as this machine's clock wanders (about a minute in
+all). Run it with nothing else on the machine: a second process slows the kernels unevenly."""
 
 from __future__ import annotations
 
@@ -61,16 +61,16 @@ def main() -> None:
     score_t, climb_t, beams_n = [], [], []
     for k in range(n - 50, n):
         beams = lo._matchable(kernels.as_ranges(h.ranges[k]), lo.max_hit)
-        starts = poses[k] + rng.normal(0, 1, (20000, 3)) * np.array([0.03, 0.03, math.radians(1)])
+        starts = poses[k] + rng.normal(0, 1, (4000, 3)) * np.array([0.03, 0.03, math.radians(1)])
         _score_all(tm, starts[:2], beams, lo.lik), _climb_all(tm, starts[:2], beams, lo.lik)
         best_s = best_c = math.inf
-        for _ in range(7):
+        for _ in range(5):
             t0 = time.perf_counter()
             _score_all(tm, starts, beams, lo.lik)
             t1 = time.perf_counter()
-            _climb_all(tm, starts[:400], beams, lo.lik)
+            _climb_all(tm, starts[:100], beams, lo.lik)
             t2 = time.perf_counter()
-            best_s, best_c = min(best_s, (t1 - t0) / len(starts)), min(best_c, (t2 - t1) / 400)
+            best_s, best_c = min(best_s, (t1 - t0) / len(starts)), min(best_c, (t2 - t1) / 100)
         score_t.append(best_s)
         climb_t.append(best_c)
         beams_n.append(int(np.isfinite(beams.ranges).sum()))
