@@ -54,6 +54,34 @@ def _office_map(root: Path) -> Path:
     return _made_once(root, "office-map", "map", str(_office(root)))
 
 
+# The test files that take longest, longest first (seconds of one worker, 2026-12-22, 2 cores;
+# the rest follow in their usual order). pytest-xdist hands each worker the next file when it
+# runs out, so the long ones started first leave no worker idle at the end waiting for one
+# that started late (the end-to-end browser test, collected last, ran alone for its last 90 s).
+# `--no-loadscope-reorder` in pyproject keeps xdist from putting the files with most tests first.
+SLOWEST_FIRST = (
+    "tests/test_slam.py",  # 175 s
+    "frontend/tests/test_browser_end_to_end.py",  # 90 s, its own office-loop pipeline in the server
+    "tests/test_postgres.py",  # 84 s
+    "tests/test_security.py",  # 86 s, 55 of them waiting for the office loop's map
+    "frontend/tests/test_review.py",  # 58 s
+    "tests/test_lint.py",  # 31 s
+    "tests/test_jobs.py",  # 31 s
+    "frontend/tests/test_browser_viewer.py",  # 25 s
+    "tests/test_cli.py",  # 25 s
+    "tests/test_calibration.py",  # 23 s
+    "frontend/tests/test_sign_in.py",  # 21 s
+    "frontend/tests/test_dashboard.py",  # 20 s
+    "tests/test_viewer.py",  # 20 s
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files of SLOWEST_FIRST first, in its order; each file's tests in their own order."""
+    rank = {f: i for i, f in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
+
 _head_start: subprocess.Popen | None = None
 
 
