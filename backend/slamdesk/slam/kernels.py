@@ -308,8 +308,9 @@ def hill_climb(tm, x0, y0, th0, beams, lik, lstep, astep, iterations, polish):
 @njit(cache=True, fastmath=FASTMATH)
 def normal_equations(tm, px, py, pth, beams, lik, k0, k1, out):
     """Beams k0..k1-1 at sensor pose (px, py, pth): their score, and the Gauss-Newton normal
-    equations of the distances to their surfaces, each beam weighed by its score (so that the
-    step climbs the same score the hill climb does: IRLS of a Welsch loss), added to
+    equations of the distances to their surfaces, each beam weighed by its score (IRLS of a
+    Welsch loss, towards the hill climb's peak; each surface is held where it is, though it moves
+    with the endpoint, so the steps fall short of it: docs/speed.md), added to
     out[0:10] = (H00, H01, H02, H11, H12, H22, g0, g1, g2, score). A line's residual is the
     distance across it, a point's the two offsets."""
     T, ti0, tj0, C, shift, res, half = tm
