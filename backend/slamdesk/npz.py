@@ -1,6 +1,7 @@
-"""Arrays as bytes and files: .npz archives that np.load reads, deflated at level 1, not
-numpy's 6 (the products are mostly float coordinates: higher levels cost time and hardly
-shrink them); single arrays as zlib-compressed `.npy` bytes (the database's blobs). Never pickles."""
+"""Arrays as bytes and files: .npz archives that np.load reads, each array deflated at level 1
+(not numpy's 6: higher levels cost time and hardly shrink float coordinates) where that shrinks
+it by a fifth or more, stored as it is where not; single arrays as zlib-compressed `.npy` bytes
+(the database's blobs). Never pickles."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Callable, Iterator
 
 import numpy as np
 
@@ -25,12 +26,43 @@ def unpack_array(blob: bytes) -> np.ndarray:
     return np.load(io.BytesIO(zlib.decompress(blob)), allow_pickle=False)
 
 
+# Deflate where a sample of a member's bytes shrinks to this fraction or less. A cloud's float64
+# coordinates and a scan's float32 ranges shrink by 12-14% at level 1, for most of the time the
+# whole archive takes to write (the office loop's cloud: 1.4 s of its 1.9 s) and again to read;
+# indices, flags and colours shrink by half or more.
+DEFLATE_BELOW = 0.8
+SAMPLE_BYTES = 1 << 18  # each of the four samples spread over a member
+
+
+def _deflates(read_at: Callable[[int, int], bytes], nbytes: int) -> bool:
+    """Whether deflate shrinks a member of `nbytes` (read_at(offset, n) gives its bytes) to
+    DEFLATE_BELOW or less, judged on four samples spread over it."""
+    if nbytes <= 4 * SAMPLE_BYTES:
+        sample = read_at(0, nbytes)
+    else:
+        step = (nbytes - SAMPLE_BYTES) // 3
+        sample = b"".join(read_at(i * step, SAMPLE_BYTES) for i in range(4))
+    return len(zlib.compress(sample, 1)) <= DEFLATE_BELOW * max(len(sample), 1)
+
+
+def _member(zf: zipfile.ZipFile, name: str, deflate: bool) -> IO[bytes]:
+    """A member of `zf` (opened to deflate at level 1) to write, deflated or stored."""
+    if deflate:
+        return zf.open(name, "w", force_zip64=True)
+    info = zipfile.ZipInfo(name)
+    info.compress_type = zipfile.ZIP_STORED
+    return zf.open(info, "w", force_zip64=True)
+
+
 def save_npz(path: str | Path, **arrays: np.ndarray) -> None:
     """np.savez_compressed(path, **arrays), faster; `path` is taken as given (no .npz added)."""
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for name, a in arrays.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(np.asarray(a)), allow_pickle=False)
+            a = np.ascontiguousarray(np.asarray(a))
+            raw = memoryview(a.reshape(-1).view(np.uint8)) if a.size and not a.dtype.hasobject else b""
+            deflate = len(raw) == 0 or _deflates(lambda i, n: bytes(raw[i: i + n]), len(raw))
+            with _member(zf, f"{name}.npy", deflate) as f:
+                np.lib.format.write_array(f, a, allow_pickle=False)
 
 
 class NpzAppender:
@@ -63,8 +95,10 @@ class NpzAppender:
         with zipfile.ZipFile(self.path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
             for name, (dt, shape) in self.fields.items():
                 part = self._parts[name]
+                nbytes = part.seek(0, 2)
+                deflate = nbytes == 0 or _deflates(lambda i, n: (part.seek(i), part.read(n))[1], nbytes)
                 part.seek(0)
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                with _member(zf, f"{name}.npy", deflate) as f:
                     np.lib.format.write_array_header_2_0(f, {"descr": np.lib.format.dtype_to_descr(dt),
                                                              "fortran_order": False, "shape": (self.rows, *shape)})
                     shutil.copyfileobj(part, f, 16 << 20)
