@@ -52,6 +52,21 @@ def test_references_csv_and_span_arithmetic():
     assert sm["rmse_m"] == pytest.approx(np.sqrt((0.03 ** 2 + 0.06 ** 2) / 2))
 
 
+def test_every_pass_by_a_target_counts_not_only_the_nearest():
+    """A target beside a corridor walked out and back, the way back 3 cm further from it: both
+    passes, whichever is the nearer; a walk 2 m further off is another place."""
+    from slamdesk.survey import passes_near
+
+    x = np.linspace(0, 20, 101)
+    out, back = np.stack([x, np.zeros(101)], 1), np.stack([x[::-1], np.full(101, -0.03)], 1)
+    walk = np.concatenate([out, back])  # nodes 0-100 out, 101-201 back (x = 5 at nodes 25 and 176); a node every 10 scans
+    scans = np.arange(len(walk)) * 10
+    assert passes_near([5.0, 1.0], scans, walk) == [250, 1760]
+    assert passes_near([5.0, 1.0], scans[:101], walk[:101]) == [250]
+    beside = np.concatenate([walk, out - [0, 2.0]])  # and once more 2 m further off
+    assert passes_near([5.0, 1.0], np.arange(len(beside)) * 10, beside) == [250, 1760]
+
+
 def test_which_weak_stretches_a_span_runs_across():
     from slamdesk.survey import StretchPath, stretches_across
 
@@ -62,9 +77,11 @@ def test_which_weak_stretches_a_span_runs_across():
     assert stretches_across([0, 0], [10, 0], st) == [1, 2]
     # across the corridor: a stretch loose only along x does not change it
     assert stretches_across([5, -1], [5, 2], st) == [1]
-    # the rig walked through them before either target was anchored: not between them
-    assert stretches_across([0, 0], [10, 0], st, between_scans=(300, 250)) == []
-    assert stretches_across([0, 0], [10, 0], st, between_scans=(250, 150)) == [1, 2]
+    # the rig walked through them before it passed either target: not between them
+    assert stretches_across([0, 0], [10, 0], st, between_scans=[(300, 250)]) == []
+    assert stretches_across([0, 0], [10, 0], st, between_scans=[(250, 150)]) == [1, 2]
+    # ... unless it passed one of them again on the other side of the stretch: either pairing counts
+    assert stretches_across([0, 0], [10, 0], st, between_scans=[(300, 250), (50, 250)]) == [1, 2]
     # a short span far from the path, or a path that projects outside the span
     assert stretches_across([0, 5], [1, 5], st) == [] and stretches_across([20, 0], [30, 0], st) == []
 

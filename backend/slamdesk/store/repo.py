@@ -16,7 +16,7 @@ from ..graph import ControlPoint, GraphEdge, GraphResult, LandmarkObservation
 from ..slam.grid import GridSpec, PackedGrid, PackedTiles
 from ..slam.result import Node, OdometryEdge, SlamResult, Submap
 from ..slam.uncertainty import WeakStretch
-from ..survey import Anchor, StretchPath, locate, measure, stretches_across
+from ..survey import Anchor, StretchPath, locate, measure, passes_near, stretches_across
 from . import models as m
 from ..npz import pack_array, unpack_array
 
@@ -218,7 +218,8 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
     typed reference takes the distance between its targets' surveyed coordinates, if both have
     them."""
     nodes = load_nodes(s, recording_id) if nodes is None else nodes
-    scan_of = {n.index: n.scan_index for n in nodes}
+    node_scans = np.array([n.scan_index for n in nodes], np.int64)
+    node_xy = np.array([n.pose[:2] for n in nodes], np.float64).reshape(-1, 2)
     pos = target_positions(s, recording_id, nodes)
     paths = stretch_paths(s, recording_id)
     targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
@@ -237,10 +238,12 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
                 source = "surveyed"
         res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
         if res.distance_3d_m is not None and paths:
-            sa = None if a.node_index is None else scan_of.get(a.node_index)
-            sb = None if b.node_index is None else scan_of.get(b.node_index)
-            res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths,
-                                                  between_scans=None if sa is None or sb is None else (sa, sb))
+            # every pass by each target, not only the one it is anchored to: which of two passes
+            # a few cm apart is the nearer must not decide whether a stretch is between them
+            pa, pb = pos[a.id], pos[b.id]
+            assert pa is not None and pb is not None
+            sa, sb = passes_near(pa, node_scans, node_xy), passes_near(pb, node_scans, node_xy)
+            res.weak_stretches = stretches_across(pa, pb, paths, between_scans=[(x, y) for x in sa for y in sb])
         out.append((row, res, source))
     return out
 

@@ -53,13 +53,15 @@ class StretchPath:
 
 
 def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.25, min_band_m: float = 1.5,
-                     min_cos: float = 0.5, between_scans: tuple[int, int] | None = None) -> list[int]:
+                     min_cos: float = 0.5, between_scans: list[tuple[int, int]] | None = None) -> list[int]:
     """The stretches that lie between two targets: some of the path's points project inside
     the segment a-b and lie within `band` of its length (at least `min_band_m`) of it, and, given
-    the scans the two targets are anchored to (`between_scans`), the rig walked through it between
-    them (the map between the targets was built through it). A stretch that is loose along one
-    axis only counts if the span runs along that axis within 60 degrees (|cos| >= `min_cos`): a
-    corridor that may slide along itself does not change a span across it."""
+    pairs of scans where the walk passed the two targets (`between_scans`: one pass by each,
+    every pairing of them; targets.passes_near), the rig walked through it between the two scans
+    of at least one pair (the map between the targets was built through it on that walk). A
+    stretch that is loose along one axis only counts if the span runs along that axis within 60
+    degrees (|cos| >= `min_cos`): a corridor that may slide along itself does not change a span
+    across it."""
     a = np.asarray(pa, float)[:2]
     d = np.asarray(pb, float)[:2] - a
     length = float(np.hypot(*d))
@@ -68,9 +70,10 @@ def stretches_across(pa, pb, stretches: list[StretchPath], band: float = 0.25, m
     u = d / length
     reach = max(band * length, min_band_m)
     out = []
-    lo_hi = None if between_scans is None else (min(between_scans), max(between_scans))
+    spans = None if between_scans is None else [(min(p), max(p)) for p in between_scans]
     for st in stretches:
-        if lo_hi is not None and st.scans is not None and (st.scans[1] < lo_hi[0] or st.scans[0] > lo_hi[1]):
+        if spans is not None and st.scans is not None and \
+                not any(st.scans[1] >= lo and st.scans[0] <= hi for lo, hi in spans):
             continue
         if st.direction_deg is not None:
             t = math.radians(st.direction_deg)

@@ -40,6 +40,24 @@ def anchor_point(xyz, node_indices: np.ndarray, node_poses: np.ndarray) -> Ancho
     return Anchor(int(node_indices[k]), np.array([c * dx + s * dy, -s * dx + c * dy]), float(p[2]))
 
 
+# a pass of the walk whose nearest node lies within this of the nearest node of all passed the
+# same place (the office loop's middle: two passes 3 cm apart); a corridor behind a wall is further
+PASS_MARGIN_M = 0.5
+
+
+def passes_near(xy, node_scans: np.ndarray, node_xy: np.ndarray, margin: float = PASS_MARGIN_M) -> list[int]:
+    """The scan of the nearest node of each pass of the walk by a point: the nodes (in walk
+    order) within `margin` of the nearest one's distance, split where they stop being
+    consecutive, each run's nearest. A target is anchored to one of them, the nearest; the map
+    around it was built on every pass."""
+    d = np.hypot(node_xy[:, 0] - xy[0], node_xy[:, 1] - xy[1])
+    if not len(d):
+        return []
+    near = np.flatnonzero(d <= d.min() + margin)
+    runs = np.split(near, np.flatnonzero(np.diff(near) > 1) + 1)
+    return [int(node_scans[r[np.argmin(d[r])]]) for r in runs]
+
+
 def locate(anchor: Anchor, pose) -> np.ndarray:
     """The anchored point in the map, at its node's (current) pose."""
     x, y, th = pose
