@@ -14,11 +14,13 @@ import argparse
 import math
 
 import numpy as np
+from numba import njit
 
 from slamdesk import se2
 from slamdesk.config import PipelineConfig
 from slamdesk.recording import read_recording
 from slamdesk.slam import kernels
+from slamdesk.slam.kernels import SURFACE_SIGMA_CELLS, _surface_near
 from slamdesk.slam.lidar_odometry import LidarOdometry
 
 
@@ -30,6 +32,54 @@ def free_gauss_newton(tm, x, y, th, beams, lik, reach, iterations):
         kernels.normal_equations(tm, x, y, th, beams, lik, 0, n, q)
         sx, sy, st = kernels._gauss_newton_step(q, reach, reach)
         x, y, th = x + sx, y + sy, th + st
+    return x, y, th, kernels.score_pose(tm, x, y, th, beams, lik)[0]
+
+
+@njit(cache=False)
+def gauss_newton_fixed_surfaces(tm, x, y, th, beams, lik, outer, inner):
+    """Gauss-Newton with each beam's surface found once and held while `inner` steps solve
+    against it (point-to-line / point-to-point ICP), found again `outer` times."""
+    T, ti0, tj0, C, shift, res, half = tm
+    ranges, cosa, sina = beams
+    occ_thr, kernel, sigma2_score, _, _ = lik
+    mask = (1 << shift) - 1
+    inv_res = 1.0 / res
+    inv_w2 = 1.0 / (2.0 * (SURFACE_SIGMA_CELLS * res) ** 2)
+    n = ranges.shape[0]
+    cx = np.empty(n); cy = np.empty(n); nx = np.empty(n); ny = np.empty(n); kd = np.zeros(n, np.int64); w = np.empty(n)
+    for o in range(outer):
+        c = math.cos(th); s = math.sin(th)
+        lti = -1; ltj = -1; lsl = -1
+        for k in range(n):
+            r = ranges[k]
+            kd[k] = 0
+            if not (r == r):
+                continue
+            hx = x + r * (c * cosa[k] - s * sina[k]); hy = y + r * (s * cosa[k] + c * sina[k])
+            best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl)
+            if best > 1e29:
+                continue
+            kd[k] = kind; cx[k] = hx - ex; cy[k] = hy - ey; w[k] = math.exp(-best / sigma2_score)
+            if kind == 2:
+                nn = 1.0 / math.sqrt(ux * ux + uy * uy); nx[k] = uy * nn; ny[k] = -ux * nn
+        for it in range(inner):
+            c = math.cos(th); s = math.sin(th)
+            q = np.zeros(10)
+            for k in range(n):
+                if kd[k] == 0:
+                    continue
+                r = ranges[k]
+                dx = r * (c * cosa[k] - s * sina[k]); dy = r * (s * cosa[k] + c * sina[k])
+                ex = x + dx - cx[k]; ey = y + dy - cy[k]; wk = w[k]
+                if kd[k] == 2:
+                    rr = ex * nx[k] + ey * ny[k]; j0 = nx[k]; j1 = ny[k]; j2 = -dy * nx[k] + dx * ny[k]
+                    q[0] += wk * j0 * j0; q[1] += wk * j0 * j1; q[2] += wk * j0 * j2; q[3] += wk * j1 * j1
+                    q[4] += wk * j1 * j2; q[5] += wk * j2 * j2; q[6] += wk * j0 * rr; q[7] += wk * j1 * rr; q[8] += wk * j2 * rr
+                else:
+                    q[0] += wk; q[2] += wk * -dy; q[3] += wk; q[4] += wk * dx; q[5] += wk * (dx * dx + dy * dy)
+                    q[6] += wk * ex; q[7] += wk * ey; q[8] += wk * (-dy * ex + dx * ey)
+            st = kernels._gauss_newton_step(q, 1.0, 1.0)
+            x += st[0]; y += st[1]; th += st[2]
     return x, y, th, kernels.score_pose(tm, x, y, th, beams, lik)[0]
 
 
@@ -46,7 +96,8 @@ def main() -> None:
                        h.match_beams(m.max_beams), cfg.slam.filter.tile_size)
     names = ["climb, 5 halvings (the default)", "climb, 1 halving + 4 Gauss-Newton (kept if higher)",
              "climb, 1 halving + 4 Gauss-Newton taken", "climb, 1 halving + 8 Gauss-Newton taken",
-             "climb, 7 halvings"]
+             "climb, 7 halvings", "climb, 1 halving + surfaces found 2 times, held for 2 steps",
+             "climb, 1 halving + surfaces found 5 times"]
     rows, rough = [], []
     climb = lo._climb
 
@@ -60,7 +111,9 @@ def main() -> None:
                 kernels.hill_climb(tm, *start, beams, lik, m.linear_step, m.angular_step, 1, 4),
                 free_gauss_newton(tm, *one[:3], beams, lik, 0.025, 4),
                 free_gauss_newton(tm, *one[:3], beams, lik, 0.025, 8),
-                kernels.hill_climb(tm, *start, beams, lik, m.linear_step, m.angular_step, 7, 0)]
+                kernels.hill_climb(tm, *start, beams, lik, m.linear_step, m.angular_step, 7, 0),
+                gauss_newton_fixed_surfaces(tm, *one[:3], beams, lik, 2, 2),
+                gauss_newton_fixed_surfaces(tm, *one[:3], beams, lik, 5, 1)]
         rows.append([(w[0] - ways[0][0], w[1] - ways[0][1], se2.wrap(w[2] - ways[0][2]), w[3]) for w in ways])
         if len(rough) < 60 and lo.scans_in[lo.active] > 20:
             x, y, th, _ = kernels.hill_climb(tm, *start, beams, lik, m.linear_step, m.angular_step, 9, 0)
@@ -77,7 +130,7 @@ def main() -> None:
     print(f"{rec.name}: {len(a)} scans, {len(lo.idx)} evenly spaced beams matched a scan")
     for i, name in enumerate(names):
         d = a[:, i]
-        print(f"  {name:52s} mean score {d[:, 3].mean():8.3f}; from the default: "
+        print(f"  {name:60s} mean score {d[:, 3].mean():8.3f}; from the default: "
               f"{1000 * math.sqrt((d[:, 0] ** 2 + d[:, 1] ** 2).mean()):.2f} mm, "
               f"{math.degrees(math.sqrt((d[:, 2] ** 2).mean())):.4f} deg")
     r = np.array(rough)
