@@ -59,8 +59,8 @@ def save_npz(path: str | Path, **arrays: np.ndarray) -> None:
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for name, a in arrays.items():
             a = np.ascontiguousarray(np.asarray(a))
-            raw = memoryview(a.reshape(-1).view(np.uint8)) if a.size and not a.dtype.hasobject else b""
-            deflate = len(raw) == 0 or _deflates(lambda i, n: bytes(raw[i: i + n]), len(raw))
+            raw = a.reshape(-1).view(np.uint8) if a.size and not a.dtype.hasobject else np.empty(0, np.uint8)
+            deflate = len(raw) == 0 or _deflates(lambda i, n: raw[i: i + n].tobytes(), len(raw))
             with _member(zf, f"{name}.npy", deflate) as f:
                 np.lib.format.write_array(f, a, allow_pickle=False)
 
