@@ -1,11 +1,13 @@
 """Why Gauss-Newton finishes a scan match worse than the hill climb: LiDAR odometry over a
 recording (the defaults, unchanged), and at each scan's fine climb, from the same start on the
-same local map, the other ways to finish it; then how rough the score is around the climb's peak.
+same local map, the other ways to finish it
+then how rough the score is around the climb's peak.
 
     .venv/bin/python bench/gauss_newton_vs_climb.py RECORDING [--scans 600]
 
 Prints, per way of finishing, the mean score and the RMS offset from the default climb (five
-halvings); and along x within 2 mm of a finer climb's peak (0.02 mm steps) how far the score
+halvings)
+and along x within 2 mm of a finer climb's peak (0.02 mm steps) how far the score
 is off a quadratic, its largest jump, and the quadratic's own rise over those 2 mm."""
 
 from __future__ import annotations
@@ -46,40 +48,77 @@ def gauss_newton_fixed_surfaces(tm, x, y, th, beams, lik, outer, inner):
     inv_res = 1.0 / res
     inv_w2 = 1.0 / (2.0 * (SURFACE_SIGMA_CELLS * res) ** 2)
     n = ranges.shape[0]
-    cx = np.empty(n); cy = np.empty(n); nx = np.empty(n); ny = np.empty(n); kd = np.zeros(n, np.int64); w = np.empty(n)
-    for o in range(outer):
-        c = math.cos(th); s = math.sin(th)
-        lti = -1; ltj = -1; lsl = -1
+    cx = np.empty(n)
+    cy = np.empty(n)
+    nx = np.empty(n)
+    ny = np.empty(n)
+    kd = np.zeros(n, np.int64)
+    w = np.empty(n)
+    for _ in range(outer):
+        c = math.cos(th)
+        s = math.sin(th)
+        lti = -1
+        ltj = -1
+        lsl = -1
         for k in range(n):
             r = ranges[k]
             kd[k] = 0
             if not (r == r):
                 continue
-            hx = x + r * (c * cosa[k] - s * sina[k]); hy = y + r * (s * cosa[k] + c * sina[k])
-            best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl)
+            hx = x + r * (c * cosa[k] - s * sina[k])
+            hy = y + r * (s * cosa[k] + c * sina[k])
+            best, ex, ey, ux, uy, kind, lti, ltj, lsl = _surface_near(
+                T, ti0, tj0, C, shift, mask, res, inv_res, half, inv_w2, hx, hy, occ_thr, kernel, lti, ltj, lsl)
             if best > 1e29:
                 continue
-            kd[k] = kind; cx[k] = hx - ex; cy[k] = hy - ey; w[k] = math.exp(-best / sigma2_score)
+            kd[k] = kind
+            cx[k] = hx - ex
+            cy[k] = hy - ey
+            w[k] = math.exp(-best / sigma2_score)
             if kind == 2:
-                nn = 1.0 / math.sqrt(ux * ux + uy * uy); nx[k] = uy * nn; ny[k] = -ux * nn
-        for it in range(inner):
-            c = math.cos(th); s = math.sin(th)
+                nn = 1.0 / math.sqrt(ux * ux + uy * uy)
+                nx[k] = uy * nn
+                ny[k] = -ux * nn
+        for _ in range(inner):
+            c = math.cos(th)
+            s = math.sin(th)
             q = np.zeros(10)
             for k in range(n):
                 if kd[k] == 0:
                     continue
                 r = ranges[k]
-                dx = r * (c * cosa[k] - s * sina[k]); dy = r * (s * cosa[k] + c * sina[k])
-                ex = x + dx - cx[k]; ey = y + dy - cy[k]; wk = w[k]
+                dx = r * (c * cosa[k] - s * sina[k])
+                dy = r * (s * cosa[k] + c * sina[k])
+                ex = x + dx - cx[k]
+                ey = y + dy - cy[k]
+                wk = w[k]
                 if kd[k] == 2:
-                    rr = ex * nx[k] + ey * ny[k]; j0 = nx[k]; j1 = ny[k]; j2 = -dy * nx[k] + dx * ny[k]
-                    q[0] += wk * j0 * j0; q[1] += wk * j0 * j1; q[2] += wk * j0 * j2; q[3] += wk * j1 * j1
-                    q[4] += wk * j1 * j2; q[5] += wk * j2 * j2; q[6] += wk * j0 * rr; q[7] += wk * j1 * rr; q[8] += wk * j2 * rr
+                    rr = ex * nx[k] + ey * ny[k]
+                    j0 = nx[k]
+                    j1 = ny[k]
+                    j2 = -dy * nx[k] + dx * ny[k]
+                    q[0] += wk * j0 * j0
+                    q[1] += wk * j0 * j1
+                    q[2] += wk * j0 * j2
+                    q[3] += wk * j1 * j1
+                    q[4] += wk * j1 * j2
+                    q[5] += wk * j2 * j2
+                    q[6] += wk * j0 * rr
+                    q[7] += wk * j1 * rr
+                    q[8] += wk * j2 * rr
                 else:
-                    q[0] += wk; q[2] += wk * -dy; q[3] += wk; q[4] += wk * dx; q[5] += wk * (dx * dx + dy * dy)
-                    q[6] += wk * ex; q[7] += wk * ey; q[8] += wk * (-dy * ex + dx * ey)
+                    q[0] += wk
+                    q[2] += wk * -dy
+                    q[3] += wk
+                    q[4] += wk * dx
+                    q[5] += wk * (dx * dx + dy * dy)
+                    q[6] += wk * ex
+                    q[7] += wk * ey
+                    q[8] += wk * (-dy * ex + dx * ey)
             st = kernels._gauss_newton_step(q, 1.0, 1.0)
-            x += st[0]; y += st[1]; th += st[2]
+            x += st[0]
+            y += st[1]
+            th += st[2]
     return x, y, th, kernels.score_pose(tm, x, y, th, beams, lik)[0]
 
 
