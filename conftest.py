@@ -63,7 +63,7 @@ SLOWEST_FIRST = (
     "tests/test_slam.py",  # 175 s
     "frontend/tests/test_browser_end_to_end.py",  # 90 s, its own office-loop pipeline in the server
     "tests/test_postgres.py",  # 84 s
-    "tests/test_security.py",  # 86 s, 55 of them waiting for the office loop's map
+    "tests/test_security.py",  # 86 s, 55 of them waiting for the office loop's map: after postgres, it is made by then
     "frontend/tests/test_review.py",  # 58 s
     "tests/test_lint.py",  # 31 s
     "tests/test_jobs.py",  # 31 s

@@ -222,6 +222,9 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
     node_xy = np.array([n.pose[:2] for n in nodes], np.float64).reshape(-1, 2)
     pos = target_positions(s, recording_id, nodes)
     paths = stretch_paths(s, recording_id)
+    # every pass by each target, not only the one it is anchored to: which of two passes a few
+    # cm apart is the nearer must not decide whether a stretch is between two targets
+    passes = {tid: passes_near(p, node_scans, node_xy) for tid, p in pos.items() if p is not None} if paths else {}
     targets = {t.id: t for t in s.scalars(select(m.Target).where(m.Target.recording_id == recording_id))}
     out = []
     for row in s.scalars(select(m.Measurement).where(m.Measurement.recording_id == recording_id)
@@ -238,12 +241,8 @@ def span_results(s: Session, recording_id: int, nodes: list[Node] | None = None)
                 source = "surveyed"
         res = measure(row.name, a.name, b.name, pos[a.id], pos[b.id], ref, row.reference_kind, row.tolerance)
         if res.distance_3d_m is not None and paths:
-            # every pass by each target, not only the one it is anchored to: which of two passes
-            # a few cm apart is the nearer must not decide whether a stretch is between them
-            pa, pb = pos[a.id], pos[b.id]
-            assert pa is not None and pb is not None
-            sa, sb = passes_near(pa, node_scans, node_xy), passes_near(pb, node_scans, node_xy)
-            res.weak_stretches = stretches_across(pa, pb, paths, between_scans=[(x, y) for x in sa for y in sb])
+            res.weak_stretches = stretches_across(pos[a.id], pos[b.id], paths,
+                                                  between_scans=[(x, y) for x in passes[a.id] for y in passes[b.id]])
         out.append((row, res, source))
     return out
 
